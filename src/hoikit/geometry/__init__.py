@@ -1,0 +1,34 @@
+"""Pure, batched, differentiable geometry: rotations, rigid transforms, cameras, mesh operations."""
+
+from .camera import crop_intrinsics, intrinsics_from_fov, project, unproject
+from .mesh import (
+    edge_face_counts,
+    face_areas,
+    face_normals,
+    is_watertight,
+    mesh_edges,
+    sample_surface,
+    self_intersections,
+    vertex_normals,
+)
+from .rotations import (
+    axis_angle_to_matrix,
+    axis_angle_to_quaternion,
+    matrix_to_axis_angle,
+    matrix_to_quaternion,
+    matrix_to_rotation_6d,
+    quaternion_to_axis_angle,
+    quaternion_to_matrix,
+    rotation_6d_to_matrix,
+    skew,
+)
+from .transforms import compose_transforms, invert_transform, make_transform, transform_points
+
+__all__ = [
+    "axis_angle_to_matrix", "axis_angle_to_quaternion", "matrix_to_axis_angle", "matrix_to_quaternion",
+    "matrix_to_rotation_6d", "quaternion_to_axis_angle", "quaternion_to_matrix", "rotation_6d_to_matrix", "skew",
+    "compose_transforms", "invert_transform", "make_transform", "transform_points",
+    "crop_intrinsics", "intrinsics_from_fov", "project", "unproject",
+    "edge_face_counts", "face_areas", "face_normals", "is_watertight", "mesh_edges", "sample_surface",
+    "self_intersections", "vertex_normals",
+]

@@ -1,0 +1,98 @@
+"""Matplotlib figures of meshes (a software fallback until the OpenGL renderer is used).
+
+Faces are shaded with a Lambert term and drawn back to front (painter's algorithm), which is
+exact enough for a single closed mesh seen from outside.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["draw_mesh", "turntable_figure"]
+
+_SKIN = np.array([0.93, 0.72, 0.60])
+
+
+def _view_matrix(elev_deg: float, azim_deg: float) -> np.ndarray:
+    """Rotation (3, 3) taking world points into a view frame (x right, y up, z towards the viewer).
+
+    The world is hoikit's hand template frame; the default view (0, 0) looks at the back of the hand
+    from +Y with the fingers pointing right.
+    """
+    e, a = np.deg2rad(elev_deg), np.deg2rad(azim_deg)
+    # Base: view from +Y: screen x = world x, screen y = world -z, towards viewer = world y.
+    base = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+    Ra = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])  # about screen z... see below
+    Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])  # turn about screen y
+    Rx = np.array([[1, 0, 0], [0, np.cos(e), -np.sin(e)], [0, np.sin(e), np.cos(e)]])  # tilt about screen x
+    del Ra
+    return Rx @ Ry @ base
+
+
+def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, elev: float = 0.0, azim: float = 0.0,
+              colors: np.ndarray | None = None, center: np.ndarray | None = None, radius: float | None = None,
+              edges: bool = True) -> None:
+    """Draw a shaded mesh on a 2D matplotlib axis.
+
+    Args:
+        ax: matplotlib Axes.
+        vertices: (V, 3) metres.
+        faces: (F, 3).
+        elev, azim: view angles in degrees (0, 0 = looking at the back of the hand).
+        colors: optional (F, 3) face colours in [0, 1]; skin tone otherwise.
+        center, radius: framing (default: the mesh's bounding sphere).
+    """
+    from matplotlib.collections import PolyCollection
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    c = v.mean(0) if center is None else center
+    R = _view_matrix(elev, azim)
+    p = (v - c) @ R.T
+    tri = p[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
+    front = n[:, 2] > 0
+    light = np.array([0.35, 0.55, 0.75])
+    light /= np.linalg.norm(light)
+    shade = 0.30 + 0.70 * np.clip(n @ light, 0, 1)
+    col = np.tile(_SKIN, (len(f), 1)) if colors is None else np.asarray(colors)[:, :3]
+    col = np.clip(col * shade[:, None], 0, 1)
+    order = np.argsort(tri[:, :, 2].mean(1))
+    order = order[front[order]]
+    pc = PolyCollection(tri[order, :, :2], facecolors=col[order],
+                        edgecolors=(0, 0, 0, 0.12) if edges else "none", linewidths=0.3)
+    ax.add_collection(pc)
+    r = np.abs(p).max() * 1.05 if radius is None else radius
+    ax.set_xlim(-r, r)
+    ax.set_ylim(-r, r)
+    ax.set_aspect("equal")
+    ax.axis("off")
+
+
+def turntable_figure(meshes: list[tuple[str, np.ndarray]], faces: np.ndarray, path: str | Path,
+                     azims=(0, 60, 120, 180, 240, 300), elev: float = 20.0, colors=None) -> Path:
+    """Grid PNG: one row per named mesh, one column per azimuth. Returns the path written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, cols = len(meshes), len(azims)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.6 * rows), squeeze=False)
+    for i, (name, v) in enumerate(meshes):
+        c = v.mean(0)
+        r = np.linalg.norm(v - c, axis=1).max() * 1.02
+        for k, az in enumerate(azims):
+            draw_mesh(axes[i, k], v, faces, elev=elev, azim=az, center=c, radius=r, colors=colors)
+        axes[i, 0].set_title(name, loc="left", fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
