@@ -254,6 +254,13 @@ def skinning_weights(sk: Skeleton, v: np.ndarray, f: np.ndarray, heat: float = 1
         dvec = (b - a) / np.linalg.norm(b - a)
         t = (v[idx] - a) @ dvec
         W[idx, 0] *= np.clip(1.0 - t / (2.0 * ra), 0.0, 1.0)
+    # Likewise the palm follows a finger only near that finger's first segment: beyond 1.5 radii
+    # from its bone the finger's weight fades out linearly over 2 radii.
+    palm = np.where(label == 0)[0]
+    for j in (1, 4, 7, 10, 13):
+        a, b, ra, _ = seg[j]
+        dist, _ = _seg_dist(v[palm], a, b)
+        W[palm, j] *= np.clip(1.0 - (dist - 1.5 * ra) / (2.0 * ra), 0.0, 1.0)
     W /= W.sum(1, keepdims=True)
     # Sparsify: at most max_influences joints per vertex, none below min_weight.
     order = np.argsort(-W, axis=1, kind="stable")

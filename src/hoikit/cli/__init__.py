@@ -1,0 +1,1 @@
+"""The ``hoikit`` command tree (wiring only)."""
