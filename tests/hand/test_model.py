@@ -197,7 +197,7 @@ def test_left_hand_is_the_mirrored_right():
 
 
 def test_float64_gradcheck_through_the_model():
-    hand = HandModel().double()
+    hand = HandModel(dtype=torch.float64)
     pose = (0.3 * torch.randn(1, 48, dtype=torch.float64)).requires_grad_(True)
     shape = torch.randn(1, 10, dtype=torch.float64, requires_grad=True)
     trans = torch.randn(1, 3, dtype=torch.float64, requires_grad=True)
@@ -226,7 +226,7 @@ def test_bad_inputs_get_clear_errors(hand):
 
 
 def test_float64_and_batch_consistency():
-    h32, h64 = HandModel(), HandModel().double()
+    h32, h64 = HandModel(), HandModel(dtype=torch.float64)
     pose = 0.4 * torch.randn(5, 48, dtype=torch.float64)
     a = h64(pose).vertices
     b = h32(pose.float()).vertices

@@ -13,6 +13,33 @@ from torch import Tensor
 
 __all__ = ["kinematic_levels", "forward_kinematics_rot", "lbs"]
 
+#: Batch elements skinned per block: the block's temporaries (a few MB) stay in cache and in the
+#: allocator's heap; skinning B = 1024 in one block is 2x slower on two CPU threads.
+_CHUNK = 128
+
+
+def _skin(A: Tensor, v: Tensor, weights: Tensor) -> Tensor:
+    """Blend the joint transforms and apply them: ``v'_v = sum_j w_vj (A_j [v_v; 1])``.
+
+    Vertex-last layout: one GEMM ``(b*12, J) @ (J, V)`` blends the transforms, and the per-vertex
+    3x4 product becomes elementwise work on contiguous rows of V vertices (1.4x faster forward and
+    backward than a (b, V, 3, 4) layout with a batched per-vertex matmul).
+
+    Args:
+        A: (b, J, 3, 4) skinning transforms ``[G_rot | G_pos - G_rot J]``.
+        v: (b, V, 3) vertices in the rest pose (shaped, pose-corrected).
+        weights: (V, J).
+
+    Returns:
+        (b, V, 3) skinned vertices.
+    """
+    b, J = A.shape[:2]
+    V = v.shape[1]
+    # T[b, k, i, v] = sum_j w_vj A[b, j, i, k]: column blocks first, so T[:, :3] is contiguous.
+    T = (A.permute(0, 3, 2, 1).reshape(b * 12, J) @ weights.T.contiguous()).view(b, 4, 3, V)
+    vt = v.transpose(1, 2).contiguous()  # (b, 3, V)
+    return ((T[:, :3] * vt[:, :, None]).sum(1) + T[:, 3]).transpose(1, 2).contiguous()
+
 
 def kinematic_levels(parents: list[int] | tuple[int, ...]) -> list[tuple[list[int], list[int]]]:
     """Group joints by depth so each level is one batched matmul: ``[(joints, their parents), ...]``.
@@ -98,7 +125,6 @@ def lbs(
     G_rot, G_pos = forward_kinematics_rot(rot, joints, levels)
     # Skinning transforms A_j = [G_rot_j | G_pos_j - G_rot_j J_j] (3 x 4), blended per vertex.
     t = G_pos - (G_rot @ joints[..., None]).squeeze(-1)
-    A = torch.cat([G_rot, t[..., None]], dim=-1).reshape(B, J, 12)
-    T = (weights @ A).view(B, V, 3, 4)
-    verts = (T[..., :3] @ v_shaped[..., None]).squeeze(-1) + T[..., 3]
+    A = torch.cat([G_rot, t[..., None]], dim=-1)  # (B, J, 3, 4)
+    verts = torch.cat([_skin(A[i:i + _CHUNK], v_shaped[i:i + _CHUNK], weights) for i in range(0, B, _CHUNK)])
     return verts, G_rot, G_pos

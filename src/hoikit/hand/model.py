@@ -80,6 +80,8 @@ class HandModel(nn.Module):
             pose, as MANO does by default; if True, a zero pose is the flat template hand.
         num_betas: number of shape coefficients (at most the model's, 10).
         tip_vertex_ids: override of the 5 fingertip vertices (thumb, index, middle, ring, little).
+        dtype: floating dtype of the model's buffers (``torch.float64`` keeps the file's full
+            precision; ``model.double()`` after a float32 construction cannot recover it).
 
     Template frame of the built-in hand: wrist at the origin, fingers along +X, back of the hand
     towards +Y, thumb towards -Z (right hand).
@@ -94,6 +96,7 @@ class HandModel(nn.Module):
         flat_hand_mean: bool = True,
         num_betas: int = 10,
         tip_vertex_ids: tuple[int, ...] | None = None,
+        dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
         if side not in ("right", "left"):
@@ -122,7 +125,7 @@ class HandModel(nn.Module):
         self.parents = parents
         self._levels = kinematic_levels(parents)
 
-        f64 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64)).float()  # noqa: E731
+        f64 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64)).to(dtype)  # noqa: E731
         V = d["v_template"].shape[0]
         shapedirs = np.asarray(d["shapedirs"])[:, :, :num_betas]  # (V, 3, S)
         R = np.asarray(d["J_regressor"])

@@ -1,0 +1,40 @@
+import json
+import subprocess
+import sys
+
+import matplotlib.image as mpimg
+import numpy as np
+import trimesh
+
+from hoikit.cli.main import main
+
+
+def test_help_lists_the_command_tree():
+    r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "hand" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "hand", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and all(c in r.stdout for c in ("demo", "info", "template"))
+    for sub in ("demo", "info", "template"):
+        r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "hand", sub, "--help"], capture_output=True, text=True)
+        assert r.returncode == 0 and "usage" in r.stdout
+
+
+def test_hand_demo_writes_meshes_and_turntable(tmp_path, capsys):
+    assert main(["hand", "demo", "--out", str(tmp_path)]) == 0
+    obj = trimesh.load(tmp_path / "hand_fist.obj", process=False)
+    ply = trimesh.load(tmp_path / "hand_fist.ply", process=False)
+    assert len(obj.vertices) == 778 and obj.is_watertight
+    assert np.allclose(obj.vertices, ply.vertices, atol=1e-6)
+    img = mpimg.imread(tmp_path / "turntable.png")
+    assert img.shape[0] > 500 and img.shape[1] > 1000
+    skin = (np.abs(img[..., 0] - 0.93) < 0.25) & (img[..., 2] < img[..., 0] - 0.1)
+    assert 0.05 < skin.mean() < 0.6  # hands drawn, not a blank canvas
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["watertight"] and s["vertices"] == 778
+    assert 0.17 < s["hand_length_m"] < 0.20
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_bad_model_path_is_a_clear_error(tmp_path, capsys):
+    assert main(["hand", "info", "--model", str(tmp_path / "MANO_RIGHT.pkl")]) == 2
+    assert "mano.is.tue.mpg.de" in capsys.readouterr().err
