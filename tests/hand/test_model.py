@@ -30,6 +30,19 @@ def test_rest_mesh_is_a_closed_single_manifold(hand):
     assert m.is_watertight and m.is_winding_consistent
     assert len(m.split(only_watertight=False)) == 1
     assert m.euler_number == 2  # genus 0
+    # 2-manifold at every vertex: the faces around it form one fan (a single cycle of edges).
+    for vi in range(hand.num_vertices):
+        ring = f[(f == vi).any(1)]
+        opp = [tuple(r[(list(r).index(vi) + k) % 3] for k in (1, 2)) for r in ring]  # edge opposite vi
+        nxt = dict(opp)
+        assert len(nxt) == len(opp), f"vertex {vi}: repeated fan edge"
+        start, cur, steps = opp[0][0], opp[0][0], 0
+        while True:
+            cur = nxt[cur]
+            steps += 1
+            if cur == start:
+                break
+        assert steps == len(opp), f"vertex {vi} is non-manifold (its fan is not one cycle)"
     assert m.volume > 0  # outward normals
     # Anthropometric plausibility: hand length (wrist to middle tip) and breadth at the knuckles.
     J = hand(torch.zeros(1, 48)).joints[0]
