@@ -49,6 +49,10 @@ def main() -> None:
     print(f"| joints_to_params + 15 LM steps | 1024 | {1000 * med(lambda: joints_to_params(J), 3):.0f} |")
     print(f"| forward_kinematics | 1024 | {1000 * med(lambda: forward_kinematics(th, L), 10):.1f} |")
     print(f"| joints_to_params (analytic) + forward_kinematics | 1024 | {1000 * med(lambda: forward_kinematics(*joints_to_params(J, refine_steps=0)), 10):.1f} |")
+    th_r, L_r = joints_to_params(J)
+    err = (forward_kinematics(th_r, L_r).joints - J).norm(dim=-1) * 1000
+    print(f"\nrepresentation error of the built-in hand (1024 poses inside its limits): mean {err.mean():.2f} mm, "
+          f"95th percentile of the per-hand mean {err.mean(1).quantile(0.95):.2f} mm, max {err.max():.1f} mm")
     K = torch.tensor([[[600.0, 0.0, 128.0], [0.0, 600.0, 128.0], [0.0, 0.0, 1.0]]])
     gt = hand(pose[:1], trans=torch.tensor([[0.0, 0.0, 0.5]])).joints.detach()
     uv = project(gt, K)

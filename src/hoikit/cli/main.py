@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from .. import __version__
+from . import eval as eval_cmd
 from . import hand
 
 __all__ = ["main", "build_parser"]
@@ -14,8 +15,9 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: 3D hand-object interaction perception toolkit.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,eval}")
     hand.add_parser(sub)
+    eval_cmd.add_parser(sub)
     return p
 
 

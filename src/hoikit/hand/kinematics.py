@@ -44,6 +44,15 @@ rotated by ``R_x(-f) R_y(a)``, so flexion can pass 90 degrees without a singular
 degrees, anatomically impossible, is singular). Positive abduction moves a bone towards +x of its
 parent frame (x = y x z).
 
+Representation error (measured, ``tests/hand/test_kinematics.py`` and
+``benchmarks/bm_kinematics.py``): skeletons made by :func:`forward_kinematics` come back exactly
+(< 1e-6 m, float64). hoikit's built-in HandModel has DOFs this parameterisation lacks (twist of
+every joint, small sideways bends at PIP/DIP and the thumb's MCP/IP); its skeletons come back as
+the nearest representable one with a mean joint error of 1.4 mm (95th percentile of the per-hand
+mean 2.3 mm) over poses uniform in its joint-limit box, and 0.9 mm over the grasp-synergy poses of
+its PCA space; the palm (wrist and the five finger roots) is always exact. Without the LM
+refinement (``refine_steps=0``) the errors are 2.1 mm and 1.3 mm.
+
 ``forward_kinematics`` returns, besides the joints, the canonical joints ``T`` (the same bone
 lengths in the canonical pose: flat palm, fixed level-0 spread :data:`CANONICAL_LEVEL0_DEG`,
 straight fingers, root-aligned frame) and ``B^-1 (21, 4, 4)`` (A.3): ``B^-1_j`` is the rigid

@@ -1,0 +1,25 @@
+"""Benchmark metrics with their units: pose (mm, PCK/AUC), mesh (cm, cm^2, F-score), contact
+(%, cm, cm^3), image (dB, SSIM, LPIPS), and the protocols that combine them."""
+
+from .contact import contact_ratio, in_contact, intersection_volume_cm3, penetration_depth_cm, signed_distance
+from .image import LPIPS, lpips, psnr, ssim
+from .mesh import (
+    FREIHAND_THRESHOLDS_MM, HAND_THRESHOLDS_CM, OBJECT_THRESHOLDS_CM, FScore, SurfaceMetrics, box_corner_error_cm,
+    chamfer_cm2, freihand_vertex_fscore, fscore, joint_error_cm, object_center_error_cm, surface_metrics,
+)
+from .pose import (
+    ALIGNMENTS, FINGERTIP_JOINTS, THRESHOLDS_2D_0_30_PX, THRESHOLDS_3D_0_50_MM, THRESHOLDS_3D_20_50_MM, align_prediction,
+    auc, mpjpe, pck_curve, per_joint_errors, procrustes_align,
+)
+from .protocols import PROTOCOLS, evaluate
+
+__all__ = [
+    "contact_ratio", "in_contact", "intersection_volume_cm3", "penetration_depth_cm", "signed_distance",
+    "LPIPS", "lpips", "psnr", "ssim",
+    "FREIHAND_THRESHOLDS_MM", "HAND_THRESHOLDS_CM", "OBJECT_THRESHOLDS_CM", "FScore", "SurfaceMetrics",
+    "box_corner_error_cm", "chamfer_cm2", "freihand_vertex_fscore", "fscore", "joint_error_cm",
+    "object_center_error_cm", "surface_metrics",
+    "ALIGNMENTS", "FINGERTIP_JOINTS", "THRESHOLDS_2D_0_30_PX", "THRESHOLDS_3D_0_50_MM", "THRESHOLDS_3D_20_50_MM",
+    "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align",
+    "PROTOCOLS", "evaluate",
+]

@@ -1,0 +1,150 @@
+"""Benchmark protocols: which metrics, alignments and thresholds each benchmark reports.
+
+:func:`evaluate` takes predictions and ground truth as dicts of arrays (metres, hoikit's keypoint
+order) and returns the numbers the benchmark's paper tables use, plus the PCK curves behind the AUCs.
+
+Keys (all optional except ``joints``; a metric is reported when its keys are present on both sides):
+
+* ``joints`` (N, 21, 3); ``visible`` (N, 21) in the ground truth;
+* ``vertices`` (N, V, 3) and ``faces`` (F, 3): hand meshes;
+* ``object_vertices`` (N, Vo, 3) and ``object_faces`` (Fo, 3): object meshes (one topology);
+* ``object_center`` (N, 3), ``object_corners`` (N, 8, 3).
+
+Protocols:
+
+* ``freihand`` (Zimmermann et al. 2019): Procrustes-aligned joint and vertex errors (PA-MPJPE,
+  PA-MPVPE, mm) with reflections allowed as the official script does, AUC over 0..50 mm (100
+  thresholds), vertex F-scores at 5 and 15 mm after similarity alignment.
+* ``ho3d`` (Hampali et al. 2020): the FreiHAND set plus the scale-translation aligned joint error
+  (ST-MPJPE) and its AUC.
+* ``dexycb`` (Chao et al. 2021): root-relative and Procrustes joint errors with 0..50 mm AUCs; with
+  meshes, the seed 001 surface and contact metrics below.
+* ``stb`` (Zhang et al. 2017, as Zimmermann & Brox 2017 evaluate it; seed 000 Fig. 4): root-relative
+  joint error and the AUC over 20..50 mm.
+* ``obman`` (Hasson et al. 2019; the AlignSDF/gSDF protocol of seed 001 Tables 2-4): hand joint
+  error Eh (cm), hand Chamfer (cm^2) and F-scores Fh@1/Fh@5, object Chamfer and Fo@5/Fo@10, object
+  centre error Eo and box-corner error (cm), contact ratio Cr (%), penetration depth Pd (cm),
+  intersection volume Iv (cm^3).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import contact as C
+from . import mesh as M
+from . import pose as P
+
+__all__ = ["PROTOCOLS", "evaluate"]
+
+PROTOCOLS: tuple[str, ...] = ("freihand", "ho3d", "dexycb", "stb", "obman")
+
+
+def _get(d: dict, key: str):
+    v = d.get(key)
+    return None if v is None else np.asarray(v)
+
+
+def _pose_block(out: dict, curves: dict, pred, gt, vis, align: str, name: str, thresholds, reflection: bool):
+    err = P.per_joint_errors(pred, gt, align=align, visible=vis, allow_reflection=reflection)
+    finite = np.isfinite(err)
+    out[f"{name}_mm"] = float(np.mean(err[finite]))
+    pck = P.pck_curve(np.nan_to_num(err, nan=0.0), thresholds, visible=finite)
+    out[f"{name}_auc"] = P.auc(pck, thresholds)
+    curves[name] = (np.asarray(thresholds, dtype=float), np.asarray(pck, dtype=float))
+
+
+def _mesh_block(out: dict, pred: dict, gt: dict, allow_open: bool, n_samples: int, seed: int) -> None:
+    pv, gv = _get(pred, "vertices"), _get(gt, "vertices")
+    pf, gf = _get(pred, "faces"), _get(gt, "faces")
+    if pv is not None and gv is not None:
+        pf = gf if pf is None else pf
+        gf = pf if gf is None else gf
+        if pf is not None:
+            cds, f1, f5 = [], [], []
+            for a, b in zip(pv, gv):
+                s = M.surface_metrics((a, pf), (b, gf), M.HAND_THRESHOLDS_CM, n=n_samples, seed=seed)
+                cds.append(s.chamfer_cm2)
+                f1.append(s.fscore[0.1])
+                f5.append(s.fscore[0.5])
+            out["hand_chamfer_cm2"] = float(np.mean(cds))
+            out["hand_fscore_1mm"] = float(np.mean(f1))
+            out["hand_fscore_5mm"] = float(np.mean(f5))
+    pov, gov = _get(pred, "object_vertices"), _get(gt, "object_vertices")
+    pof = _get(pred, "object_faces")
+    gof = _get(gt, "object_faces")
+    if pov is not None and gov is not None and pof is not None and gof is not None:
+        cds, f5, f10 = [], [], []
+        for a, b in zip(pov, gov):
+            s = M.surface_metrics((a, pof), (b, gof), M.OBJECT_THRESHOLDS_CM, n=n_samples, seed=seed)
+            cds.append(s.chamfer_cm2)
+            f5.append(s.fscore[0.5])
+            f10.append(s.fscore[1.0])
+        out["object_chamfer_cm2"] = float(np.mean(cds))
+        out["object_fscore_5mm"] = float(np.mean(f5))
+        out["object_fscore_10mm"] = float(np.mean(f10))
+    if _get(pred, "object_center") is not None and _get(gt, "object_center") is not None:
+        out["object_center_error_cm"] = M.object_center_error_cm(pred["object_center"], gt["object_center"])
+    if _get(pred, "object_corners") is not None and _get(gt, "object_corners") is not None:
+        out["object_corner_error_cm"] = M.box_corner_error_cm(pred["object_corners"], gt["object_corners"])
+    # Contact metrics of the predicted hand against the predicted object (seed 001 Table 4).
+    if pv is not None and pf is not None and pov is not None and pof is not None:
+        objs = [(o, pof) for o in pov]
+        out["contact_ratio_pct"] = C.contact_ratio(list(pv), objs, allow_open=allow_open)
+        out["penetration_depth_cm"] = float(np.mean([C.penetration_depth_cm(h, o, allow_open=allow_open) for h, o in zip(pv, objs)]))
+        out["intersection_volume_cm3"] = float(np.mean([
+            C.intersection_volume_cm3((h, pf), o, allow_open=allow_open) for h, o in zip(pv, objs)
+        ]))
+
+
+def evaluate(pred: dict[str, Any], gt: dict[str, Any], protocol: str, allow_open: bool = False,
+             n_samples: int = 30000, seed: int = 0) -> tuple[dict[str, float], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Score predictions with a benchmark's protocol.
+
+    Args:
+        pred: predicted arrays (see the module docstring), metres.
+        gt: ground-truth arrays, metres.
+        protocol: one of :data:`PROTOCOLS`.
+        allow_open: accept open meshes (e.g. MANO's, open at the wrist) in the contact metrics, with
+            winding-number inside tests.
+        n_samples: surface samples per mesh for Chamfer and F-scores.
+        seed: sampling seed.
+
+    Returns:
+        ``(metrics, curves)``: metric name -> value (units in the names; AUCs are fractions) and
+        curve name -> (thresholds, PCK) for plotting.
+    """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r}; choose one of {list(PROTOCOLS)}")
+    if "joints" not in pred or "joints" not in gt:
+        raise ValueError("pred and gt need 'joints' (N, 21, 3) arrays in metres")
+    pj, gj = np.asarray(pred["joints"], dtype=np.float64), np.asarray(gt["joints"], dtype=np.float64)
+    if pj.shape != gj.shape or pj.ndim != 3 or pj.shape[1:] != (21, 3):
+        raise ValueError(f"pred and gt 'joints' must both be (N, 21, 3), got {pj.shape} and {gj.shape}")
+    vis = _get(gt, "visible")
+    vis = None if vis is None else vis.astype(bool)
+    out: dict[str, float] = {"samples": float(len(pj))}
+    curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    t050 = P.THRESHOLDS_3D_0_50_MM
+    if protocol in ("freihand", "ho3d"):
+        _pose_block(out, curves, pj, gj, vis, "procrustes", "pa_mpjpe", t050, reflection=True)
+        if protocol == "ho3d":
+            _pose_block(out, curves, pj, gj, vis, "scale_translation", "st_mpjpe", t050, reflection=True)
+        pv, gv = _get(pred, "vertices"), _get(gt, "vertices")
+        if pv is not None and gv is not None:
+            _pose_block(out, curves, pv, gv, None, "procrustes", "pa_mpvpe", t050, reflection=True)
+            f = M.freihand_vertex_fscore(pv, gv, (5.0, 15.0), align=True)
+            out["vertex_fscore_5mm"] = f[5.0]
+            out["vertex_fscore_15mm"] = f[15.0]
+    elif protocol == "dexycb":
+        _pose_block(out, curves, pj, gj, vis, "root", "rr_mpjpe", t050, reflection=False)
+        _pose_block(out, curves, pj, gj, vis, "procrustes", "pa_mpjpe", t050, reflection=False)
+        _mesh_block(out, pred, gt, allow_open, n_samples, seed)
+    elif protocol == "stb":
+        _pose_block(out, curves, pj, gj, vis, "root", "rr_mpjpe", P.THRESHOLDS_3D_20_50_MM, reflection=False)
+    elif protocol == "obman":
+        out["hand_joint_error_cm"] = M.joint_error_cm(pj, gj)
+        _mesh_block(out, pred, gt, allow_open, n_samples, seed)
+    return out, curves

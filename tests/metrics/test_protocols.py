@@ -1,0 +1,90 @@
+import json
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from hoikit.cli.main import main
+from hoikit.geometry import axis_angle_to_matrix
+from hoikit.hand import HandModel, named_pose
+from hoikit.metrics import evaluate
+
+
+@pytest.fixture(scope="module")
+def hands():
+    hand = HandModel(dtype=torch.float64)
+    g = torch.Generator().manual_seed(0)
+    pose = 0.3 * torch.randn(4, 48, generator=g, dtype=torch.float64)
+    out = hand(pose, trans=torch.tensor([[0.0, 0.0, 0.5]], dtype=torch.float64).expand(4, 3))
+    return hand, out.joints.numpy(), out.vertices.numpy(), hand.faces.numpy()
+
+
+def test_freihand_and_ho3d_are_similarity_invariant(hands):
+    _, J, V, F = hands
+    R = axis_angle_to_matrix(torch.tensor([0.3, -0.5, 1.0], dtype=torch.float64)).numpy()
+    pj, pv = 1.3 * J @ R.T + 0.1, 1.3 * V @ R.T + 0.1
+    m, curves = evaluate({"joints": pj, "vertices": pv}, {"joints": J, "vertices": V}, "freihand")
+    assert m["pa_mpjpe_mm"] < 1e-4 and m["pa_mpvpe_mm"] < 1e-4  # mm; the official +1e-8 on the norms
+    # PCK at the 0 mm threshold is 0 for any non-zero error, so the AUC is 1 - 0.5/99.
+    assert m["pa_mpjpe_auc"] == pytest.approx(1 - 0.5 / 99) and m["vertex_fscore_5mm"] == 1.0
+    assert set(curves) == {"pa_mpjpe", "pa_mpvpe"}
+    # HO3D's scale-translation alignment does not undo the rotation.
+    m2, _ = evaluate({"joints": pj}, {"joints": J}, "ho3d")
+    assert m2["pa_mpjpe_mm"] < 1e-4 and m2["st_mpjpe_mm"] > 10.0
+
+
+def test_known_offsets(hands):
+    _, J, _, _ = hands
+    shifted = J + np.array([0.003, 0.004, 0.0])
+    m, _ = evaluate({"joints": shifted}, {"joints": J}, "stb")
+    assert abs(m["rr_mpjpe_mm"]) < 1e-9 and m["rr_mpjpe_auc"] == pytest.approx(1.0)
+    m, _ = evaluate({"joints": shifted}, {"joints": J}, "obman")
+    assert m["hand_joint_error_cm"] == pytest.approx(0.5)
+
+
+def test_obman_mesh_and_contact_metrics(hands):
+    hand, J, V, F = hands
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
+    far = np.asarray(sphere.vertices) + V[0].mean(0) + np.array([0.0, 0.0, 0.3])
+    near = np.asarray(sphere.vertices) + V[1].mean(0)  # a ball around the second hand's centroid: penetration
+    pred = {"joints": J[:2], "vertices": V[:2], "faces": F,
+            "object_vertices": np.stack([far, near]), "object_faces": np.asarray(sphere.faces),
+            "object_center": np.stack([far.mean(0), near.mean(0)])}
+    gt = dict(pred)
+    gt["object_center"] = pred["object_center"] + np.array([0.01, 0.0, 0.0])
+    m, _ = evaluate(pred, gt, "obman", n_samples=5000)
+    assert m["hand_chamfer_cm2"] == 0.0 and m["hand_fscore_1mm"] == 1.0 and m["object_fscore_10mm"] == 1.0
+    assert m["object_center_error_cm"] == pytest.approx(1.0)
+    assert m["contact_ratio_pct"] == pytest.approx(50.0)
+    assert m["penetration_depth_cm"] > 0.5 and m["intersection_volume_cm3"] > 1.0
+
+
+def test_cli_eval_writes_table_json_and_pck_png(hands, tmp_path, capsys):
+    _, J, V, _ = hands
+    rng = np.random.default_rng(0)
+    np.savez(tmp_path / "pred.npz", joints=J + rng.normal(0, 0.01, J.shape), vertices=V)
+    np.savez(tmp_path / "gt.npz", joints=J, vertices=V)
+    assert main(["eval", "metrics", "--pred", str(tmp_path / "pred.npz"), "--gt", str(tmp_path / "gt.npz"),
+                 "--protocol", "freihand", "--out", str(tmp_path / "ev")]) == 0
+    text = capsys.readouterr().out
+    assert "pa_mpjpe_mm" in text
+    res = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert 5.0 < res["metrics"]["pa_mpjpe_mm"] < 20.0  # 1 cm Gaussian noise per axis, after alignment
+    img = mpimg.imread(tmp_path / "ev" / "pck.png")
+    assert img.shape[0] > 300 and img[..., :3].std() > 0.05
+    assert main(["eval", "metrics", "--pred", str(tmp_path / "nope.npz"), "--gt", str(tmp_path / "gt.npz"),
+                 "--protocol", "freihand"]) == 2
+    (tmp_path / "bad.npz").write_bytes(b"garbage")
+    assert main(["eval", "metrics", "--pred", str(tmp_path / "bad.npz"), "--gt", str(tmp_path / "gt.npz"),
+                 "--protocol", "freihand"]) == 2
+    assert "not a readable" in capsys.readouterr().err
+
+
+def test_bad_protocol_and_shapes(hands):
+    _, J, _, _ = hands
+    with pytest.raises(ValueError, match="unknown protocol"):
+        evaluate({"joints": J}, {"joints": J}, "coco")
+    with pytest.raises(ValueError, match=r"\(N, 21, 3\)"):
+        evaluate({"joints": J[:, :20]}, {"joints": J[:, :20]}, "stb")
