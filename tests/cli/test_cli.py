@@ -4,19 +4,28 @@ import sys
 
 import matplotlib.image as mpimg
 import numpy as np
+import pytest
 import trimesh
 
 from hoikit.cli.main import main
 
 
-def test_help_lists_the_command_tree():
-    r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "--help"], capture_output=True, text=True)
-    assert r.returncode == 0 and "hand" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "hand", "--help"], capture_output=True, text=True)
-    assert r.returncode == 0 and all(c in r.stdout for c in ("demo", "info", "template"))
-    for sub in ("demo", "info", "template"):
-        r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "hand", sub, "--help"], capture_output=True, text=True)
-        assert r.returncode == 0 and "usage" in r.stdout
+def _help(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv + ["--help"])
+    assert e.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_help_lists_the_command_tree(capsys):
+    top = _help([], capsys)
+    assert "hand" in top and "eval" in top
+    assert all(c in _help(["hand"], capsys) for c in ("demo", "info", "template"))
+    for sub in (["hand", "demo"], ["hand", "info"], ["hand", "template"], ["eval"], ["eval", "metrics"]):
+        assert "usage" in _help(sub, capsys)
+    # The console entry point itself runs (one subprocess).
+    r = subprocess.run([sys.executable, "-m", "hoikit.cli.main", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and "hoikit 0.1.0" in r.stdout
 
 
 def test_hand_demo_writes_meshes_and_turntable(tmp_path, capsys):

@@ -274,16 +274,16 @@ def local_transforms(J: Tensor, side: str = "right") -> Tensor:
     return out
 
 
-def _bone_frames_from_joints(Ja: Tensor) -> Tensor:
-    """(B, 20, 3, 3) frames of the bones of root-aligned joints, following the FK construction."""
-    d0 = _unit(Ja[:, 1::4] - Ja[:, :1])
-    _, ref = _level0_dirs_and_normals(d0)
-    frames = []
-    per_finger = []
+def _read_fingers(Ja: Tensor, d0: Tensor, ref: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Finger angles and bone frames of root-aligned joints, following the FK construction.
+
+    Returns:
+        ``(level1 (B, 10) as (flexion, abduction) per finger, level23 (B, 10), frames (B, 20, 3, 3))``.
+    """
+    l1, l23, frames = [], [], []
     for k in range(5):
-        F0 = _frame(d0[:, k], ref[:, k])
-        fr = [F0]
-        F = F0
+        F = _frame(d0[:, k], ref[:, k])
+        frames.append(F)
         for lvl in (1, 2, 3):
             c = 1 + 4 * k + lvl
             d = _unit(Ja[:, c] - Ja[:, c - 1])
@@ -291,14 +291,20 @@ def _bone_frames_from_joints(Ja: Tensor) -> Tensor:
             f = torch.atan2(dl[:, 1], dl[:, 2])
             if lvl == 1:
                 a = torch.asin(dl[:, 0].clamp(-1.0, 1.0))
+                l1 += [f, a]
                 F = F @ _rx(-f) @ _ry(a)
             else:
+                l23.append(f)
                 F = F @ _rx(-f)
-            fr.append(F)
-        per_finger.append(fr)
-    for k in range(5):
-        frames.extend(per_finger[k])
-    return torch.stack(frames, 1)
+            frames.append(F)
+    return torch.stack(l1, 1), torch.stack(l23, 1), torch.stack(frames, 1)
+
+
+def _bone_frames_from_joints(Ja: Tensor) -> Tensor:
+    """(B, 20, 3, 3) frames of the bones of root-aligned joints."""
+    d0 = _unit(Ja[:, 1::4] - Ja[:, :1])
+    _, ref = _level0_dirs_and_normals(d0)
+    return _read_fingers(Ja, d0, ref)[2]
 
 
 # ----------------------------------------------------------------------------- inverse
@@ -348,22 +354,8 @@ def joints_to_params(J: Tensor, side: str = "right", min_bone: float = 1e-4, ref
         _signed_angle(n[:, 2], n[:, 3], d0[:, 3]),
     ], 1)
     beta = _angle(d0[:, :-1], d0[:, 1:])
-    l1, l23 = [], []
-    for k in range(5):
-        F = _frame(d0[:, k], ref[:, k])
-        for lvl in (1, 2, 3):
-            c = 1 + 4 * k + lvl
-            d = _unit(Ja[:, c] - Ja[:, c - 1])
-            dl = (F.transpose(1, 2) @ d[..., None])[..., 0]
-            f = torch.atan2(dl[:, 1], dl[:, 2])
-            if lvl == 1:
-                a = torch.asin(dl[:, 0].clamp(-1.0, 1.0))
-                l1 += [f, a]
-                F = F @ _rx(-f) @ _ry(a)
-            else:
-                l23.append(f)
-                F = F @ _rx(-f)
-    theta = torch.cat([matrix_to_rotation_6d(R), t, gam, beta, torch.stack(l1, 1), torch.stack(l23, 1)], 1)
+    l1, l23, _ = _read_fingers(Ja, d0, ref)
+    theta = torch.cat([matrix_to_rotation_6d(R), t, gam, beta, l1, l23], 1)
     if refine_steps > 0:
         with torch.no_grad():
             refined = _refine(theta.detach().double(), L.detach().double(), Jr.detach().double(), refine_steps)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .mesh_figure import save_figure
+
 __all__ = ["pck_figure"]
 
 
@@ -36,11 +38,4 @@ def pck_figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Pat
     ax.legend(loc="lower right", fontsize=8)
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path, dpi=100)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["draw_mesh", "turntable_figure"]
+__all__ = ["draw_mesh", "save_figure", "turntable_figure"]
 
 _SKIN = np.array([0.93, 0.72, 0.60])
 
@@ -88,11 +88,18 @@ def turntable_figure(meshes: list[tuple[str, np.ndarray]], faces: np.ndarray, pa
         for k, az in enumerate(azims):
             draw_mesh(axes[i, k], v, faces, elev=elev, azim=az, center=c, radius=r, colors=colors)
         axes[i, 0].set_title(name, loc="left", fontsize=10)
+    return save_figure(fig, path, dpi=90)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
+    """Save a matplotlib figure as PNG atomically (temporary file, then rename) and close it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
     tmp.replace(path)
     return path
