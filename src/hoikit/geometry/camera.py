@@ -22,8 +22,9 @@ def project(points: Tensor, K: Tensor, eps: float = 1e-9) -> Tensor:
         eps: lower clamp on z to keep the division finite for points on the camera plane.
 
     Returns:
-        (B, N, 2) pixel coordinates (pixel centres at integer + 0.5 follow OpenCV's convention
-        that pixel (0, 0) covers [0, 1) x [0, 1)).
+        (B, N, 2) pixel coordinates in OpenCV's convention: the centre of pixel (column i, row j)
+        is at (u, v) = (i, j), so pixel (0, 0) covers [-0.5, 0.5) x [-0.5, 0.5). hoikit's
+        renderers sample every pixel at its centre under this convention.
     """
     if points.dim() != 3 or points.shape[-1] != 3:
         raise ValueError(f"points must have shape (B, N, 3), got {tuple(points.shape)}")

@@ -1,0 +1,362 @@
+"""Differentiable soft rasteriser in pure PyTorch (CPU and GPU).
+
+Soft Rasterizer (Liu et al., ICCV 2019): each face f contributes to pixel p with the probability
+``D_f(p) = sigmoid(delta * d^2(p, f) / sigma)``, ``d`` the distance (pixels) from the pixel centre to
+the face's projected edges and ``delta = +1`` inside, ``-1`` outside (Eq. 1). The silhouette is
+``1 - prod_f (1 - D_f)`` (Eq. 4) and colours and depths are aggregated with
+``w_f = D_f exp(zn_f / gamma) / (sum_k D_k exp(zn_k / gamma) + exp(eps / gamma))`` (Eq. 5-6), where
+``zn = (zfar - z) / (zfar - znear)`` is the normalised inverse depth at the pixel (closer -> larger)
+and the background takes the remaining weight. ``hard=True`` is the limit sigma, gamma -> 0: a
+z-buffer that picks the nearest face whose projection contains the pixel centre — for checks and as
+a CPU data-generation fallback when OpenGL is missing; it carries no useful gradient.
+
+What the renderer draws and how it shades is shared with the OpenGL renderer
+(:mod:`hoikit.render.scene`): OpenCV camera frame, pixel centres at integer (u, v), perspective-
+correct interpolation, Lambert + ambient shading of interpolated vertex normals.
+
+Work is organised as (face, tile) pairs: every face is binned into the 8x8-pixel tiles its
+screen-space box (grown by the sigmoid's reach) touches, every pair evaluates its tile's 64 pixels,
+and per-pixel sums are scattered with ``index_add``. Pairs are processed in chunks under
+activation checkpointing, so memory stays bounded whatever the image and mesh sizes. There is no
+Python loop over pixels or faces (only over chunks of pairs).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+from torch.utils.checkpoint import checkpoint
+
+from ..geometry.camera import project
+from ..geometry.mesh import vertex_normals
+from .scene import Lights, shade
+
+__all__ = ["SoftRasterSettings", "SoftRender", "soft_render", "combine_meshes"]
+
+_TILE = 4
+
+
+@dataclass
+class SoftRasterSettings:
+    """Settings of :func:`soft_render`."""
+
+    sigma: float = 0.25
+    """Sharpness of the coverage sigmoid, pixels^2 (SoftRas' sigma; smaller = sharper edges). Pixel
+    centres within ~sqrt(sigma) of an edge shared by two faces see both faces at about 0.5, so the
+    silhouette dips to ~0.75 along interior edges in that thin band (a property of Eq. 4)."""
+    gamma: float = 1e-4
+    """Temperature of the depth aggregation (SoftRas' gamma; smaller = closer to a z-buffer)."""
+    eps: float = 1e-3
+    """Background's normalised inverse depth in the aggregation."""
+    znear: float = 0.01
+    """Near plane, metres: faces with a vertex closer than this are dropped."""
+    zfar: float = 10.0
+    """Far plane, metres (normalises depth for the aggregation)."""
+    hard: bool = False
+    """z-buffer rasterisation instead of soft aggregation."""
+    cutoff: float = 1e-4
+    """Coverage below which a face is ignored at a pixel (sets the binning margin)."""
+    chunk_pairs: int = 131072
+    """(face, tile) pairs per chunk: bounds memory (each pair holds 64 pixels; ~0.5 GB of autograd
+    state per chunk, recomputed in backward when there is more than one chunk)."""
+
+
+@dataclass
+class SoftRender:
+    """Result of :func:`soft_render` (B images).
+
+    Attributes:
+        silhouette: (B, 1, H, W) soft coverage in [0, 1] (hard: {0, 1}).
+        rgb: (B, 3, H, W) colour in [0, 1] over ``background``.
+        depth: (B, 1, H, W) camera z in metres, 0 where empty (soft: the aggregated depth).
+        mask: (B, 1, H, W) int64 instance id of the nearest face (hard mode only, else None).
+        face_index: (B, 1, H, W) int64 index of the nearest face, -1 where empty (hard only).
+    """
+
+    silhouette: Tensor
+    rgb: Tensor
+    depth: Tensor
+    mask: Tensor | None = None
+    face_index: Tensor | None = None
+
+
+def combine_meshes(meshes) -> tuple[Tensor, Tensor, Tensor, Tensor, bool]:
+    """Concatenate meshes of one scene into one (batched) mesh.
+
+    Args:
+        meshes: sequence of (vertices (B, V_k, 3) or (V_k, 3), faces (F_k, 3), colors or None,
+            instance_id) tuples; colours (B?, V_k, 3) per vertex or (B?, F_k, 3) per face.
+
+    Returns:
+        ``(vertices (B, V, 3), faces (F, 3), colors (B, V|F, 3), face_instance (F,), per_face)``.
+    """
+    vs, fs, cs, ids = [], [], [], []
+    per_face = None
+    offset = 0
+    B = None
+    for k, m in enumerate(meshes):
+        v, f, c, iid = (list(m) + [None, None])[:4]
+        v = torch.as_tensor(v)
+        v = v[None] if v.dim() == 2 else v
+        f = torch.as_tensor(f, dtype=torch.int64, device=v.device)
+        if v.dim() != 3 or v.shape[-1] != 3 or f.dim() != 2 or f.shape[-1] != 3:
+            raise ValueError(f"mesh {k}: expected vertices (B, V, 3) or (V, 3) and faces (F, 3), got {tuple(v.shape)} and {tuple(f.shape)}")
+        if len(f) and (f.min() < 0 or f.max() >= v.shape[1]):
+            raise ValueError(f"mesh {k}: face indices must lie in [0, {v.shape[1]})")
+        if not torch.isfinite(v).all():
+            raise ValueError(f"mesh {k}: vertices contain NaN or inf")
+        B = v.shape[0] if B is None else max(B, v.shape[0])
+        if c is None:
+            c = torch.full((v.shape[1], 3), 0.7, dtype=v.dtype, device=v.device)
+        c = torch.as_tensor(c, dtype=v.dtype, device=v.device)
+        c = c[None] if c.dim() == 2 else c
+        pf = c.shape[1] == f.shape[0] and c.shape[1] != v.shape[1]
+        if c.shape[1] not in (v.shape[1], f.shape[0]):
+            raise ValueError(f"mesh {k}: colors must be per vertex ({v.shape[1]}, 3) or per face ({f.shape[0]}, 3), got {tuple(c.shape)}")
+        if per_face is None:
+            per_face = pf
+        elif per_face != pf:
+            raise ValueError("all meshes of a scene must use the same colour kind (per vertex or per face)")
+        vs.append(v)
+        fs.append(f + offset)
+        cs.append(c)
+        ids.append(torch.full((len(f),), k + 1 if iid is None else int(iid), dtype=torch.int64, device=v.device))
+        offset += v.shape[1]
+    if not vs:
+        raise ValueError("no meshes to render")
+    vs = [v.expand(B, -1, -1) for v in vs]
+    cs = [c.expand(B, -1, -1) for c in cs]
+    return torch.cat(vs, 1), torch.cat(fs, 0), torch.cat(cs, 1), torch.cat(ids, 0), bool(per_face)
+
+
+def _pairs(p2: Tensor, zf: Tensor, H: int, W: int, margin: float, znear: float) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """(batch, face, tile x, tile y) of every face-tile overlap; p2 (B, F, 3, 2), zf (B, F, 3)."""
+    B, F = p2.shape[:2]
+    lo = p2.min(2).values - margin
+    hi = p2.max(2).values + margin
+    ok = (zf.min(-1).values > znear) & (hi[..., 0] >= -0.5) & (hi[..., 1] >= -0.5) & (lo[..., 0] <= W - 0.5) & (lo[..., 1] <= H - 0.5)
+    nx_t, ny_t = math.ceil(W / _TILE), math.ceil(H / _TILE)
+    # Pixel i covers [i - 0.5, i + 0.5); tile t holds pixels t*T .. t*T + T - 1.
+    tx0 = ((lo[..., 0] + 0.5) / _TILE).floor().clamp(0, nx_t - 1).long()
+    tx1 = ((hi[..., 0] + 0.5) / _TILE).floor().clamp(0, nx_t - 1).long()
+    ty0 = ((lo[..., 1] + 0.5) / _TILE).floor().clamp(0, ny_t - 1).long()
+    ty1 = ((hi[..., 1] + 0.5) / _TILE).floor().clamp(0, ny_t - 1).long()
+    nx, ny = tx1 - tx0 + 1, ty1 - ty0 + 1
+    count = torch.where(ok, nx * ny, torch.zeros_like(nx)).reshape(-1)
+    total = int(count.sum())
+    flat = torch.arange(B * F, device=p2.device).repeat_interleave(count)
+    start = torch.cumsum(count, 0) - count
+    k = torch.arange(total, device=p2.device) - start.repeat_interleave(count)
+    nxf = nx.reshape(-1)[flat]
+    tx = tx0.reshape(-1)[flat] + k % nxf
+    ty = ty0.reshape(-1)[flat] + k // nxf
+    return flat // F, flat % F, tx, ty
+
+
+def _pair_geometry(p2, zf, b, f, tx, ty, H, W, need_distance: bool = True):
+    """Per (pair, pixel): pixel index, valid flag, inside flag, squared distance to the edges,
+    perspective-correct barycentrics (clamped to the face) and the interpolated z.
+
+    Shapes: (P, 64) except the barycentrics (P, 64, 3). Coordinates are kept as separate x / y
+    tensors: elementwise arithmetic on (P, 64) beats reductions over a trailing axis of size 2.
+    """
+    dev = p2.device
+    off = torch.arange(_TILE, device=dev)
+    px = (tx[:, None, None] * _TILE + off[None, None, :]).expand(-1, _TILE, -1).reshape(-1, _TILE * _TILE)
+    py = (ty[:, None, None] * _TILE + off[None, :, None]).expand(-1, -1, _TILE).reshape(-1, _TILE * _TILE)
+    valid = (px < W) & (py < H)
+    qx, qy = px.to(p2.dtype), py.to(p2.dtype)
+    tri = p2[b, f]  # (P, 3, 2)
+    z = zf[b, f]  # (P, 3)
+    ax, ay = tri[:, 0, 0:1], tri[:, 0, 1:2]
+    bx, by = tri[:, 1, 0:1], tri[:, 1, 1:2]
+    cx, cy = tri[:, 2, 0:1], tri[:, 2, 1:2]
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)  # (P, 1)
+    degenerate = area.abs() < 1e-12
+    inv = 1.0 / torch.where(degenerate, torch.full_like(area, 1e-12), area)
+    l0 = ((bx - qx) * (cy - qy) - (by - qy) * (cx - qx)) * inv
+    l1 = ((cx - qx) * (ay - qy) - (cy - qy) * (ax - qx)) * inv
+    l2 = 1.0 - l0 - l1
+    inside = (l0 > 0) & (l1 > 0) & (l2 > 0) & ~degenerate
+    d2 = None
+    if need_distance:
+        def seg_d2(x0, y0, x1, y1):
+            ex, ey = x1 - x0, y1 - y0
+            t = (((qx - x0) * ex + (qy - y0) * ey) / (ex * ex + ey * ey).clamp_min(1e-20)).clamp(0, 1)
+            dx, dy = qx - (x0 + t * ex), qy - (y0 + t * ey)
+            return dx * dx + dy * dy
+
+        d2 = torch.minimum(torch.minimum(seg_d2(ax, ay, bx, by), seg_d2(bx, by, cx, cy)), seg_d2(cx, cy, ax, ay))
+    # Clamp to the face, then perspective-correct: w_i = l_i / z_i, z = 1 / sum w_i.
+    c0, c1, c2 = l0.clamp_min(0), l1.clamp_min(0), l2.clamp_min(0)
+    w0, w1, w2 = c0 / z[:, 0:1], c1 / z[:, 1:2], c2 / z[:, 2:3]
+    ws = (w0 + w1 + w2).clamp_min(1e-20)
+    cs = (c0 + c1 + c2).clamp_min(1e-12)
+    zp = cs / ws
+    bary = torch.stack([w0, w1, w2], -1) / ws[..., None]
+    pix = b[:, None] * (H * W) + py * W + px
+    return pix, valid, inside, d2, bary, zp
+
+
+def soft_render(
+    meshes,
+    K: Tensor,
+    image_size: tuple[int, int],
+    settings: SoftRasterSettings | None = None,
+    lights: Lights | None = Lights(),
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> SoftRender:
+    """Render meshes (camera frame) into silhouettes, colours and depth, differentiably.
+
+    Args:
+        meshes: sequence of ``(vertices (B, V, 3) | (V, 3), faces (F, 3), colors | None,
+            instance_id | None)``; colours per vertex (V, 3) or per face (F, 3) in [0, 1] (seed 000's
+            texture estimator predicts one colour per face), optionally batched.
+        K: (B, 3, 3) or (3, 3) intrinsics.
+        image_size: ``(H, W)``.
+        settings: :class:`SoftRasterSettings`.
+        lights: shading (:class:`hoikit.render.scene.Lights`); None renders the unshaded albedo.
+        background: background colour.
+
+    Returns:
+        :class:`SoftRender`.
+    """
+    st = settings or SoftRasterSettings()
+    V, Fc, C, fid, per_face = combine_meshes(meshes)
+    B = V.shape[0]
+    H, W = int(image_size[0]), int(image_size[1])
+    K = torch.as_tensor(K, dtype=V.dtype, device=V.device)
+    K = K[None] if K.dim() == 2 else K
+    if K.shape[1:] != (3, 3) or K.shape[0] not in (1, B):
+        raise ValueError(f"K must be (3, 3) or (B, 3, 3) with B={B}, got {tuple(K.shape)}")
+    K = K.expand(B, 3, 3)
+    p2 = project(V, K)[:, Fc]  # (B, F, 3, 2)
+    zf = V[..., 2][:, Fc]  # (B, F, 3)
+    if lights is not None:
+        normals = vertex_normals(V, Fc)
+    else:
+        normals = None
+    margin = 0.0 if st.hard else math.sqrt(st.sigma * math.log(1.0 / st.cutoff))
+    b, f, tx, ty = _pairs(p2, zf, H, W, margin, st.znear)
+    bg = torch.as_tensor(background, dtype=V.dtype, device=V.device)
+    HW = B * H * W
+    if st.hard:
+        return _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st)
+
+    def coverage(p2_, zf_, b_, f_, tx_, ty_):
+        pix, valid, inside, d2, bary, zp = _pair_geometry(p2_, zf_, b_, f_, tx_, ty_, H, W)
+        D = torch.sigmoid(torch.where(inside, d2, -d2) / st.sigma) * valid
+        zn = (st.zfar - zp) / (st.zfar - st.znear)
+        return pix, D, zn, zp, bary
+
+    def colour(C_, N_, b_, f_, bary):
+        if per_face:
+            albedo = C_[b_, f_][:, None, :].expand(-1, bary.shape[1], -1)
+        else:
+            albedo = torch.bmm(bary, C_[b_[:, None], Fc[f_]])  # (P, 64, 3) @ (P, 3, 3)
+        if N_ is not None:
+            n = torch.bmm(bary, N_[b_[:, None], Fc[f_]])
+            albedo = shade(albedo, n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12), lights)
+        return albedo
+
+    # Per-pixel stabiliser of the exponentials: the largest zn among covering faces (no gradient).
+    zmax = torch.full((HW,), st.eps, dtype=V.dtype, device=V.device)
+    log_empty = torch.zeros(HW, dtype=V.dtype, device=V.device)
+    num_rgb = torch.zeros(HW, 3, dtype=V.dtype, device=V.device)
+    num_z = torch.zeros(HW, dtype=V.dtype, device=V.device)
+    den = torch.zeros(HW, dtype=V.dtype, device=V.device)
+    chunks = [(s, min(s + st.chunk_pairs, len(b))) for s in range(0, len(b), st.chunk_pairs)]
+    with torch.no_grad():
+        for s, e in chunks:
+            pix, D, zn, _, _ = coverage(p2, zf, b[s:e], f[s:e], tx[s:e], ty[s:e])
+            zmax.scatter_reduce_(0, pix.reshape(-1), torch.where(D > st.cutoff, zn, torch.full_like(zn, -1e9)).reshape(-1), "amax")
+    need_grad = torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in (p2, zf, C, normals))
+    for s, e in chunks:
+        def part(p2_, zf_, C_, N_, b_=b[s:e], f_=f[s:e], tx_=tx[s:e], ty_=ty[s:e]):
+            pix, D, zn, zp, bary = coverage(p2_, zf_, b_, f_, tx_, ty_)
+            # Only faces above the cutoff enter (as in the stabiliser), so no exponent can overflow.
+            live = D > st.cutoff
+            ex = torch.where(live, D * torch.exp(torch.where(live, zn - zmax[pix], 0.0) / st.gamma), 0.0)
+            albedo = colour(C_, N_, b_, f_, bary)
+            return (torch.log1p(-D.clamp(max=1 - 1e-7)).reshape(-1), (ex[..., None] * albedo).reshape(-1, 3),
+                    (ex * zp).reshape(-1), ex.reshape(-1), pix.reshape(-1))
+
+        if need_grad and len(chunks) > 1:  # recompute in backward: memory bounded by one chunk
+            le, nr, nz, dn, pix = checkpoint(part, p2, zf, C, normals, use_reentrant=False)
+        else:
+            le, nr, nz, dn, pix = part(p2, zf, C, normals)
+        log_empty = log_empty.index_add(0, pix, le)
+        num_rgb = num_rgb.index_add(0, pix, nr)
+        num_z = num_z.index_add(0, pix, nz)
+        den = den.index_add(0, pix, dn)
+    bgw = torch.exp((st.eps - zmax) / st.gamma)
+    total = den + bgw
+    rgb = (num_rgb + bgw[:, None] * bg) / total[:, None]
+    depth = num_z / total
+    sil = 1.0 - torch.exp(log_empty)
+    return SoftRender(
+        silhouette=sil.view(B, 1, H, W),
+        rgb=rgb.view(B, H, W, 3).permute(0, 3, 1, 2),
+        depth=depth.view(B, 1, H, W),
+    )
+
+
+def _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st) -> SoftRender:
+    HW = B * H * W
+    dev, dt = V.device, V.dtype
+    zbest = torch.full((HW,), float("inf"), dtype=dt, device=dev)
+    chunks = [(s, min(s + st.chunk_pairs, len(b))) for s in range(0, len(b), st.chunk_pairs)]
+    with torch.no_grad():
+        for s, e in chunks:
+            pix, valid, inside, _, _, zp = _pair_geometry(p2, zf, b[s:e], f[s:e], tx[s:e], ty[s:e], H, W, need_distance=False)
+            hit = valid & inside & (zp > st.znear)
+            zbest.scatter_reduce_(0, pix[hit], zp[hit], "amin")
+        fbest = torch.full((HW,), torch.iinfo(torch.int64).max, dtype=torch.int64, device=dev)
+        for s, e in chunks:
+            pix, valid, inside, _, _, zp = _pair_geometry(p2, zf, b[s:e], f[s:e], tx[s:e], ty[s:e], H, W, need_distance=False)
+            hit = valid & inside & (zp > st.znear) & (zp == zbest[pix])
+            fbest.scatter_reduce_(0, pix[hit], f[s:e][:, None].expand_as(pix)[hit], "amin")
+    covered = fbest != torch.iinfo(torch.int64).max
+    face = torch.where(covered, fbest, torch.full_like(fbest, -1))
+    # Attributes of the winning face at each covered pixel, recomputed exactly (differentiable in
+    # the face's vertices, but not across face changes).
+    idx = covered.nonzero()[:, 0]
+    bi = idx // (H * W)
+    fi = face[idx]
+    rem = idx % (H * W)
+    py, px = rem // W, rem % W
+    q = torch.stack([px, py], -1).to(dt)
+    tri = p2[bi, fi]
+    z = zf[bi, fi]
+
+    def cross(u, v):
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    a, bb, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    area = cross(bb - a, c - a)
+    lam = torch.stack([cross(bb - q, c - q) / area, cross(c - q, a - q) / area], -1)
+    lam = torch.cat([lam, 1 - lam.sum(-1, keepdim=True)], -1)
+    w = lam / z
+    zp = 1.0 / w.sum(-1)
+    bary = w * zp[:, None]
+    if per_face:
+        albedo = C[bi, fi]
+    else:
+        albedo = (bary[..., None] * C[bi[:, None], Fc[fi]]).sum(1)
+    if normals is not None:
+        n = (bary[..., None] * normals[bi[:, None], Fc[fi]]).sum(1)
+        albedo = shade(albedo, n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12), lights)
+    rgb = bg.expand(HW, 3).clone().index_put((idx,), albedo)
+    depth = torch.zeros(HW, dtype=dt, device=dev).index_put((idx,), zp)
+    sil = covered.to(dt)
+    mask = torch.zeros(HW, dtype=torch.int64, device=dev).index_put((idx,), fid[fi])
+    return SoftRender(
+        silhouette=sil.view(B, 1, H, W),
+        rgb=rgb.view(B, H, W, 3).permute(0, 3, 1, 2),
+        depth=depth.view(B, 1, H, W),
+        mask=mask.view(B, 1, H, W),
+        face_index=face.view(B, 1, H, W),
+    )
