@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bm_render_gl.py [--size 256] [--frames 200] [--threads 2]
 
 Scene: hoikit's built-in hand (778 vertices, 1552 faces) at 0.4 m plus an object of about 2,000
-faces (a trimesh cylinder, 1,000 sections) beside it, per-vertex colours, the default lights.
+faces (a trimesh cylinder, 500 sections: 2,000 faces) beside it, per-vertex colours, the default lights.
 Every frame re-poses the hand (a new vertex array, so vertex normals and the upload are timed)
 and reads back RGB + depth + mask (and, in a second row, normals too). Prints the median frame
 time over ``--frames`` frames after a warm-up and the frames per second, against the issue's
@@ -44,7 +44,7 @@ def main() -> None:
         verts = hand(poses).vertices.numpy()
     verts = verts - verts.mean(1, keepdims=True) + np.array([0.0, 0.0, 0.4])
     faces = hand.faces.numpy()
-    cyl = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=1000)
+    cyl = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=500)
     obj_v = np.asarray(cyl.vertices) + np.array([0.06, 0.0, 0.45])
     obj_c = np.tile([[0.2, 0.5, 0.8]], (len(obj_v), 1))
     hand_c = np.tile([[0.9, 0.7, 0.6]], (len(faces), 1))
