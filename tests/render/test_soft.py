@@ -126,9 +126,10 @@ def test_soft_limits_and_per_face_colours():
     hard = soft_render([(V, F, None)], K, (32, 32), SoftRasterSettings(hard=True), lights=None)
     sharp = soft_render([(V, F, None)], K, (32, 32), SoftRasterSettings(sigma=1e-3, gamma=1e-5), lights=None)
     assert (sharp.silhouette - hard.silhouette).abs().mean() < 0.02
-    inside = (hard.silhouette[0, 0] > 0) & (sharp.silhouette[0, 0] > 0.99)  # edge pixels blend with the background
+    # Interior pixels (the hard mask eroded by one pixel): at the rim soft depth mixes neighbours.
+    inside = -torch.nn.functional.max_pool2d(-hard.silhouette, 3, 1, 1)[0, 0] > 0
     assert inside.sum() > 100
-    assert torch.allclose(sharp.depth[0, 0][inside], hard.depth[0, 0][inside], atol=1e-3)  # 1 mm
+    assert torch.allclose(sharp.depth[0, 0][inside], hard.depth[0, 0][inside], atol=1e-4)
     fc = torch.rand(len(F), 3, dtype=D, generator=torch.Generator().manual_seed(2))
     r = soft_render([(V, F, fc)], K, (32, 32), SoftRasterSettings(hard=True), lights=None)
     fi = r.face_index[0, 0]
