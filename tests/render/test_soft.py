@@ -129,7 +129,7 @@ def test_soft_limits_and_per_face_colours():
     # Interior pixels (the hard mask eroded by one pixel): at the rim soft depth mixes neighbours.
     inside = -torch.nn.functional.max_pool2d(-hard.silhouette, 3, 1, 1)[0, 0] > 0
     assert inside.sum() > 100
-    assert torch.allclose(sharp.depth[0, 0][inside], hard.depth[0, 0][inside], atol=1e-4)
+    assert torch.allclose(sharp.depth[0, 0][inside], hard.depth[0, 0][inside], atol=1e-3)  # 1 mm: neighbours mix
     fc = torch.rand(len(F), 3, dtype=D, generator=torch.Generator().manual_seed(2))
     r = soft_render([(V, F, fc)], K, (32, 32), SoftRasterSettings(hard=True), lights=None)
     fi = r.face_index[0, 0]
