@@ -264,9 +264,10 @@ class GLRenderer:
             self._fbo = ctx.framebuffer([color, zbuf, ids], depth)
             self._fbo_n = ctx.framebuffer([color, zbuf, ids, nrm], depth)
             self._clear_color = ctx.framebuffer([color])
-            self._clear_data = ctx.framebuffer([zbuf, ids, nrm], depth)
+            self._clear_data = ctx.framebuffer([zbuf, ids], depth)
+            self._clear_data_n = ctx.framebuffer([zbuf, ids, nrm], depth)
             self._gl_objects = [self._prog, color, zbuf, ids, nrm, depth, self._fbo, self._fbo_n,
-                                self._clear_color, self._clear_data]
+                                self._clear_color, self._clear_data, self._clear_data_n]
         self._ctx = ctx
 
     def _upload(self, data: np.ndarray) -> None:
@@ -349,8 +350,10 @@ class GLRenderer:
             self._u["u_ambient"].value = float(lights.ambient)
             self._u["u_nlights"].value = len(dirs)
 
+            # Each attachment group is cleared through its own framebuffer: colour to the background,
+            # z / id / normals to 0, the z-test buffer to the far plane.
             self._clear_color.clear(*bg, 0.0)
-            self._clear_data.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)  # z, id, normals and the z-test buffer
+            (self._clear_data_n if normals else self._clear_data).clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             fbo = self._fbo_n if normals else self._fbo
             fbo.use()
             ctx.disable(ctx.CULL_FACE | ctx.BLEND)

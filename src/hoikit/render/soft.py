@@ -160,8 +160,9 @@ def _pair_geometry(p2, zf, b, f, tx, ty, H, W, need_distance: bool = True):
     """Per (pair, pixel): pixel index, valid flag, inside flag, squared distance to the edges,
     perspective-correct barycentrics (clamped to the face) and the interpolated z.
 
-    Shapes: (P, 64) except the barycentrics (P, 64, 3). Coordinates are kept as separate x / y
-    tensors: elementwise arithmetic on (P, 64) beats reductions over a trailing axis of size 2.
+    Shapes: (P, 64); the barycentrics are a tuple of three. Coordinates are kept as separate x / y
+    tensors: elementwise arithmetic on (P, 64) beats reductions over small trailing axes and
+    batched 3x3 products (measured: 1.6x on forward + backward).
     """
     dev = p2.device
     off = torch.arange(_TILE, device=dev)
@@ -184,19 +185,21 @@ def _pair_geometry(p2, zf, b, f, tx, ty, H, W, need_distance: bool = True):
     d2 = None
     if need_distance:
         def seg_d2(x0, y0, x1, y1):
-            ex, ey = x1 - x0, y1 - y0
-            t = (((qx - x0) * ex + (qy - y0) * ey) / (ex * ex + ey * ey).clamp_min(1e-20)).clamp(0, 1)
-            dx, dy = qx - (x0 + t * ex), qy - (y0 + t * ey)
+            ex, ey = x1 - x0, y1 - y0  # (P, 1): per-face work stays out of the (P, 64) tensors
+            inv_len2 = 1.0 / (ex * ex + ey * ey).clamp_min(1e-20)
+            rx, ry = qx - x0, qy - y0
+            t = ((rx * ex + ry * ey) * inv_len2).clamp(0, 1)
+            dx, dy = rx - t * ex, ry - t * ey
             return dx * dx + dy * dy
 
         d2 = torch.minimum(torch.minimum(seg_d2(ax, ay, bx, by), seg_d2(bx, by, cx, cy)), seg_d2(cx, cy, ax, ay))
     # Clamp to the face, then perspective-correct: w_i = l_i / z_i, z = 1 / sum w_i.
     c0, c1, c2 = l0.clamp_min(0), l1.clamp_min(0), l2.clamp_min(0)
-    w0, w1, w2 = c0 / z[:, 0:1], c1 / z[:, 1:2], c2 / z[:, 2:3]
-    ws = (w0 + w1 + w2).clamp_min(1e-20)
-    cs = (c0 + c1 + c2).clamp_min(1e-12)
-    zp = cs / ws
-    bary = torch.stack([w0, w1, w2], -1) / ws[..., None]
+    iz = 1.0 / z  # (P, 3)
+    w0, w1, w2 = c0 * iz[:, 0:1], c1 * iz[:, 1:2], c2 * iz[:, 2:3]
+    inv_ws = 1.0 / (w0 + w1 + w2).clamp_min(1e-20)
+    zp = (c0 + c1 + c2).clamp_min(1e-12) * inv_ws
+    bary = (w0 * inv_ws, w1 * inv_ws, w2 * inv_ws)  # three (P, 64) tensors
     pix = b[:, None] * (H * W) + py * W + px
     return pix, valid, inside, d2, bary, zp
 
@@ -252,13 +255,17 @@ def soft_render(
         zn = (st.zfar - zp) / (st.zfar - st.znear)
         return pix, D, zn, zp, bary
 
+    def interp(A_, b_, f_, bary):
+        a = A_[b_[:, None], Fc[f_]]  # (P, 3 vertices, 3 channels)
+        return bary[0][..., None] * a[:, None, 0] + bary[1][..., None] * a[:, None, 1] + bary[2][..., None] * a[:, None, 2]
+
     def colour(C_, N_, b_, f_, bary):
         if per_face:
-            albedo = C_[b_, f_][:, None, :].expand(-1, bary.shape[1], -1)
+            albedo = C_[b_, f_][:, None, :].expand(-1, bary[0].shape[1], -1)
         else:
-            albedo = torch.bmm(bary, C_[b_[:, None], Fc[f_]])  # (P, 64, 3) @ (P, 3, 3)
+            albedo = interp(C_, b_, f_, bary)
         if N_ is not None:
-            n = torch.bmm(bary, N_[b_[:, None], Fc[f_]])
+            n = interp(N_, b_, f_, bary)
             albedo = shade(albedo, n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12), lights)
         return albedo
 

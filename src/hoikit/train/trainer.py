@@ -1,0 +1,359 @@
+"""The shared training loop: one readable ``fit`` for every pipeline."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from . import distributed as D
+from .checkpoint import (CheckpointError, checkpoint_path, config_mismatches, find_latest, load_checkpoint,
+                         preserve_rng, prune_checkpoints, rng_state, save_checkpoint, set_rng_state)
+from .config import TrainConfig, config_to_dict
+from .data import BatchStream, DeviceLoader, move_to
+from .logs import JsonlLogger, ProgressBar, tensorboard_writer
+from .optim import LRSchedule, build_optimizer
+from .pipeline import PhasePlan, StepContext
+from .step import NonFiniteLossError, autocast_context, make_scaler, run_update
+
+__all__ = ["Trainer", "TrainResult", "seed_everything"]
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python ``random``, numpy and torch (all devices)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+@dataclass
+class TrainResult:
+    """How a :meth:`Trainer.fit` call ended.
+
+    Attributes:
+        step: steps done.
+        epoch: epoch of the next batch.
+        losses: the losses of the last step (rank mean).
+        metrics: the last evaluation's metrics (empty if none ran).
+        checkpoint: the last checkpoint written, or ``None``.
+        log_path: the JSONL log.
+        elapsed_s: wall-clock seconds of this call.
+        finished: whether the run reached its last step (``False`` after ``fit(stop_at=...)``).
+    """
+
+    step: int
+    epoch: int
+    losses: dict[str, float]
+    metrics: dict[str, float]
+    checkpoint: Path | None
+    log_path: Path
+    elapsed_s: float
+    finished: bool
+
+
+class Trainer:
+    """Trains a pipeline as its config says; see the package docstring for the loop's order of work.
+
+    Args:
+        cfg: the run's config.
+        pipeline: the pipeline, or a factory ``cfg -> pipeline`` (called after seeding, so model
+            initialisation is seeded too).
+        name: the pipeline's registry name (stored in checkpoints and the log).
+
+    Raises:
+        ValueError: a bad pipeline (no modules, unknown phase optimisers, ...) or an impossible
+            config (batch size not divisible by the number of ranks, fp16 on a CPU).
+        CheckpointError: ``cfg.resume`` names a corrupt checkpoint or one from another config.
+    """
+
+    def __init__(self, cfg: TrainConfig, pipeline: Any | Callable[[TrainConfig], Any], name: str = ""):
+        self.cfg, self.name = cfg, name
+        self.dist = D.setup_distributed(cfg.device)
+        self.device = self.dist.device
+        W = self.dist.world_size
+        if cfg.batch_size % W:
+            raise ValueError(f"batch_size {cfg.batch_size} (global) is not divisible by the {W} DDP processes")
+        if cfg.deterministic:
+            torch.use_deterministic_algorithms(True, warn_only=True)
+        seed_everything(cfg.seed)
+        if callable(pipeline) and not hasattr(pipeline, "training_step"):
+            pipeline = pipeline(cfg)
+        for m in ("modules", "optimizers", "train_dataset", "training_step"):
+            if not callable(getattr(pipeline, m, None)):
+                raise ValueError(f"{type(pipeline).__name__} is not a pipeline: it lacks {m}()")
+        self.pipeline = pipeline
+        self.modules = dict(pipeline.modules())
+        if not self.modules or not all(isinstance(m, torch.nn.Module) for m in self.modules.values()):
+            raise ValueError("pipeline.modules() must return a non-empty {name: nn.Module} dict")
+        for m in self.modules.values():
+            m.to(self.device)
+        self.optimizers, self.specs, self.params = {}, {}, {}
+        for oname, spec in dict(pipeline.optimizers()).items():
+            opt, self.specs[oname] = build_optimizer(spec, cfg, oname)
+            self.optimizers[oname] = opt
+            self.params[oname] = [p for g in opt.param_groups for p in g["params"]]
+        if not self.optimizers:
+            raise ValueError("pipeline.optimizers() declared no optimiser")
+        phases = pipeline.phases() if callable(getattr(pipeline, "phases", None)) else None
+        self.plan = PhasePlan(phases, list(self.optimizers))
+        self.scaler = make_scaler(cfg.precision, self.device)
+        autocast_context(cfg.precision, self.device)  # fails early on fp16 without CUDA
+        collate = getattr(pipeline, "collate", None)
+        self.collate = collate if callable(collate) else None
+        self.stream = BatchStream(pipeline.train_dataset(), cfg.batch_size // W, cfg.seed, self.dist.rank, W,
+                                  cfg.shuffle, cfg.num_workers, self.collate, pin_memory=self.device.type == "cuda")
+        self.total_steps = cfg.steps or cfg.epochs * self.stream.batches_per_epoch
+        self.schedules = {k: LRSchedule(o, cfg, self.total_steps) for k, o in self.optimizers.items()}
+        self.step, self.metrics, self.last_losses = 0, {}, {}
+        self.out_dir = Path(cfg.out_dir)
+        self.log_path = self.out_dir / "log.jsonl"
+        self.last_checkpoint: Path | None = None
+        self._eval_loader: DeviceLoader | None = None
+        self.resumed_from: Path | None = None
+        if cfg.resume:
+            self._resume(cfg.resume)
+        else:
+            seed_everything(cfg.seed + self.dist.rank)
+        if self.dist.distributed:  # every rank starts from rank 0's weights (as DDP does)
+            D.broadcast_([t for m in self.modules.values() for t in list(m.parameters()) + list(m.buffers())])
+        self._logger: JsonlLogger | None = None
+        self._tb = None
+        self._started = False
+
+    # -- checkpoints -------------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything a checkpoint holds, except the RNG states of the other ranks."""
+        extra = self.pipeline.state_dict() if callable(getattr(self.pipeline, "state_dict", None)) else None
+        return {
+            "step": self.step, "epoch": self.stream.epoch, "position": self.stream.position,
+            "config": json.dumps(config_to_dict(self.cfg), sort_keys=True), "pipeline_name": self.name,
+            "modules": {k: m.state_dict() for k, m in self.modules.items()},
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "schedulers": {k: s.state_dict() for k, s in self.schedules.items()},
+            "scaler": self.scaler.state_dict() if self.scaler is not None else None,
+            "pipeline": extra, "world_size": self.dist.world_size, "metrics": dict(self.metrics),
+            "torch_version": str(torch.__version__),
+        }
+
+    def save_checkpoint(self, path: str | Path | None = None) -> Path:
+        """Write a checkpoint of the current state (rank 0 writes; every rank must call it under DDP)."""
+        rng = rng_state()
+        rngs = D.all_gather_object(rng, self.dist.world_size) if self.dist.distributed else [rng]
+        path = Path(path) if path is not None else checkpoint_path(self.out_dir, self.step)
+        if self.dist.is_main:
+            save_checkpoint({**self.state_dict(), "rng": rngs}, path)
+            prune_checkpoints(self.out_dir, self.cfg.keep_checkpoints)
+        self.last_checkpoint = path
+        return path
+
+    def _resume(self, where: str) -> None:
+        path = find_latest(self.out_dir) if where == "last" else Path(where)
+        if path is None:
+            raise FileNotFoundError(f"resume=last, but {self.out_dir / 'checkpoints'} holds no checkpoint")
+        ckpt = load_checkpoint(path)
+        diffs = config_mismatches(json.loads(ckpt["config"]), config_to_dict(self.cfg))
+        if diffs:
+            raise CheckpointError(f"checkpoint {path} was written with another config; resume with the same "
+                                  f"settings or start a fresh out_dir:\n  " + "\n  ".join(diffs))
+        for kind, mine in (("modules", self.modules), ("optimizers", self.optimizers), ("schedulers", self.schedules)):
+            if set(ckpt[kind]) != set(mine):
+                raise CheckpointError(f"checkpoint {path} holds {kind} {sorted(ckpt[kind])}, the pipeline has {sorted(mine)}")
+            for k, obj in mine.items():
+                try:
+                    obj.load_state_dict(ckpt[kind][k])
+                except (RuntimeError, ValueError, KeyError) as e:
+                    raise CheckpointError(f"checkpoint {path}: {kind[:-1]} {k!r} does not fit: {e}") from e
+        if self.scaler is not None and ckpt.get("scaler"):
+            self.scaler.load_state_dict(ckpt["scaler"])
+        if ckpt.get("pipeline") is not None and callable(getattr(self.pipeline, "load_state_dict", None)):
+            self.pipeline.load_state_dict(ckpt["pipeline"])
+        self.step, self.metrics = int(ckpt["step"]), dict(ckpt.get("metrics") or {})
+        self.stream.seek(int(ckpt["epoch"]), int(ckpt["position"]))
+        rngs = ckpt["rng"]
+        if len(rngs) == self.dist.world_size:
+            set_rng_state(rngs[self.dist.rank])
+        else:  # another world size: same data order, fresh (seeded) per-rank randomness
+            seed_everything(self.cfg.seed + self.dist.rank + 1_000_003 * self.step)
+        self.last_checkpoint = self.resumed_from = path
+
+    # -- evaluation --------------------------------------------------------------------------------
+    def evaluate(self) -> dict[str, float]:
+        """Run the pipeline's ``evaluate`` without gradients, in eval mode, on rank 0 (metrics reach every rank).
+
+        The RNG states are restored afterwards, so evaluating never changes the training run.
+        Returns ``{}`` when the pipeline has no evaluation set or method.
+        """
+        ev = getattr(self.pipeline, "evaluate", None)
+        ds = self.pipeline.eval_dataset() if callable(getattr(self.pipeline, "eval_dataset", None)) else None
+        metrics: dict[str, float] = {}
+        if callable(ev) and ds is not None and self.dist.is_main:
+            if self._eval_loader is None:
+                bs = self.cfg.eval_batch_size or self.cfg.batch_size
+                self._eval_loader = DeviceLoader(DataLoader(ds, batch_size=bs, shuffle=False, collate_fn=self.collate,
+                                                            num_workers=self.cfg.num_workers), self.device)
+            ctx = StepContext(self.step, self.stream.epoch, self.plan.at(max(0, self.step - 1)).name, "", None,
+                              self.device, self.dist.rank, self.dist.world_size)
+            modes = {k: m.training for k, m in self.modules.items()}
+            for m in self.modules.values():
+                m.eval()
+            try:
+                with preserve_rng(), torch.no_grad(), autocast_context(self.cfg.precision, self.device):
+                    out = ev(self._eval_loader, ctx)
+            finally:
+                for k, m in self.modules.items():
+                    m.train(modes[k])
+            metrics = {k: float(v) for k, v in dict(out or {}).items()}
+        if self.dist.distributed:
+            metrics = D.broadcast_object(metrics)
+        self.metrics = metrics
+        return metrics
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def _start(self) -> None:
+        self._started = True
+        for m in self.modules.values():
+            m.train()
+        if not self.dist.is_main:
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.out_dir / "config.json.tmp"
+        tmp.write_text(json.dumps(config_to_dict(self.cfg), indent=2))
+        os.replace(tmp, self.out_dir / "config.json")
+        self._logger = JsonlLogger(self.log_path, truncate_after=self.step if self.resumed_from else None)
+        if self.cfg.tensorboard:
+            self._tb = tensorboard_writer(self.out_dir / "tb")
+        self._logger.write({"kind": "start", "step": self.step, "pipeline": self.name, "world_size": self.dist.world_size,
+                            "device": str(self.device), "total_steps": self.total_steps,
+                            "resumed_from": str(self.resumed_from) if self.resumed_from else None})
+
+    def _log(self, record: dict) -> None:
+        if self._logger is not None:
+            self._logger.write(record)
+        if self._tb is not None:
+            s = record["step"]
+            for group in ("losses", "lr", "metrics", "grad_norm"):
+                for k, v in record.get(group, {}).items():
+                    self._tb.add_scalar(f"{'eval' if group == 'metrics' else group}/{k}", v, s)
+            if "samples_per_s" in record:
+                self._tb.add_scalar("throughput/samples_per_s", record["samples_per_s"], s)
+
+    def _train_step(self) -> dict:
+        t0 = time.perf_counter()
+        phase = self.plan.at(self.step)
+        if self.dist.distributed:  # buffers follow rank 0, as DDP's broadcast_buffers does
+            bufs = [b for m in self.modules.values() for b in m.buffers()]
+            if bufs:
+                D.broadcast_(bufs)
+        batch, epoch = self.stream.next()
+        batch = move_to(batch, self.device, non_blocking=True)
+        n = self.step + 1
+        losses, norms, lrs = {}, {}, {}
+        for oname, sched in self.schedules.items():
+            for i, lr in enumerate(sched.apply(self.step)):
+                lrs[oname if i == 0 else f"{oname}/{i}"] = lr
+        for oname in self.plan.order[phase.name]:
+            if n % self.specs[oname].every:
+                continue
+            ctx = StepContext(n, epoch, phase.name, oname, phase.losses, self.device, self.dist.rank, self.dist.world_size)
+            res = run_update(self.pipeline, batch, ctx, self.optimizers[oname], self.params[oname], self.dist,
+                             self.cfg.precision, self.scaler, self.cfg.grad_clip, self.last_checkpoint)
+            losses.update(res.losses)
+            if res.grad_norm is not None:
+                norms[oname] = res.grad_norm
+        if self.scaler is not None:
+            self.scaler.update()
+        self.step = n
+        dt = time.perf_counter() - t0
+        rec = {"kind": "train", "step": n, "epoch": epoch, "phase": phase.name, "losses": losses, "lr": lrs,
+               "samples_per_s": self.cfg.batch_size / dt, "step_s": dt}
+        if norms:
+            rec["grad_norm"] = norms
+        return rec
+
+    def fit(self, stop_at: int | None = None) -> TrainResult:
+        """Train to ``cfg.steps`` (or ``stop_at`` steps, for a pause; the schedule still spans the run).
+
+        Per step: the phase, the batch, and per optimiser of the phase a ``training_step``, backward,
+        rank mean of gradients and losses, the non-finite check, clipping and the update; then the
+        log record, the progress bar, and when due an evaluation and a checkpoint (in this order).
+
+        Returns:
+            The :class:`TrainResult`.
+
+        Raises:
+            NonFiniteLossError: a loss was NaN/inf; nothing was written for that step.
+        """
+        t_start = time.perf_counter()
+        end = self.total_steps if stop_at is None else min(stop_at, self.total_steps)
+        if not self._started:
+            self._start()
+        main, cfg = self.dist.is_main, self.cfg
+        bar = ProgressBar(self.total_steps, self.step, enabled=cfg.progress and main)
+        window: list[dict] = []
+        ok = False
+        try:
+            while self.step < end:
+                rec = self._train_step()
+                self.last_losses = rec["losses"]
+                bar.update(self.step, rec["losses"], rec["step_s"], rec["samples_per_s"], rec["phase"])
+                window.append(rec)
+                if len(window) >= cfg.log_every or self.step == end:
+                    rec = _mean_record(window, cfg.batch_size) if len(window) > 1 else rec
+                    rec["time_s"] = time.perf_counter() - t_start
+                    if main:
+                        self._log(rec)
+                    window = []
+                if (cfg.eval_every and self.step % cfg.eval_every == 0) or self.step == self.total_steps:
+                    self._log_eval(self.evaluate())
+                if (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0) or self.step == end:
+                    self.save_checkpoint()
+            ok = True
+        except NonFiniteLossError as e:
+            if main and self._logger is not None:
+                self._logger.write({"kind": "error", "step": e.step, "loss": e.loss, "value": str(e.value),
+                                    "checkpoint": str(e.checkpoint) if e.checkpoint else None})
+            raise
+        finally:
+            bar.close()
+            if self._logger is not None:
+                self._logger.flush()
+            if self._tb is not None:
+                self._tb.flush()
+            finished = ok and self.step >= self.total_steps
+            if finished or not ok:
+                self.close()
+        return TrainResult(self.step, self.stream.epoch, dict(self.last_losses), dict(self.metrics), self.last_checkpoint,
+                           self.log_path, time.perf_counter() - t_start, self.step >= self.total_steps)
+
+    def _log_eval(self, metrics: dict) -> None:
+        if metrics and self.dist.is_main:
+            self._log({"kind": "eval", "step": self.step, "metrics": metrics})
+
+    def close(self) -> None:
+        """Close the log and TensorBoard files and leave the process group (if the trainer made it)."""
+        if self._logger is not None:
+            self._logger.close()
+        if self._tb is not None:
+            self._tb.close()
+        D.teardown_distributed(self.dist)
+
+
+def _mean_record(window: list[dict], batch_size: int) -> dict:
+    """The last record of a window with its losses, samples/s and grad norms averaged over the window."""
+    rec = dict(window[-1])
+    for group in ("losses", "grad_norm"):
+        keys = {k for r in window for k in r.get(group, {})}
+        if keys:
+            rec[group] = {k: float(np.mean([r[group][k] for r in window if k in r.get(group, {})])) for k in sorted(keys)}
+    dt = sum(r["step_s"] for r in window)
+    rec["samples_per_s"] = batch_size * len(window) / dt if dt > 0 else rec["samples_per_s"]
+    rec["step_s"] = dt / len(window)
+    return rec
