@@ -17,6 +17,10 @@ RICH = dict(steps=5, schedule="cosine", warmup_steps=2, grad_clip=0.5, p_dropout
             p_warmup=2, p_aux_every=2)
 
 
+class Foreign:
+    """Some pickled object (a whole model saved with torch.save, say)."""
+
+
 def _state(tr):
     return {f"{m}.{k}": v.clone() for m, mod in tr.modules.items() for k, v in mod.state_dict().items()}
 
@@ -110,9 +114,21 @@ def test_corrupt_and_foreign_checkpoints_get_clear_errors(tmp_path):
         with pytest.raises(CheckpointError, match="corrupt or truncated") as e:
             load_checkpoint(tmp_path / name)
         assert name in str(e.value)
+    # A flipped bit inside the tensor data: torch's reader does not notice, the digest does.
+    weight = load_checkpoint(good)["modules"]["net"]["trunk.0.weight"].numpy().tobytes()
+    at = data.find(weight)
+    assert at > 0
+    flipped = bytearray(data)
+    flipped[at + 17] ^= 0x10
+    (tmp_path / "flipped.pt").write_bytes(bytes(flipped))
+    with pytest.raises(CheckpointError, match="flipped.pt is corrupt"):
+        load_checkpoint(tmp_path / "flipped.pt")
     torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="not a hoikit training checkpoint"):
         load_checkpoint(tmp_path / "foreign.pt")
+    torch.save({"model": Foreign()}, tmp_path / "pickled.pt")
+    with pytest.raises(CheckpointError, match="pickles objects other than tensors"):
+        load_checkpoint(tmp_path / "pickled.pt")
     torch.save({"format": ckpt_mod.FORMAT, "step": 1}, tmp_path / "partial.pt")
     with pytest.raises(CheckpointError, match="lacks epoch, position, config"):
         load_checkpoint(tmp_path / "partial.pt")

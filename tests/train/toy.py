@@ -44,6 +44,8 @@ class ToyConfig:
     """Which loss ``nan_at`` poisons."""
     nan_value: float = float("nan")
     """The poisoned value (nan or inf)."""
+    nan_rank: int = -1
+    """Poison only on this DDP rank (-1: every rank)."""
 
 
 class ToyData(torch.utils.data.Dataset):
@@ -101,8 +103,9 @@ class ToyPipeline:
     def eval_dataset(self):
         return ToyData(self.c.n_eval, 2)
 
-    def _poison(self, name, loss, step):
-        return loss * self.c.nan_value if self.c.nan_at == step and self.c.nan_loss == name else loss
+    def _poison(self, name, loss, ctx):
+        hit = self.c.nan_at == ctx.step and self.c.nan_loss == name and self.c.nan_rank in (-1, ctx.rank)
+        return loss * self.c.nan_value if hit else loss
 
     def training_step(self, batch, ctx):
         self.calls.append((ctx.step, ctx.optimizer, ctx.phase))
@@ -114,13 +117,13 @@ class ToyPipeline:
             a = torch.mean((pa.float() - batch["ya"]) ** 2)
             if self.c.jitter:
                 a = a * (1 + self.c.jitter * random.random())
-            out = {"a": self._poison("a", a, ctx.step)}
+            out = {"a": self._poison("a", a, ctx)}
             if ctx.losses is None or "b" in ctx.losses:
-                out["b"] = self._poison("b", torch.mean((self.net.head_b(h).float() - batch["yb"]) ** 2), ctx.step)
+                out["b"] = self._poison("b", torch.mean((self.net.head_b(h).float() - batch["yb"]) ** 2), ctx)
             return out
         with torch.no_grad():
             resid = batch["ya"] - self.net.head_a(self.net.trunk(x)).float()
-        return {"critic": self._poison("critic", torch.mean((self.critic(x).float() - resid) ** 2), ctx.step)}
+        return {"critic": self._poison("critic", torch.mean((self.critic(x).float() - resid) ** 2), ctx)}
 
     def evaluate(self, loader, ctx):
         self.eval_flags.append((torch.is_grad_enabled(), self.net.training))

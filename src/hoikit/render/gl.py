@@ -27,14 +27,12 @@ import numpy as np
 import torch
 
 from ..geometry.mesh import vertex_normals
-from .scene import Lights, MeshInstance
+from .scene import DEFAULT_GREY, Lights, MeshInstance, texture_array
 
 __all__ = ["GLRenderer", "GLRender", "projection_matrix", "APT_LINE", "DEFAULT_GREY", "MAX_LIGHTS"]
 
 #: Debian/Ubuntu packages that provide headless EGL with Mesa's software (llvmpipe) driver.
 APT_LINE = "apt-get install -y libegl1 libgl1-mesa-dri libegl-mesa0"
-#: Albedo of a mesh given without colours (scene.py: "grey when None").
-DEFAULT_GREY = 0.7
 #: Largest number of directional lights the shader takes.
 MAX_LIGHTS = 16
 
@@ -44,15 +42,18 @@ uniform mat4 u_proj;
 in vec3 in_pos;
 in vec3 in_normal;
 in vec3 in_color;
+in vec2 in_uv;
 in int in_id;
 out vec3 v_normal;
 out vec3 v_color;
+out vec2 v_uv;
 out float v_z;
 flat out int v_id;
 void main() {
     gl_Position = u_proj * vec4(in_pos, 1.0);
     v_normal = in_normal;
     v_color = in_color;
+    v_uv = in_uv;
     v_z = in_pos.z;
     v_id = in_id;
 }
@@ -64,8 +65,11 @@ uniform float u_ambient;
 uniform int u_nlights;
 uniform vec3 u_dirs[{MAX_LIGHTS}];
 uniform float u_intens[{MAX_LIGHTS}];
+uniform int u_textured;
+uniform sampler2D u_tex;
 in vec3 v_normal;
 in vec3 v_color;
+in vec2 v_uv;
 in float v_z;
 flat in int v_id;
 layout(location = 0) out vec4 f_color;
@@ -77,7 +81,9 @@ void main() {{
     vec3 n = len > 1e-20 ? v_normal / len : vec3(0.0);
     float lam = 0.0;
     for (int i = 0; i < u_nlights; ++i) lam += u_intens[i] * max(0.0, dot(n, u_dirs[i]));
-    f_color = vec4(clamp(v_color * (u_ambient + lam), 0.0, 1.0), 1.0);
+    // Texture rows are uploaded top row first, so t = v (scene.py's UV convention) needs no flip.
+    vec3 albedo = u_textured != 0 ? texture(u_tex, v_uv).rgb : v_color;
+    f_color = vec4(clamp(albedo * (u_ambient + lam), 0.0, 1.0), 1.0);
     f_z = v_z;
     f_id = v_id;
     f_normal = vec4(n, 0.0);
@@ -149,7 +155,7 @@ def _check_K(K) -> np.ndarray:
 
 
 def _mesh_arrays(mesh: MeshInstance, k: int) -> np.ndarray:
-    """Validate one mesh and expand it to (3F, 10) float32 rows: position, normal, albedo, id bits."""
+    """Validate one mesh and expand it to (3F, 12) float32 rows: position, normal, albedo, uv, id bits."""
     if not isinstance(mesh, MeshInstance):
         raise ValueError(f"meshes[{k}] must be a MeshInstance, got {type(mesh).__name__}")
     v = _to_numpy(mesh.vertices, f"meshes[{k}].vertices").astype(np.float64)
@@ -167,7 +173,7 @@ def _mesh_arrays(mesh: MeshInstance, k: int) -> np.ndarray:
     iid = k + 1 if mesh.instance_id is None else mesh.instance_id
     if not isinstance(iid, (int, np.integer)) or not 0 <= int(iid) < 2**31:
         raise ValueError(f"meshes[{k}].instance_id must be an int in [0, 2^31), got {iid!r}")
-    out = np.empty((3 * F, 10), np.float32)
+    out = np.zeros((3 * F, 12), np.float32)
     corners = f.reshape(-1)
     out[:, 0:3] = v[corners]
     if F:
@@ -181,7 +187,14 @@ def _mesh_arrays(mesh: MeshInstance, k: int) -> np.ndarray:
         if not np.isfinite(c).all():
             raise ValueError(f"meshes[{k}].colors contain NaN or inf")
         out[:, 6:9] = c[corners] if len(c) == V else np.repeat(c, 3, axis=0)  # V == F: per-vertex
-    out.view(np.int32)[:, 9] = int(iid)
+    if mesh.texture is not None:
+        if mesh.uv is None:
+            raise ValueError(f"meshes[{k}] has a texture but no uv (V, 2)")
+        uv = _to_numpy(mesh.uv, f"meshes[{k}].uv").astype(np.float32)
+        if uv.shape != (V, 2) or not np.isfinite(uv).all():
+            raise ValueError(f"meshes[{k}].uv must be finite with shape ({V}, 2), got {uv.shape}")
+        out[:, 9:11] = uv[corners]
+    out.view(np.int32)[:, 11] = int(iid)
     return out
 
 
@@ -255,7 +268,8 @@ class GLRenderer:
         with ctx:
             size = (self.width, self.height)
             self._prog = ctx.program(vertex_shader=_VERTEX_SHADER, fragment_shader=_FRAGMENT_SHADER)
-            self._u = {n: self._prog[n] for n in ("u_proj", "u_ambient", "u_nlights", "u_dirs", "u_intens")}
+            self._u = {n: self._prog[n] for n in ("u_proj", "u_ambient", "u_nlights", "u_dirs", "u_intens", "u_textured")}
+            self._prog["u_tex"].value = 0
             color = ctx.renderbuffer(size, 4)
             zbuf = ctx.renderbuffer(size, 1, dtype="f4")
             ids = ctx.renderbuffer(size, 1, dtype="i4")
@@ -280,7 +294,7 @@ class GLRenderer:
                 self._vbo.release()
             self._vbo = self._ctx.buffer(reserve=max(need, 2 * old, 1 << 16))
             self._vao = self._ctx.vertex_array(
-                self._prog, [(self._vbo, "3f 3f 3f 1i", "in_pos", "in_normal", "in_color", "in_id")])
+                self._prog, [(self._vbo, "3f 3f 3f 2f 1i", "in_pos", "in_normal", "in_color", "in_uv", "in_id")])
         self._vbo.write(data)
 
     def close(self) -> None:
@@ -335,7 +349,8 @@ class GLRenderer:
         if not isinstance(meshes, (list, tuple)):
             raise ValueError(f"meshes must be a list of MeshInstance, got {type(meshes).__name__}")
         parts = [_mesh_arrays(m, k) for k, m in enumerate(meshes)]
-        data = np.concatenate(parts) if parts else np.empty((0, 10), np.float32)
+        textures = [None if m.texture is None else texture_array(m.texture, f"meshes[{k}].texture") for k, m in enumerate(meshes)]
+        data = np.concatenate(parts) if parts else np.empty((0, 12), np.float32)
 
         ctx = self.context
         with ctx:
@@ -360,7 +375,24 @@ class GLRenderer:
             ctx.enable(ctx.DEPTH_TEST)
             if len(data):
                 self._upload(data)
-                self._vao.render(mode=ctx.TRIANGLES, vertices=len(data))
+                if not any(t is not None for t in textures):
+                    self._u["u_textured"].value = 0
+                    self._vao.render(mode=ctx.TRIANGLES, vertices=len(data))
+                else:  # one draw per mesh, each with its own texture bound
+                    first = 0
+                    for part, tex in zip(parts, textures):
+                        gl_tex = None
+                        if tex is not None:
+                            gl_tex = ctx.texture((tex.shape[1], tex.shape[0]), 3, data=np.ascontiguousarray(tex).tobytes(), dtype="f4")
+                            gl_tex.filter = (ctx.LINEAR, ctx.LINEAR)
+                            gl_tex.repeat_x = gl_tex.repeat_y = False  # clamp to edge
+                            gl_tex.use(location=0)
+                        self._u["u_textured"].value = int(tex is not None)
+                        if len(part):
+                            self._vao.render(mode=ctx.TRIANGLES, vertices=len(part), first=first)
+                        first += len(part)
+                        if gl_tex is not None:
+                            gl_tex.release()
             H, W = self.height, self.width
             out = GLRender(None, None, None, None)
             if rgb:

@@ -32,7 +32,7 @@ from torch.utils.checkpoint import checkpoint
 
 from ..geometry.camera import project
 from ..geometry.mesh import vertex_normals
-from .scene import Lights, shade
+from .scene import DEFAULT_GREY, Lights, MeshInstance, shade, texture_array
 
 __all__ = ["SoftRasterSettings", "SoftRender", "soft_render", "combine_meshes"]
 
@@ -59,7 +59,7 @@ class SoftRasterSettings:
     """z-buffer rasterisation instead of soft aggregation."""
     cutoff: float = 1e-4
     """Coverage below which a face is ignored at a pixel (sets the binning margin)."""
-    chunk_pairs: int = 131072
+    chunk_pairs: int = 65536
     """(face, tile) pairs per chunk: bounds memory (each pair holds 64 pixels; ~0.5 GB of autograd
     state per chunk, recomputed in backward when there is more than one chunk)."""
 
@@ -83,22 +83,50 @@ class SoftRender:
     face_index: Tensor | None = None
 
 
-def combine_meshes(meshes) -> tuple[Tensor, Tensor, Tensor, Tensor, bool]:
-    """Concatenate meshes of one scene into one (batched) mesh.
+@dataclass
+class _Scene:
+    vertices: Tensor  # (B, V, 3)
+    faces: Tensor  # (F, 3)
+    colors: Tensor  # (B, V | F, 3)
+    face_instance: Tensor  # (F,)
+    per_face: bool
+    face_mesh: Tensor  # (F,) index of the mesh each face comes from
+    uv: Tensor | None  # (B, V, 2) when any mesh is textured
+    textures: list  # per mesh: (1, 3, Ht, Wt) tensor or None
+
+
+def _unpack(m, k):
+    if isinstance(m, MeshInstance):
+        return m.vertices, m.faces, m.colors, m.instance_id, m.uv, m.texture
+    m = list(m) + [None] * 6
+    return tuple(m[:6])
+
+
+def combine_meshes(meshes) -> _Scene:
+    """Concatenate the meshes of one scene into one (batched) mesh.
 
     Args:
-        meshes: sequence of (vertices (B, V_k, 3) or (V_k, 3), faces (F_k, 3), colors or None,
-            instance_id) tuples; colours (B?, V_k, 3) per vertex or (B?, F_k, 3) per face.
+        meshes: sequence of :class:`hoikit.render.scene.MeshInstance` or tuples ``(vertices
+            (B, V_k, 3) | (V_k, 3), faces (F_k, 3), colors | None, instance_id | None, uv | None,
+            texture | None)``; colours per vertex (V_k, 3) or per face (F_k, 3), optionally batched.
 
     Returns:
-        ``(vertices (B, V, 3), faces (F, 3), colors (B, V|F, 3), face_instance (F,), per_face)``.
+        the combined scene (vertices (B, V, 3), faces (F, 3), colours, per-face instance ids, ...).
     """
-    vs, fs, cs, ids = [], [], [], []
-    per_face = None
-    offset = 0
-    B = None
-    for k, m in enumerate(meshes):
-        v, f, c, iid = (list(m) + [None, None])[:4]
+    items = [_unpack(m, k) for k, m in enumerate(meshes)]
+    if not items:
+        raise ValueError("no meshes to render")
+    kinds = set()
+    for k, (v, f, c, _, _, tex) in enumerate(items):
+        if c is not None and tex is None:
+            nv, nf, n = torch.as_tensor(v).shape[-2], len(f), torch.as_tensor(c).shape[-2]
+            kinds.add(n == nf and n != nv)  # V == F counts as per vertex, as in the GL renderer
+    if len(kinds) > 1:
+        raise ValueError("all meshes of a scene must use the same colour kind (per vertex or per face)")
+    per_face = kinds.pop() if kinds else False
+    vs, fs, cs, ids, fm, uvs, texs = [], [], [], [], [], [], []
+    offset, B, any_tex = 0, None, any(t[5] is not None for t in items)
+    for k, (v, f, c, iid, uv, tex) in enumerate(items):
         v = torch.as_tensor(v)
         v = v[None] if v.dim() == 2 else v
         f = torch.as_tensor(f, dtype=torch.int64, device=v.device)
@@ -109,27 +137,58 @@ def combine_meshes(meshes) -> tuple[Tensor, Tensor, Tensor, Tensor, bool]:
         if not torch.isfinite(v).all():
             raise ValueError(f"mesh {k}: vertices contain NaN or inf")
         B = v.shape[0] if B is None else max(B, v.shape[0])
-        if c is None:
-            c = torch.full((v.shape[1], 3), 0.7, dtype=v.dtype, device=v.device)
+        n = f.shape[0] if per_face else v.shape[1]
+        if c is None or tex is not None:
+            c = torch.full((n, 3), DEFAULT_GREY, dtype=v.dtype, device=v.device)
         c = torch.as_tensor(c, dtype=v.dtype, device=v.device)
         c = c[None] if c.dim() == 2 else c
-        pf = c.shape[1] == f.shape[0] and c.shape[1] != v.shape[1]
-        if c.shape[1] not in (v.shape[1], f.shape[0]):
+        if c.shape[1] != n:
             raise ValueError(f"mesh {k}: colors must be per vertex ({v.shape[1]}, 3) or per face ({f.shape[0]}, 3), got {tuple(c.shape)}")
-        if per_face is None:
-            per_face = pf
-        elif per_face != pf:
-            raise ValueError("all meshes of a scene must use the same colour kind (per vertex or per face)")
+        if tex is not None:
+            if uv is None:
+                raise ValueError(f"mesh {k} has a texture but no uv (V, 2)")
+            uvt = torch.as_tensor(uv, dtype=v.dtype, device=v.device)
+            if uvt.shape[-2:] != (v.shape[1], 2) or not torch.isfinite(uvt).all():
+                raise ValueError(f"mesh {k}: uv must be finite with shape ({v.shape[1]}, 2), got {tuple(uvt.shape)}")
+            t = tex if isinstance(tex, Tensor) and tex.dtype.is_floating_point else torch.as_tensor(texture_array(tex, f"mesh {k} texture"))
+            if t.dim() != 3 or t.shape[-1] != 3:
+                raise ValueError(f"mesh {k}: texture must be (Ht, Wt, 3), got {tuple(t.shape)}")
+            texs.append(t.to(dtype=v.dtype, device=v.device).permute(2, 0, 1)[None])
+        else:
+            uvt = torch.zeros(v.shape[1], 2, dtype=v.dtype, device=v.device)
+            texs.append(None)
         vs.append(v)
         fs.append(f + offset)
         cs.append(c)
+        uvs.append(uvt[None] if uvt.dim() == 2 else uvt)
         ids.append(torch.full((len(f),), k + 1 if iid is None else int(iid), dtype=torch.int64, device=v.device))
+        fm.append(torch.full((len(f),), k, dtype=torch.int64, device=v.device))
         offset += v.shape[1]
-    if not vs:
-        raise ValueError("no meshes to render")
-    vs = [v.expand(B, -1, -1) for v in vs]
-    cs = [c.expand(B, -1, -1) for c in cs]
-    return torch.cat(vs, 1), torch.cat(fs, 0), torch.cat(cs, 1), torch.cat(ids, 0), bool(per_face)
+    return _Scene(
+        vertices=torch.cat([v.expand(B, -1, -1) for v in vs], 1), faces=torch.cat(fs, 0),
+        colors=torch.cat([c.expand(B, -1, -1) for c in cs], 1), face_instance=torch.cat(ids, 0),
+        per_face=bool(per_face), face_mesh=torch.cat(fm, 0),
+        uv=torch.cat([u.expand(B, -1, -1) for u in uvs], 1) if any_tex else None, textures=texs,
+    )
+
+
+def _sample_textures(albedo: Tensor, uvp: Tensor, mesh_of: Tensor, textures: list) -> Tensor:
+    """Replace the albedo of textured meshes by bilinear texture samples at the interpolated uv.
+
+    albedo (N, ..., 3), uvp (N, ..., 2), mesh_of (N,) mesh index of each row.
+    """
+    import torch.nn.functional as Fn
+
+    for m, tex in enumerate(textures):
+        if tex is None:
+            continue
+        rows = (mesh_of == m).nonzero()[:, 0]
+        if len(rows) == 0:
+            continue
+        g = uvp[rows] * 2.0 - 1.0  # [0, 1] over the image -> grid_sample's [-1, 1], corners aligned
+        smp = Fn.grid_sample(tex, g.reshape(1, -1, 1, 2), mode="bilinear", padding_mode="border", align_corners=False)
+        albedo = albedo.index_put((rows,), smp[0, :, :, 0].T.reshape(g.shape[:-1] + (3,)))
+    return albedo
 
 
 def _pairs(p2: Tensor, zf: Tensor, H: int, W: int, margin: float, znear: float) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -215,9 +274,11 @@ def soft_render(
     """Render meshes (camera frame) into silhouettes, colours and depth, differentiably.
 
     Args:
-        meshes: sequence of ``(vertices (B, V, 3) | (V, 3), faces (F, 3), colors | None,
-            instance_id | None)``; colours per vertex (V, 3) or per face (F, 3) in [0, 1] (seed 000's
-            texture estimator predicts one colour per face), optionally batched.
+        meshes: sequence of :class:`hoikit.render.scene.MeshInstance` (the OpenGL renderer's input)
+            or tuples ``(vertices (B, V, 3) | (V, 3), faces (F, 3), colors | None, instance_id |
+            None, uv | None, texture | None)``; colours per vertex (V, 3) or per face (F, 3) in
+            [0, 1] (seed 000's texture estimator predicts one colour per face), optionally batched;
+            a texture (Ht, Wt, 3) with per-vertex uv replaces the colours (differentiable in both).
         K: (B, 3, 3) or (3, 3) intrinsics.
         image_size: ``(H, W)``.
         settings: :class:`SoftRasterSettings`.
@@ -228,7 +289,8 @@ def soft_render(
         :class:`SoftRender`.
     """
     st = settings or SoftRasterSettings()
-    V, Fc, C, fid, per_face = combine_meshes(meshes)
+    sc = combine_meshes(meshes)
+    V, Fc, C, fid, per_face = sc.vertices, sc.faces, sc.colors, sc.face_instance, sc.per_face
     B = V.shape[0]
     H, W = int(image_size[0]), int(image_size[1])
     K = torch.as_tensor(K, dtype=V.dtype, device=V.device)
@@ -247,7 +309,7 @@ def soft_render(
     bg = torch.as_tensor(background, dtype=V.dtype, device=V.device)
     HW = B * H * W
     if st.hard:
-        return _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st)
+        return _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st, sc)
 
     def coverage(p2_, zf_, b_, f_, tx_, ty_):
         pix, valid, inside, d2, bary, zp = _pair_geometry(p2_, zf_, b_, f_, tx_, ty_, H, W)
@@ -264,6 +326,8 @@ def soft_render(
             albedo = C_[b_, f_][:, None, :].expand(-1, bary[0].shape[1], -1)
         else:
             albedo = interp(C_, b_, f_, bary)
+        if sc.uv is not None:
+            albedo = _sample_textures(albedo, interp(sc.uv, b_, f_, bary), sc.face_mesh[f_], sc.textures)
         if N_ is not None:
             n = interp(N_, b_, f_, bary)
             albedo = shade(albedo, n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12), lights)
@@ -276,25 +340,40 @@ def soft_render(
     num_z = torch.zeros(HW, dtype=V.dtype, device=V.device)
     den = torch.zeros(HW, dtype=V.dtype, device=V.device)
     chunks = [(s, min(s + st.chunk_pairs, len(b))) for s in range(0, len(b), st.chunk_pairs)]
-    with torch.no_grad():
-        for s, e in chunks:
-            pix, D, zn, _, _ = coverage(p2, zf, b[s:e], f[s:e], tx[s:e], ty[s:e])
-            zmax.scatter_reduce_(0, pix.reshape(-1), torch.where(D > st.cutoff, zn, torch.full_like(zn, -1e9)).reshape(-1), "amax")
     need_grad = torch.is_grad_enabled() and any(t is not None and t.requires_grad for t in (p2, zf, C, normals))
-    for s, e in chunks:
-        def part(p2_, zf_, C_, N_, b_=b[s:e], f_=f[s:e], tx_=tx[s:e], ty_=ty[s:e]):
-            pix, D, zn, zp, bary = coverage(p2_, zf_, b_, f_, tx_, ty_)
-            # Only faces above the cutoff enter (as in the stabiliser), so no exponent can overflow.
-            live = D > st.cutoff
-            ex = torch.where(live, D * torch.exp(torch.where(live, zn - zmax[pix], 0.0) / st.gamma), 0.0)
-            albedo = colour(C_, N_, b_, f_, bary)
-            return (torch.log1p(-D.clamp(max=1 - 1e-7)).reshape(-1), (ex[..., None] * albedo).reshape(-1, 3),
-                    (ex * zp).reshape(-1), ex.reshape(-1), pix.reshape(-1))
 
-        if need_grad and len(chunks) > 1:  # recompute in backward: memory bounded by one chunk
-            le, nr, nz, dn, pix = checkpoint(part, p2, zf, C, normals, use_reentrant=False)
-        else:
-            le, nr, nz, dn, pix = part(p2, zf, C, normals)
+    def stabilise(pix, D, zn):
+        zmax.scatter_reduce_(0, pix.reshape(-1), torch.where(D > st.cutoff, zn, torch.full_like(zn, -1e9)).detach().reshape(-1), "amax")
+
+    def aggregate(pix, D, zn, zp, albedo):
+        # Only faces above the cutoff enter (as in the stabiliser), so no exponent can overflow.
+        live = D > st.cutoff
+        ex = torch.where(live, D * torch.exp(torch.where(live, zn - zmax[pix], 0.0) / st.gamma), 0.0)
+        return (torch.log1p(-D.clamp(max=1 - 1e-7)).reshape(-1), (ex[..., None] * albedo).reshape(-1, 3),
+                (ex * zp).reshape(-1), ex.reshape(-1), pix.reshape(-1))
+
+    if len(chunks) <= 1:
+        # One chunk: a single pass, the stabiliser taken from the same coverage tensors.
+        terms = []
+        if chunks:
+            pix, D, zn, zp, bary = coverage(p2, zf, b, f, tx, ty)
+            stabilise(pix, D, zn)
+            terms = [aggregate(pix, D, zn, zp, colour(C, normals, b, f, bary))]
+    else:
+        # Several chunks: a no-grad pass for the stabiliser, then each chunk under activation
+        # checkpointing, so memory is bounded by one chunk.
+        with torch.no_grad():
+            for s, e in chunks:
+                pix, D, zn, _, _ = coverage(p2, zf, b[s:e], f[s:e], tx[s:e], ty[s:e])
+                stabilise(pix, D, zn)
+        terms = []
+        for s, e in chunks:
+            def part(p2_, zf_, C_, N_, b_=b[s:e], f_=f[s:e], tx_=tx[s:e], ty_=ty[s:e]):
+                pix, D, zn, zp, bary = coverage(p2_, zf_, b_, f_, tx_, ty_)
+                return aggregate(pix, D, zn, zp, colour(C_, N_, b_, f_, bary))
+
+            terms.append(checkpoint(part, p2, zf, C, normals, use_reentrant=False) if need_grad else part(p2, zf, C, normals))
+    for le, nr, nz, dn, pix in terms:
         log_empty = log_empty.index_add(0, pix, le)
         num_rgb = num_rgb.index_add(0, pix, nr)
         num_z = num_z.index_add(0, pix, nz)
@@ -311,7 +390,7 @@ def soft_render(
     )
 
 
-def _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st) -> SoftRender:
+def _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st, sc) -> SoftRender:
     HW = B * H * W
     dev, dt = V.device, V.dtype
     zbest = torch.full((HW,), float("inf"), dtype=dt, device=dev)
@@ -353,6 +432,9 @@ def _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, light
         albedo = C[bi, fi]
     else:
         albedo = (bary[..., None] * C[bi[:, None], Fc[fi]]).sum(1)
+    if sc.uv is not None:
+        uvp = (bary[..., None] * sc.uv[bi[:, None], Fc[fi]]).sum(1)
+        albedo = _sample_textures(albedo, uvp, sc.face_mesh[fi], sc.textures)
     if normals is not None:
         n = (bary[..., None] * normals[bi[:, None], Fc[fi]]).sum(1)
         albedo = shade(albedo, n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12), lights)

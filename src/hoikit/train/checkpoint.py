@@ -10,10 +10,12 @@ A checkpoint is a ``torch.save`` dict (readable with ``torch.load(weights_only=T
     pipeline    the pipeline's own ``state_dict()``, or None
     rng         one entry per rank: {"python", "numpy", "torch", "cuda"}
     world_size, metrics, torch_version
+    digest      BLAKE2 of all the above (bit flips are caught on load)
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import pickle
@@ -76,6 +78,30 @@ def prune_checkpoints(out_dir: str | Path, keep: int) -> None:
             p.unlink(missing_ok=True)
 
 
+def _digest(obj: Any, h=None) -> str:
+    """A BLAKE2 digest of a checkpoint's contents: every tensor's dtype, shape and bytes, every value."""
+    top = h is None
+    h = h or hashlib.blake2b(digest_size=16)
+    if isinstance(obj, torch.Tensor):
+        t = obj.detach().cpu().contiguous()
+        h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    elif isinstance(obj, dict):
+        h.update(b"{")
+        for k in sorted(obj, key=str):
+            h.update(repr(k).encode())
+            _digest(obj[k], h)
+        h.update(b"}")
+    elif isinstance(obj, (list, tuple)):
+        h.update(b"[")
+        for v in obj:
+            _digest(v, h)
+        h.update(b"]")
+    else:
+        h.update(repr(obj).encode())
+    return h.hexdigest() if top else ""
+
+
 def save_checkpoint(payload: dict, path: str | Path) -> Path:
     """Write a checkpoint atomically: to a temporary file in the same folder, fsync, then ``os.replace``.
 
@@ -86,7 +112,8 @@ def save_checkpoint(payload: dict, path: str | Path) -> Path:
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
-            torch.save({"format": FORMAT, **payload}, f)
+            body = {"format": FORMAT, **payload}
+            torch.save({**body, "digest": _digest(body)}, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -110,9 +137,10 @@ def load_checkpoint(path: str | Path) -> dict:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError,
             KeyError, IndexError, TypeError, UnicodeDecodeError) as e:
-        if isinstance(e, pickle.UnpicklingError) and "Weights only load failed" in str(e):
+        if zipfile.is_zipfile(path) and isinstance(e, pickle.UnpicklingError) and "Weights only" in str(e):
+            why = next((ln.strip() for ln in str(e).splitlines() if "Unsupported global" in ln), "")
             raise CheckpointError(f"{path} is not a hoikit training checkpoint: it pickles objects other than "
-                                  f"tensors and plain data ({str(e).splitlines()[-1][:200]})") from e
+                                  f"tensors and plain data ({why[:200]})") from e
         size = path.stat().st_size
         raise CheckpointError(f"checkpoint {path} is corrupt or truncated ({size} bytes): "
                               f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from e
@@ -122,6 +150,10 @@ def load_checkpoint(path: str | Path) -> dict:
     missing = [k for k in _REQUIRED if k not in ckpt]
     if missing:
         raise CheckpointError(f"checkpoint {path} lacks {', '.join(missing)} (an incomplete {FORMAT} file)")
+    digest = ckpt.pop("digest", None)
+    if digest != _digest(ckpt):
+        raise CheckpointError(f"checkpoint {path} is corrupt: its contents do not match the digest stored with "
+                              f"them ({'no digest' if digest is None else 'checksum mismatch'})")
     try:
         json.loads(ckpt["config"])
     except (TypeError, ValueError) as e:
@@ -150,7 +182,7 @@ def config_mismatches(saved: dict, current: dict) -> list[str]:
             out.append(f"{k}: absent (checkpoint) != {_show(b[k])} (now)")
         elif k not in b:
             out.append(f"{k}: {_show(a[k])} (checkpoint) != absent (now)")
-        elif a[k] != b[k]:
+        elif json.dumps(a[k]) != json.dumps(b[k]):
             out.append(f"{k}: {_show(a[k])} (checkpoint) != {_show(b[k])} (now)")
     return out
 

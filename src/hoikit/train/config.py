@@ -244,7 +244,9 @@ def apply_overrides(cfg: Any, overrides: dict[str, Any]) -> Any:
         if key not in names and f"pipeline.{key}" in names:
             key = f"pipeline.{key}"
         if key not in names:
-            close = difflib.get_close_matches(key, names, n=3)
+            leaves = {n.rpartition(".")[2]: n for n in reversed(names)}
+            close = difflib.get_close_matches(key, names, n=3) or [
+                leaves[m] for m in difflib.get_close_matches(key.rpartition(".")[2], list(leaves), n=3)]
             hint = f"; did you mean {', '.join(close)}?" if close else f"; fields: {', '.join(names)}"
             raise ValueError(f"unknown config field {key!r}{hint}")
         head, _, rest = key.partition(".")

@@ -76,6 +76,12 @@ class BatchStream:
                              f"({batch_size * world_size}); lower batch_size")
         self._it: Iterator | None = None
 
+    def state(self) -> tuple[int, int]:
+        """``(epoch, batch)`` of the next batch (an epoch that is used up counts as the next one's start)."""
+        if self.position >= self.batches_per_epoch:
+            return self.epoch + 1, 0
+        return self.epoch, self.position
+
     def seek(self, epoch: int, position: int) -> None:
         """Continue from batch ``position`` of epoch ``epoch``."""
         self.epoch, self.position, self._it = epoch, position, None

@@ -94,6 +94,7 @@ def teardown_distributed(info: DistInfo) -> None:
         dist.destroy_process_group()
 
 
+@torch.no_grad()
 def _coalesced(tensors: Sequence[torch.Tensor], fn) -> None:
     groups: dict[tuple, list[torch.Tensor]] = {}
     for t in tensors:

@@ -133,7 +133,7 @@ class Trainer:
         """Everything a checkpoint holds, except the RNG states of the other ranks."""
         extra = self.pipeline.state_dict() if callable(getattr(self.pipeline, "state_dict", None)) else None
         return {
-            "step": self.step, "epoch": self.stream.epoch, "position": self.stream.position,
+            "step": self.step, "epoch": self.stream.state()[0], "position": self.stream.state()[1],
             "config": json.dumps(config_to_dict(self.cfg), sort_keys=True), "pipeline_name": self.name,
             "modules": {k: m.state_dict() for k, m in self.modules.items()},
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
@@ -199,7 +199,7 @@ class Trainer:
                 bs = self.cfg.eval_batch_size or self.cfg.batch_size
                 self._eval_loader = DeviceLoader(DataLoader(ds, batch_size=bs, shuffle=False, collate_fn=self.collate,
                                                             num_workers=self.cfg.num_workers), self.device)
-            ctx = StepContext(self.step, self.stream.epoch, self.plan.at(max(0, self.step - 1)).name, "", None,
+            ctx = StepContext(self.step, self.stream.state()[0], self.plan.at(max(0, self.step - 1)).name, "", None,
                               self.device, self.dist.rank, self.dist.world_size)
             modes = {k: m.training for k, m in self.modules.items()}
             for m in self.modules.values():
@@ -298,7 +298,7 @@ class Trainer:
         main, cfg = self.dist.is_main, self.cfg
         bar = ProgressBar(self.total_steps, self.step, enabled=cfg.progress and main)
         window: list[dict] = []
-        ok = False
+        ok, consistent = False, True
         try:
             while self.step < end:
                 rec = self._train_step()
@@ -321,6 +321,9 @@ class Trainer:
                 self._logger.write({"kind": "error", "step": e.step, "loss": e.loss, "value": str(e.value),
                                     "checkpoint": str(e.checkpoint) if e.checkpoint else None})
             raise
+        except BaseException:
+            consistent = False  # maybe this rank only: no barrier that the others might never reach
+            raise
         finally:
             bar.close()
             if self._logger is not None:
@@ -329,20 +332,26 @@ class Trainer:
                 self._tb.flush()
             finished = ok and self.step >= self.total_steps
             if finished or not ok:
-                self.close()
-        return TrainResult(self.step, self.stream.epoch, dict(self.last_losses), dict(self.metrics), self.last_checkpoint,
+                self.close(barrier=consistent)
+        return TrainResult(self.step, self.stream.state()[0], dict(self.last_losses), dict(self.metrics), self.last_checkpoint,
                            self.log_path, time.perf_counter() - t_start, self.step >= self.total_steps)
 
     def _log_eval(self, metrics: dict) -> None:
         if metrics and self.dist.is_main:
             self._log({"kind": "eval", "step": self.step, "metrics": metrics})
 
-    def close(self) -> None:
-        """Close the log and TensorBoard files and leave the process group (if the trainer made it)."""
+    def close(self, barrier: bool = True) -> None:
+        """Close the log and TensorBoard files and leave the process group (if the trainer made it).
+
+        Args:
+            barrier: wait for the other ranks first (gloo aborts a rank whose peer quits under it).
+        """
         if self._logger is not None:
             self._logger.close()
         if self._tb is not None:
             self._tb.close()
+        if barrier and self.dist.owns_group and self.dist.distributed:
+            torch.distributed.barrier()
         D.teardown_distributed(self.dist)
 
 

@@ -1,0 +1,181 @@
+"""Cost of the shared training loop on the CPU.
+
+    .venv/bin/python benchmarks/bm_train.py [--steps 300] [--rounds 5]
+
+1. Overhead per step of ``hoikit.train.Trainer`` over a bare PyTorch loop (DataLoader, AdamW,
+   zero_grad, forward, MSE, backward, step) on a toy regression MLP, for a small and a larger
+   toy. The trainer runs with its defaults (fp32, a JSONL record every step, the rank-0 loss
+   sync and non-finite check, phases, the LR schedule) minus the progress bar; its one-off end
+   checkpoint is timed on its own. Rounds alternate bare / trainer; medians are reported.
+2. DDP scaling: samples/s of the larger toy with the same global batch in 1 process and in 2
+   gloo processes on 127.0.0.1 (one intra-op thread each), and 1 process with 2 threads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import statistics
+import sys
+import tempfile
+import time
+
+import torch
+import torch.multiprocessing as mp
+from torch import nn
+
+from hoikit.train import TrainConfig, Trainer
+
+
+class Data(torch.utils.data.Dataset):
+    def __init__(self, n: int, dim: int):
+        g = torch.Generator().manual_seed(0)
+        self.x = torch.randn(n, dim, generator=g)
+        self.y = torch.sin(self.x.sum(1, keepdim=True))
+
+    def __len__(self):
+        return len(self.x)
+
+    def __getitem__(self, i):
+        return {"x": self.x[i], "y": self.y[i]}
+
+
+def mlp(dim: int, width: int) -> nn.Module:
+    return nn.Sequential(nn.Linear(dim, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 1))
+
+
+class Toy:
+    """The benchmark's pipeline: one MLP, one optimiser, one loss."""
+
+    def __init__(self, dim: int, width: int, n: int):
+        self.net, self.data = mlp(dim, width), Data(n, dim)
+
+    def modules(self):
+        return {"net": self.net}
+
+    def optimizers(self):
+        return {"main": self.net.parameters()}
+
+    def train_dataset(self):
+        return self.data
+
+    def training_step(self, batch, ctx):
+        return {"mse": torch.mean((self.net(batch["x"]) - batch["y"]) ** 2)}
+
+
+def bare_loop(dim: int, width: int, n: int, batch: int, steps: int) -> float:
+    """Seconds per step of the plain loop."""
+    torch.manual_seed(0)
+    net, data = mlp(dim, width), Data(n, dim)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+    loader = torch.utils.data.DataLoader(data, batch_size=batch, shuffle=True, drop_last=True)
+    it, done = iter(loader), 0
+    t0 = time.perf_counter()
+    while done < steps:
+        try:
+            b = next(it)
+        except StopIteration:
+            it = iter(loader)
+            continue
+        opt.zero_grad(set_to_none=True)
+        loss = torch.mean((net(b["x"]) - b["y"]) ** 2)
+        loss.backward()
+        opt.step()
+        done += 1
+    return (time.perf_counter() - t0) / steps
+
+
+def trainer_loop(dim: int, width: int, n: int, batch: int, steps: int, out: str) -> tuple[float, float]:
+    """Seconds per step of ``Trainer.fit`` (end checkpoint excluded) and seconds of that checkpoint."""
+    cfg = TrainConfig(steps=steps, batch_size=batch, device="cpu", progress=False, out_dir=out)
+    tr = Trainer(cfg, lambda c: Toy(dim, width, n))
+    save = tr.save_checkpoint
+    tr.save_checkpoint = lambda *a, **k: None
+    t0 = time.perf_counter()
+    tr.fit()
+    per_step = (time.perf_counter() - t0) / steps
+    t1 = time.perf_counter()
+    save()
+    return per_step, time.perf_counter() - t1
+
+
+def overhead(name: str, dim: int, width: int, batch: int, steps: int, rounds: int) -> None:
+    n = 4096
+    bare, ours, ck = [], [], []
+    with tempfile.TemporaryDirectory() as d:
+        bare_loop(dim, width, n, batch, 20), trainer_loop(dim, width, n, batch, 20, f"{d}/w")  # warm-up
+        for r in range(rounds):
+            bare.append(bare_loop(dim, width, n, batch, steps))
+            s, c = trainer_loop(dim, width, n, batch, steps, f"{d}/r{r}")
+            ours.append(s)
+            ck.append(c)
+    b, o = statistics.median(bare), statistics.median(ours)
+    print(f"| {name} (MLP {dim}-{width}-{width}-1, batch {batch}) | {b * 1e3:.3f} | {o * 1e3:.3f} | "
+          f"{(o - b) * 1e6:+.0f} | {100 * (o / b - 1):+.1f} % | {statistics.median(ck) * 1e3:.1f} |")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _rank(rank: int, world: int, port: int, cfg_kw: dict, model: tuple, threads: int, q) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                      LOCAL_RANK=str(rank))
+    torch.set_num_threads(threads)
+    dim, width, n = model
+    tr = Trainer(TrainConfig(**cfg_kw), lambda c: Toy(dim, width, n))
+    tr.save_checkpoint = lambda *a, **k: None
+    tr.fit(stop_at=10)  # warm-up
+    if world > 1:
+        torch.distributed.barrier()
+    t0 = time.perf_counter()
+    tr.fit()
+    dt = time.perf_counter() - t0
+    if rank == 0:
+        q.put(dt)
+
+
+def ddp_scaling(steps: int) -> None:
+    dim, width, batch, n = 64, 512, 256, 8192
+    cfg_kw = dict(steps=steps + 10, batch_size=batch, device="cpu", progress=False)
+    rows = []
+    for world, threads in ((1, 1), (1, 2), (2, 1)):
+        with tempfile.TemporaryDirectory() as d:
+            ctx = mp.get_context("spawn")
+            q = ctx.Queue()
+            port = _free_port()
+            procs = [ctx.Process(target=_rank, args=(r, world, port, {**cfg_kw, "out_dir": d}, (dim, width, n), threads, q))
+                     for r in range(world)]
+            for p in procs:
+                p.start()
+            dt = q.get(timeout=600)
+            for p in procs:
+                p.join()
+        rows.append((world, threads, batch * steps / dt))
+    base = rows[0][2]
+    print(f"\nDDP scaling, MLP {dim}-{width}-{width}-1, global batch {batch}, {steps} timed steps (gloo, 127.0.0.1):\n")
+    print("| processes x threads | samples/s | vs 1 x 1 |")
+    print("|---|---:|---:|")
+    for world, threads, sps in rows:
+        print(f"| {world} x {threads} | {sps:.0f} | {sps / base:.2f}x |")
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=300, help="timed steps per round")
+    ap.add_argument("--rounds", type=int, default=5, help="alternating rounds of bare / trainer")
+    ap.add_argument("--ddp-steps", type=int, default=60, help="timed steps per DDP configuration")
+    args = ap.parse_args(argv)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} intra-op threads, python {sys.version.split()[0]}\n")
+    print("| toy | bare PyTorch ms/step | Trainer ms/step | overhead us/step | overhead | end checkpoint ms |")
+    print("|---|---:|---:|---:|---:|---:|")
+    overhead("small", 16, 64, 32, args.steps, args.rounds)
+    overhead("larger", 64, 256, 128, args.steps, args.rounds)
+    ddp_scaling(args.ddp_steps)
+
+
+if __name__ == "__main__":
+    main()
