@@ -64,55 +64,58 @@ class Toy:
         return {"mse": torch.mean((self.net(batch["x"]) - batch["y"]) ** 2)}
 
 
-def bare_loop(dim: int, width: int, n: int, batch: int, steps: int) -> float:
-    """Seconds per step of the plain loop."""
+def bare_loop(dim: int, width: int, n: int, batch: int):
+    """The plain loop as a generator: ``send(k)`` runs ``k`` steps and yields their seconds."""
     torch.manual_seed(0)
     net, data = mlp(dim, width), Data(n, dim)
-    opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=0.0)
     loader = torch.utils.data.DataLoader(data, batch_size=batch, shuffle=True, drop_last=True)
-    it, done = iter(loader), 0
-    t0 = time.perf_counter()
-    while done < steps:
-        try:
-            b = next(it)
-        except StopIteration:
-            it = iter(loader)
-            continue
-        opt.zero_grad(set_to_none=True)
-        loss = torch.mean((net(b["x"]) - b["y"]) ** 2)
-        loss.backward()
-        opt.step()
-        done += 1
-    return (time.perf_counter() - t0) / steps
+    it, k, dt = iter(loader), 0, 0.0
+    while True:
+        k = yield dt
+        t0 = time.perf_counter()
+        done = 0
+        while done < k:
+            try:
+                b = next(it)
+            except StopIteration:
+                it = iter(loader)
+                continue
+            opt.zero_grad(set_to_none=True)
+            loss = torch.mean((net(b["x"]) - b["y"]) ** 2)
+            loss.backward()
+            opt.step()
+            done += 1
+        dt = time.perf_counter() - t0
 
 
-def trainer_loop(dim: int, width: int, n: int, batch: int, steps: int, out: str) -> tuple[float, float]:
-    """Seconds per step of ``Trainer.fit`` (end checkpoint excluded) and seconds of that checkpoint."""
-    cfg = TrainConfig(steps=steps, batch_size=batch, device="cpu", progress=False, out_dir=out)
-    tr = Trainer(cfg, lambda c: Toy(dim, width, n))
-    save = tr.save_checkpoint
-    tr.save_checkpoint = lambda *a, **k: None
-    t0 = time.perf_counter()
-    tr.fit()
-    per_step = (time.perf_counter() - t0) / steps
-    t1 = time.perf_counter()
-    save()
-    return per_step, time.perf_counter() - t1
-
-
-def overhead(name: str, dim: int, width: int, batch: int, steps: int, rounds: int) -> None:
+def overhead(name: str, dim: int, width: int, batch: int, chunk: int, chunks: int) -> None:
+    """Alternate chunks of ``chunk`` steps of the bare loop and of ``Trainer.fit``; medians over chunk pairs."""
     n = 4096
-    bare, ours, ck = [], [], []
     with tempfile.TemporaryDirectory() as d:
-        bare_loop(dim, width, n, batch, 20), trainer_loop(dim, width, n, batch, 20, f"{d}/w")  # warm-up
-        for r in range(rounds):
-            bare.append(bare_loop(dim, width, n, batch, steps))
-            s, c = trainer_loop(dim, width, n, batch, steps, f"{d}/r{r}")
-            ours.append(s)
-            ck.append(c)
-    b, o = statistics.median(bare), statistics.median(ours)
+        cfg = TrainConfig(steps=chunk * (chunks + 2), batch_size=batch, device="cpu", progress=False, out_dir=d)
+        t0 = time.perf_counter()
+        tr = Trainer(cfg, lambda c: Toy(dim, width, n))
+        save = tr.save_checkpoint
+        tr.save_checkpoint = lambda *a, **k: None  # timed on its own below
+        tr.fit(stop_at=1)
+        start = time.perf_counter() - t0
+        bare = bare_loop(dim, width, n, batch)
+        next(bare)
+        bare.send(chunk), tr.fit(stop_at=chunk)  # warm-up
+        b_t, o_t = [], []
+        for i in range(chunks):
+            b_t.append(bare.send(chunk) / chunk)
+            t0 = time.perf_counter()
+            tr.fit(stop_at=tr.step + chunk)
+            o_t.append((time.perf_counter() - t0) / chunk)
+        t1 = time.perf_counter()
+        save()
+        ck = time.perf_counter() - t1
+    b, o = statistics.median(b_t), statistics.median(o_t)
+    q = statistics.median([y / x for x, y in zip(b_t, o_t)])
     print(f"| {name} (MLP {dim}-{width}-{width}-1, batch {batch}) | {b * 1e3:.3f} | {o * 1e3:.3f} | "
-          f"{(o - b) * 1e6:+.0f} | {100 * (o / b - 1):+.1f} % | {statistics.median(ck) * 1e3:.1f} |")
+          f"{(o - b) * 1e6:+.0f} | {100 * (q - 1):+.1f} % | {start * 1e3:.0f} | {ck * 1e3:.1f} |")
 
 
 def _free_port() -> int:
@@ -122,6 +125,7 @@ def _free_port() -> int:
 
 
 def _rank(rank: int, world: int, port: int, cfg_kw: dict, model: tuple, threads: int, q) -> None:
+    torch.set_flush_denormal(True)
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank))
     torch.set_num_threads(threads)
@@ -165,15 +169,20 @@ def ddp_scaling(steps: int) -> None:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=300, help="timed steps per round")
-    ap.add_argument("--rounds", type=int, default=5, help="alternating rounds of bare / trainer")
+    ap.add_argument("--chunk", type=int, default=100, help="steps per timed chunk")
+    ap.add_argument("--chunks", type=int, default=40, help="alternating chunk pairs of bare / trainer")
     ap.add_argument("--ddp-steps", type=int, default=60, help="timed steps per DDP configuration")
     args = ap.parse_args(argv)
+    # Adam's second moments of a converging toy turn subnormal, and sqrt of subnormals is ~1000x
+    # slower on x86: flush them so the figures measure the loop, not that stall (both loops alike).
+    torch.set_flush_denormal(True)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} intra-op threads, python {sys.version.split()[0]}\n")
-    print("| toy | bare PyTorch ms/step | Trainer ms/step | overhead us/step | overhead | end checkpoint ms |")
-    print("|---|---:|---:|---:|---:|---:|")
-    overhead("small", 16, 64, 32, args.steps, args.rounds)
-    overhead("larger", 64, 256, 128, args.steps, args.rounds)
+    print("| toy | bare PyTorch ms/step | Trainer ms/step | overhead us/step | overhead (median of paired ratios) "
+          "| Trainer start-up ms | one checkpoint ms |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    overhead("tiny", 1, 1, 1, args.chunk, args.chunks)
+    overhead("small", 16, 64, 32, args.chunk, args.chunks)
+    overhead("larger", 64, 256, 128, args.chunk, args.chunks)
     ddp_scaling(args.ddp_steps)
 
 

@@ -40,6 +40,7 @@ def test_hand_demo_writes_meshes_and_turntable(tmp_path, capsys):
     assert 0.05 < skin.mean() < 0.6  # hands drawn, not a blank canvas
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["watertight"] and s["vertices"] == 778
+    assert s["renderer"] == "opengl"  # EGL starts on these machines
     assert 0.17 < s["hand_length_m"] < 0.20
     assert "wrote" in capsys.readouterr().out
 

@@ -28,7 +28,7 @@ def run_demo(out: Path, model: str = "builtin", side: str = "right", poses=("fla
 
     from ..geometry import is_watertight
     from ..hand import HandModel, named_pose
-    from ..report import turntable_figure
+    from ..report import gl_turntable_figure, turntable_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -47,11 +47,16 @@ def run_demo(out: Path, model: str = "builtin", side: str = "right", poses=("fla
         written.append(export_mesh(head, faces, out / f"hand_{head_name}.ply"))
         for name, v in meshes[:-1]:
             written.append(export_mesh(v, faces, out / f"hand_{name}.obj"))
-    png = turntable_figure(meshes, faces, out / "turntable.png")
+    try:  # OpenGL when EGL starts, else the matplotlib painter's-algorithm fallback
+        png = gl_turntable_figure(meshes, faces, out / "turntable.png")
+        renderer = "opengl"
+    except RuntimeError:
+        png = turntable_figure(meshes, faces, out / "turntable.png")
+        renderer = "matplotlib"
     written.append(png)
     summary = {
         "model": hand.source, "side": side, "vertices": hand.num_vertices, "faces": int(len(faces)),
-        "watertight": bool(is_watertight(faces)), "poses": list(poses),
+        "watertight": bool(is_watertight(faces)), "poses": list(poses), "renderer": renderer,
         "files": [str(p) for p in written],
         "hand_length_m": float(np.linalg.norm(meshes[0][1][hand.tip_vertex_ids[2].item()] - hand.J_template[0].numpy())),
     }

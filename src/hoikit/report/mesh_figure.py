@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["draw_mesh", "save_figure", "turntable_figure"]
+__all__ = ["draw_mesh", "gl_turntable_figure", "save_figure", "turntable_figure"]
 
 _SKIN = np.array([0.93, 0.72, 0.60])
 
@@ -103,3 +103,46 @@ def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
     plt.close(fig)
     tmp.replace(path)
     return path
+
+
+#: Template frame -> camera frame for the default view: the back of the hand faces the camera,
+#: fingers to the right, thumb up (as :func:`draw_mesh`'s default view).
+_TEMPLATE_TO_CAMERA = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def gl_turntable_figure(meshes: list[tuple[str, np.ndarray]], faces: np.ndarray, path: str | Path,
+                        azims=(0, 60, 120, 180, 240, 300), elev: float = 20.0, size: int = 256,
+                        color=(0.93, 0.72, 0.60)) -> Path:
+    """Grid PNG rendered with the OpenGL renderer: one row per named mesh, one column per azimuth.
+
+    Raises:
+        RuntimeError: when OpenGL (EGL) cannot start; callers fall back to :func:`turntable_figure`.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..render import GLRenderer, Lights, MeshInstance
+
+    gl = GLRenderer(size, size)
+    K = np.array([[size * 1.9, 0.0, (size - 1) / 2], [0.0, size * 1.9, (size - 1) / 2], [0.0, 0.0, 1.0]])
+    lights = Lights(ambient=0.35, directions=((0.3, -0.5, -1.0), (-0.6, 0.2, -0.4)), intensities=(0.6, 0.25))
+    rows, cols = len(meshes), len(azims)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.4 * cols, 2.4 * rows), squeeze=False)
+    for i, (name, v) in enumerate(meshes):
+        c = v.mean(0)
+        r = np.linalg.norm(v - c, axis=1).max()
+        for k, az in enumerate(azims):
+            a, e = np.deg2rad(az), np.deg2rad(elev)
+            Ry = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+            Rx = np.array([[1, 0, 0], [0, np.cos(e), -np.sin(e)], [0, np.sin(e), np.cos(e)]])
+            R = Rx @ Ry @ _TEMPLATE_TO_CAMERA
+            cam = (v - c) @ R.T + np.array([0.0, 0.0, 3.4 * r])  # the hand fills most of the frame
+            img = gl.render([MeshInstance(cam, faces, np.tile(color, (len(v), 1)))], K, lights=lights,
+                            background=(1.0, 1.0, 1.0), depth=False, mask=False).rgb
+            axes[i, k].imshow(img)
+            axes[i, k].axis("off")
+        axes[i, 0].set_title(name, loc="left", fontsize=10)
+    gl.close()
+    return save_figure(fig, path, dpi=90)

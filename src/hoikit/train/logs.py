@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -11,6 +12,9 @@ from pathlib import Path
 from typing import Any, TextIO
 
 __all__ = ["JsonlLogger", "read_jsonl", "tensorboard_writer", "ProgressBar", "format_duration"]
+
+
+_ENCODER = json.JSONEncoder(default=str, allow_nan=False)
 
 
 class JsonlLogger:
@@ -37,9 +41,9 @@ class JsonlLogger:
     def write(self, record: dict) -> None:
         """Append a record (non-finite floats are written as the strings ``"nan"``, ``"inf"``)."""
         try:
-            text = json.dumps(record, default=str, allow_nan=False)
+            text = _ENCODER.encode(record)
         except ValueError:  # a non-finite float
-            text = json.dumps(_clean(record))
+            text = _ENCODER.encode(_clean(record))
         self._f.write(text + "\n")
         now = time.monotonic()
         if now - self._last_flush > self.flush_s:
@@ -78,6 +82,8 @@ def read_jsonl(path: str | Path) -> list[dict]:
 
 def tensorboard_writer(log_dir: str | Path):
     """A ``torch.utils.tensorboard.SummaryWriter`` on ``log_dir``, or ``None`` when tensorboard is not installed."""
+    if importlib.util.find_spec("tensorboard") is None:  # cheap; importing torch's wrapper to fail takes ~1 s
+        return None
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:

@@ -69,7 +69,7 @@ def make_scaler(precision: str, device: torch.device) -> torch.amp.GradScaler | 
 
 
 def _check_losses(out: Any, ctx: StepContext) -> dict[str, torch.Tensor]:
-    if not isinstance(out, Mapping) or not out:
+    if not (isinstance(out, dict) or isinstance(out, Mapping)) or not out:
         raise ValueError(f"training_step must return a non-empty dict of scalar losses (optimizer {ctx.optimizer!r}, "
                          f"step {ctx.step}); got {type(out).__name__}")
     for k, v in out.items():
@@ -113,8 +113,8 @@ def run_update(pipeline: Any, batch: Any, ctx: StepContext, optimizer: torch.opt
     total = active[0] if len(active) == 1 else torch.stack([v.float().reshape(()) for v in active]).sum()
     optimizer.zero_grad(set_to_none=True)
     (scaler.scale(total) if scaler is not None else total).backward()
-    values = torch.stack([v.detach().float().reshape(()) for v in losses.values()])
     if dist_info.distributed:
+        values = torch.stack([v.detach().float().reshape(()) for v in losses.values()])
         has = torch.tensor([p.grad is not None for p in params], dtype=torch.float32, device=values.device)
         grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
         extra = torch.cat([values, has])
@@ -123,7 +123,11 @@ def run_update(pipeline: Any, batch: Any, ctx: StepContext, optimizer: torch.opt
         for p, g, h in zip(params, grads, extra[len(losses):].tolist()):
             if p.grad is None and h > 0:
                 p.grad = g
-    floats = values.tolist()
+        floats = values.tolist()
+    elif len(losses) == 1 or ctx.device.type == "cpu":
+        floats = [v.item() for v in losses.values()]  # no device sync to save on a CPU
+    else:
+        floats = torch.stack([v.detach().float().reshape(()) for v in losses.values()]).tolist()  # one sync
     for (name, _), v in zip(losses.items(), floats):
         if not math.isfinite(v):
             raise NonFiniteLossError(ctx.step, name, v, ctx.phase, ctx.optimizer, last_checkpoint)

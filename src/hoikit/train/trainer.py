@@ -253,7 +253,8 @@ class Trainer:
             if bufs:
                 D.broadcast_(bufs)
         batch, epoch = self.stream.next()
-        batch = move_to(batch, self.device, non_blocking=True)
+        if self.device.type != "cpu":  # loader batches are on the CPU already
+            batch = move_to(batch, self.device, non_blocking=True)
         n = self.step + 1
         losses, norms, lrs = {}, {}, {}
         for oname, sched in self.schedules.items():
