@@ -1,14 +1,17 @@
 """Cost of the shared training loop on the CPU.
 
-    .venv/bin/python benchmarks/bm_train.py [--steps 300] [--rounds 5]
+    .venv/bin/python benchmarks/bm_train.py [--chunk 100] [--chunks 40] [--ddp-steps 40]
 
 1. Overhead per step of ``hoikit.train.Trainer`` over a bare PyTorch loop (DataLoader, AdamW,
-   zero_grad, forward, MSE, backward, step) on a toy regression MLP, for a small and a larger
-   toy. The trainer runs with its defaults (fp32, a JSONL record every step, the rank-0 loss
-   sync and non-finite check, phases, the LR schedule) minus the progress bar; its one-off end
-   checkpoint is timed on its own. Rounds alternate bare / trainer; medians are reported.
-2. DDP scaling: samples/s of the larger toy with the same global batch in 1 process and in 2
-   gloo processes on 127.0.0.1 (one intra-op thread each), and 1 process with 2 threads.
+   zero_grad, forward, MSE, backward, step; no logging) on toy regression MLPs of four sizes. The
+   trainer runs with its defaults (fp32, a JSONL record every step, the loss sync and non-finite
+   check, the phase and LR-schedule bookkeeping) minus the progress bar. The two loops run in
+   alternating chunks of steps in one process, so both see the same machine noise; the table
+   gives the medians over chunks and the median of the paired per-chunk ratios. Trainer
+   start-up (construction + first step) and one checkpoint write are timed on their own.
+2. DDP scaling: samples/s of a larger MLP with the same global batch in 1 process (1 and 2
+   intra-op threads) and in 2 gloo processes on 127.0.0.1 with 1 thread each, next to the
+   machine's ceiling: 2 independent processes, half the batch each, no communication.
 """
 
 from __future__ import annotations
@@ -126,9 +129,12 @@ def _free_port() -> int:
 
 def _rank(rank: int, world: int, port: int, cfg_kw: dict, model: tuple, threads: int, q) -> None:
     torch.set_flush_denormal(True)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
-                      LOCAL_RANK=str(rank))
     torch.set_num_threads(threads)
+    if world > 1:
+        os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                          LOCAL_RANK=str(rank))
+    else:
+        os.environ["WORLD_SIZE"] = "1"
     dim, width, n = model
     tr = Trainer(TrainConfig(**cfg_kw), lambda c: Toy(dim, width, n))
     tr.save_checkpoint = lambda *a, **k: None
@@ -137,52 +143,63 @@ def _rank(rank: int, world: int, port: int, cfg_kw: dict, model: tuple, threads:
         torch.distributed.barrier()
     t0 = time.perf_counter()
     tr.fit()
-    dt = time.perf_counter() - t0
-    if rank == 0:
-        q.put(dt)
+    q.put((rank, time.perf_counter() - t0))
 
 
-def ddp_scaling(steps: int) -> None:
-    dim, width, batch, n = 64, 512, 256, 8192
+def _launch(procs: int, world: int, threads: int, cfg_kw: dict, model: tuple) -> float:
+    """Start ``procs`` processes (a DDP group of ``world`` or independent runs); the slowest one's seconds."""
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    port = _free_port()
+    with tempfile.TemporaryDirectory() as d:
+        ps = [ctx.Process(target=_rank, args=(r if world > 1 else 0, world, port, {**cfg_kw, "out_dir": f"{d}/{r}"},
+                                              model, threads, q)) for r in range(procs)]
+        for p in ps:
+            p.start()
+        times = [q.get(timeout=600)[1] for _ in ps]
+        for p in ps:
+            p.join()
+    return max(times)
+
+
+def ddp_scaling(steps: int, dim: int = 64, width: int = 512, batch: int = 1024) -> None:
+    n = 16384
     cfg_kw = dict(steps=steps + 10, batch_size=batch, device="cpu", progress=False)
-    rows = []
-    for world, threads in ((1, 1), (1, 2), (2, 1)):
-        with tempfile.TemporaryDirectory() as d:
-            ctx = mp.get_context("spawn")
-            q = ctx.Queue()
-            port = _free_port()
-            procs = [ctx.Process(target=_rank, args=(r, world, port, {**cfg_kw, "out_dir": d}, (dim, width, n), threads, q))
-                     for r in range(world)]
-            for p in procs:
-                p.start()
-            dt = q.get(timeout=600)
-            for p in procs:
-                p.join()
-        rows.append((world, threads, batch * steps / dt))
-    base = rows[0][2]
-    print(f"\nDDP scaling, MLP {dim}-{width}-{width}-1, global batch {batch}, {steps} timed steps (gloo, 127.0.0.1):\n")
-    print("| processes x threads | samples/s | vs 1 x 1 |")
+    half = {**cfg_kw, "batch_size": batch // 2}
+    rows = [
+        ("1 process x 1 thread", batch * steps / _launch(1, 1, 1, cfg_kw, (dim, width, n))),
+        ("1 process x 2 threads", batch * steps / _launch(1, 1, 2, cfg_kw, (dim, width, n))),
+        ("DDP: 2 processes x 1 thread (gloo)", batch * steps / _launch(2, 2, 1, cfg_kw, (dim, width, n))),
+        ("ceiling: 2 independent processes x 1 thread, half batch each, no communication",
+         batch * steps / _launch(2, 1, 1, half, (dim, width, n))),
+    ]
+    base = rows[0][1]
+    print(f"\nDDP scaling: MLP {dim}-{width}-{width}-1, global batch {batch}, {steps} timed steps, 127.0.0.1\n")
+    print("| configuration | samples/s | vs 1 x 1 |")
     print("|---|---:|---:|")
-    for world, threads, sps in rows:
-        print(f"| {world} x {threads} | {sps:.0f} | {sps / base:.2f}x |")
+    for name, sps in rows:
+        print(f"| {name} | {sps:.0f} | {sps / base:.2f}x |")
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chunk", type=int, default=100, help="steps per timed chunk")
     ap.add_argument("--chunks", type=int, default=40, help="alternating chunk pairs of bare / trainer")
-    ap.add_argument("--ddp-steps", type=int, default=60, help="timed steps per DDP configuration")
+    ap.add_argument("--ddp-steps", type=int, default=40, help="timed steps per DDP configuration")
     args = ap.parse_args(argv)
     # Adam's second moments of a converging toy turn subnormal, and sqrt of subnormals is ~1000x
     # slower on x86: flush them so the figures measure the loop, not that stall (both loops alike).
     torch.set_flush_denormal(True)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} intra-op threads, python {sys.version.split()[0]}\n")
+    with tempfile.TemporaryDirectory() as d:  # pay torch's lazy imports (the optimiser's dynamo) outside the table
+        Trainer(TrainConfig(steps=1, batch_size=1, device="cpu", progress=False, out_dir=d), lambda c: Toy(1, 1, 8)).fit()
     print("| toy | bare PyTorch ms/step | Trainer ms/step | overhead us/step | overhead (median of paired ratios) "
           "| Trainer start-up ms | one checkpoint ms |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     overhead("tiny", 1, 1, 1, args.chunk, args.chunks)
     overhead("small", 16, 64, 32, args.chunk, args.chunks)
     overhead("larger", 64, 256, 128, args.chunk, args.chunks)
+    overhead("medium", 64, 512, 256, max(1, args.chunk // 4), args.chunks)
     ddp_scaling(args.ddp_steps)
 
 

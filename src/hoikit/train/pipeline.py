@@ -54,8 +54,9 @@ class Phase:
         name: shown in the log and the progress bar.
         steps: how many steps the phase lasts; ``None`` for the last, open-ended phase.
         optimizers: the optimisers that step in this phase, in this order (``None``: all, in the
-            order the pipeline declares them). Each gets its own ``training_step`` call per step,
-            so a GAN's discriminator and generator alternate with fresh forward passes.
+            order the pipeline declares them). Each gets its own ``training_step`` call per step
+            on the same batch, so a GAN's discriminator and generator alternate with fresh
+            forward passes (the generator's sees the discriminator just updated).
         losses: the losses summed into each optimiser's objective (``None``: every loss returned);
             the others are logged but not optimised.
     """

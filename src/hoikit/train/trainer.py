@@ -104,8 +104,8 @@ class Trainer:
             raise ValueError("pipeline.optimizers() declared no optimiser")
         phases = pipeline.phases() if callable(getattr(pipeline, "phases", None)) else None
         self.plan = PhasePlan(phases, list(self.optimizers))
-        self.scaler = make_scaler(cfg.precision, self.device)
         autocast_context(cfg.precision, self.device)  # fails early on fp16 without CUDA
+        self.scaler = make_scaler(cfg.precision, self.device)
         collate = getattr(pipeline, "collate", None)
         self.collate = collate if callable(collate) else None
         self.stream = BatchStream(pipeline.train_dataset(), cfg.batch_size // W, cfg.seed, self.dist.rank, W,
@@ -126,7 +126,7 @@ class Trainer:
             D.broadcast_([t for m in self.modules.values() for t in list(m.parameters()) + list(m.buffers())])
         self._logger: JsonlLogger | None = None
         self._tb = None
-        self._started = False
+        self._started = self._closed = False
 
     # -- checkpoints -------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -159,6 +159,8 @@ class Trainer:
         if path is None:
             raise FileNotFoundError(f"resume=last, but {self.out_dir / 'checkpoints'} holds no checkpoint")
         ckpt = load_checkpoint(path)
+        if self.name and ckpt.get("pipeline_name") and ckpt["pipeline_name"] != self.name:
+            raise CheckpointError(f"checkpoint {path} is of pipeline {ckpt['pipeline_name']!r}, not {self.name!r}")
         diffs = config_mismatches(json.loads(ckpt["config"]), config_to_dict(self.cfg))
         if diffs:
             raise CheckpointError(f"checkpoint {path} was written with another config; resume with the same "
@@ -192,13 +194,15 @@ class Trainer:
         Returns ``{}`` when the pipeline has no evaluation set or method.
         """
         ev = getattr(self.pipeline, "evaluate", None)
-        ds = self.pipeline.eval_dataset() if callable(getattr(self.pipeline, "eval_dataset", None)) else None
         metrics: dict[str, float] = {}
-        if callable(ev) and ds is not None and self.dist.is_main:
-            if self._eval_loader is None:
+        if callable(ev) and self.dist.is_main and self._eval_loader is None:
+            make = getattr(self.pipeline, "eval_dataset", None)
+            ds = make() if callable(make) else None
+            if ds is not None:
                 bs = self.cfg.eval_batch_size or self.cfg.batch_size
                 self._eval_loader = DeviceLoader(DataLoader(ds, batch_size=bs, shuffle=False, collate_fn=self.collate,
                                                             num_workers=self.cfg.num_workers), self.device)
+        if callable(ev) and self.dist.is_main and self._eval_loader is not None:
             ctx = StepContext(self.step, self.stream.state()[0], self.plan.at(max(0, self.step - 1)).name, "", None,
                               self.device, self.dist.rank, self.dist.world_size)
             modes = {k: m.training for k, m in self.modules.items()}
@@ -292,6 +296,8 @@ class Trainer:
         Raises:
             NonFiniteLossError: a loss was NaN/inf; nothing was written for that step.
         """
+        if self._closed:
+            raise RuntimeError("this trainer has finished and closed; build a new one (resume='last') to train on")
         t_start = time.perf_counter()
         end = self.total_steps if stop_at is None else min(stop_at, self.total_steps)
         if not self._started:
@@ -347,6 +353,9 @@ class Trainer:
         Args:
             barrier: wait for the other ranks first (gloo aborts a rank whose peer quits under it).
         """
+        if self._closed:
+            return
+        self._closed = True
         if self._logger is not None:
             self._logger.close()
         if self._tb is not None:
