@@ -183,6 +183,11 @@ def test_bad_pipelines_and_configs_raise_clear_errors(tmp_path):
 
     with pytest.raises(ValueError, match="loss 'a' of training_step must be a scalar tensor, got \\(3,\\)"):
         Trainer(toy_config(tmp_path), lambda c: Bad(c.pipeline)).fit()
+    class FromConfig(ToyPipeline):  # a class taking the TrainConfig is a factory too
+        def __init__(self, cfg):
+            super().__init__(cfg.pipeline)
+
+    assert Trainer(toy_config(tmp_path / "cls", steps=1), FromConfig).fit().step == 1
     with pytest.raises(ValueError, match="object is not a pipeline: it lacks modules"):
         Trainer(toy_config(tmp_path), lambda c: object())
     with pytest.raises(ValueError, match="fewer than one global batch"):

@@ -7,7 +7,7 @@ import sys
 
 from .. import __version__
 from . import eval as eval_cmd
-from . import hand
+from . import hand, train
 
 __all__ = ["main", "build_parser"]
 
@@ -15,8 +15,9 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: 3D hand-object interaction perception toolkit.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,eval}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,train,eval}")
     hand.add_parser(sub)
+    train.add_parser(sub)
     eval_cmd.add_parser(sub)
     return p
 

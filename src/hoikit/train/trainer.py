@@ -84,8 +84,8 @@ class Trainer:
         if cfg.deterministic:
             torch.use_deterministic_algorithms(True, warn_only=True)
         seed_everything(cfg.seed)
-        if callable(pipeline) and not hasattr(pipeline, "training_step"):
-            pipeline = pipeline(cfg)
+        if isinstance(pipeline, type) or (callable(pipeline) and not hasattr(pipeline, "training_step")):
+            pipeline = pipeline(cfg)  # a factory (a class taking the config counts as one)
         for m in ("modules", "optimizers", "train_dataset", "training_step"):
             if not callable(getattr(pipeline, m, None)):
                 raise ValueError(f"{type(pipeline).__name__} is not a pipeline: it lacks {m}()")
