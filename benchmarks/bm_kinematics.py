@@ -10,24 +10,14 @@ Adam for comparison) as steps per second and wall time, with the reprojection er
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import torch
+from _timing import median_seconds as med
 
 from hoikit.geometry import project
 from hoikit.hand import FitConfig, HandModel, fit_to_keypoints, forward_kinematics, joints_to_params
 from hoikit.hand.limits import joint_limits, local_to_pose
-
-
-def med(fn, n):
-    fn()
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def main() -> None:

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import argparse
 import resource
-import statistics
-import time
 
 import numpy as np
 import torch
 import trimesh
+from _timing import median_seconds as med
 
 from hoikit.hand import HandModel, named_pose
 from hoikit.render import SoftRasterSettings, soft_render
@@ -35,16 +34,6 @@ def scene():
     obj_v = torch.cat([sv, cv])
     obj_f = torch.cat([torch.tensor(sph.faces), torch.tensor(cyl.faces) + len(sv)])
     return hv, hand.faces, obj_v, obj_f, K
-
-
-def med(fn, n):
-    fn()
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def main() -> None:

@@ -130,15 +130,10 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hoikit.cli.train ARGS`` is ``hoikit train ARGS`` (until ``hoikit.cli.main`` wires it)."""
-    root = argparse.ArgumentParser(prog="hoikit")
-    add_parser(root.add_subparsers(dest="cmd", required=True))
-    args = root.parse_args(["train", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"hoikit: error: {e}", file=sys.stderr)
-        return 2
+    """``python -m hoikit.cli.train ARGS`` is ``hoikit train ARGS``."""
+    from .main import main as hoikit_main
+
+    return hoikit_main(["train", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

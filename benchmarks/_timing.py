@@ -1,0 +1,17 @@
+"""Timing helper shared by the benchmark scripts."""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+
+def median_seconds(fn, n: int) -> float:
+    """Median wall time of ``n`` calls of ``fn`` after one warm-up call."""
+    fn()
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
