@@ -208,9 +208,9 @@ _NORM_EPS = 1e-10
 def _files_hint(backbone: str) -> str:
     b = _BACKBONES[backbone]
     return (f"LPIPS({backbone!r}) needs two weight files: backbone_weights=<path to torchvision's ImageNet "
-            f"weights {b[3]}> (torchvision.models.{b[4]}, https://download.pytorch.org/models/{b[3]}) and "
-            f"linear_weights=<path to the lpips package's weights/v0.1/{backbone}.pth> (pip package 'lpips', "
-            f"https://github.com/richzhang/PerceptualSimilarity). No weights are downloaded and no random "
+            f"weights {b[3]}> (the file torchvision.models.{b[4]} loads) and "
+            f"linear_weights=<path to the lpips package's weights/v0.1/{backbone}.pth> (shipped inside the pip "
+            f"package 'lpips', Zhang et al. 2018). No weights are downloaded and no random "
             f"network is ever used")
 
 
