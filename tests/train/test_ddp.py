@@ -102,7 +102,12 @@ def test_torchrun_entry_point(tmp_path):
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
            "--master_port", str(_free_port()), "-m", "hoikit.cli.train", "--import", "tests.train.toy", "toy",
            "--preset", "tiny", "--steps", "3", "--out-dir", str(tmp_path)]
-    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=90)
+    for attempt in range(2):
+        r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=90)
+        # Known gloo teardown race (a peer aborting at exit after a complete run): one retry, and
+        # only for that signature; any other failure fails at once.
+        if r.returncode == 0 or "terminate called without an active exception" not in r.stderr or "done: 3 steps" not in r.stdout:
+            break
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.count("resolved config") == 1 and "done: 3 steps" in r.stdout
     recs = read_jsonl(tmp_path / "log.jsonl")

@@ -362,6 +362,13 @@ class Trainer:
             self._tb.close()
         if barrier and self.dist.owns_group and self.dist.distributed:
             torch.distributed.barrier()
+            if self.dist.rank == 0:
+                # gloo can still be finishing the barrier's last messages on the other ranks; if
+                # rank 0 tears its sockets down first, a peer may abort at exit ("terminate called
+                # without an active exception", seen about once in five runs under load).
+                import time
+
+                time.sleep(0.25)
         D.teardown_distributed(self.dist)
 
 
