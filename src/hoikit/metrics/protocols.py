@@ -56,35 +56,30 @@ def _pose_block(out: dict, curves: dict, pred, gt, vis, align: str, name: str, t
     curves[name] = (np.asarray(thresholds, dtype=float), np.asarray(pck, dtype=float))
 
 
+def _surface_block(out: dict, prefix: str, pv, pf, gv, gf, thresholds_cm, n_samples: int, seed: int) -> None:
+    """Mean Chamfer (cm^2) and F-scores (named in mm) of paired meshes (N, V, 3) with faces (F, 3)."""
+    cds, fs = [], {t: [] for t in thresholds_cm}
+    for a, b in zip(pv, gv):
+        s = M.surface_metrics((a, pf), (b, gf), thresholds_cm, n=n_samples, seed=seed)
+        cds.append(s.chamfer_cm2)
+        for t in thresholds_cm:
+            fs[t].append(s.fscore[t])
+    out[f"{prefix}_chamfer_cm2"] = float(np.mean(cds))
+    for t in thresholds_cm:
+        out[f"{prefix}_fscore_{round(t * 10)}mm"] = float(np.mean(fs[t]))
+
+
 def _mesh_block(out: dict, pred: dict, gt: dict, allow_open: bool, n_samples: int, seed: int) -> None:
     pv, gv = _get(pred, "vertices"), _get(gt, "vertices")
     pf, gf = _get(pred, "faces"), _get(gt, "faces")
-    if pv is not None and gv is not None:
-        pf = gf if pf is None else pf
-        gf = pf if gf is None else gf
-        if pf is not None:
-            cds, f1, f5 = [], [], []
-            for a, b in zip(pv, gv):
-                s = M.surface_metrics((a, pf), (b, gf), M.HAND_THRESHOLDS_CM, n=n_samples, seed=seed)
-                cds.append(s.chamfer_cm2)
-                f1.append(s.fscore[0.1])
-                f5.append(s.fscore[0.5])
-            out["hand_chamfer_cm2"] = float(np.mean(cds))
-            out["hand_fscore_1mm"] = float(np.mean(f1))
-            out["hand_fscore_5mm"] = float(np.mean(f5))
+    pf = gf if pf is None else pf
+    gf = pf if gf is None else gf
+    if pv is not None and gv is not None and pf is not None:
+        _surface_block(out, "hand", pv, pf, gv, gf, M.HAND_THRESHOLDS_CM, n_samples, seed)
     pov, gov = _get(pred, "object_vertices"), _get(gt, "object_vertices")
-    pof = _get(pred, "object_faces")
-    gof = _get(gt, "object_faces")
+    pof, gof = _get(pred, "object_faces"), _get(gt, "object_faces")
     if pov is not None and gov is not None and pof is not None and gof is not None:
-        cds, f5, f10 = [], [], []
-        for a, b in zip(pov, gov):
-            s = M.surface_metrics((a, pof), (b, gof), M.OBJECT_THRESHOLDS_CM, n=n_samples, seed=seed)
-            cds.append(s.chamfer_cm2)
-            f5.append(s.fscore[0.5])
-            f10.append(s.fscore[1.0])
-        out["object_chamfer_cm2"] = float(np.mean(cds))
-        out["object_fscore_5mm"] = float(np.mean(f5))
-        out["object_fscore_10mm"] = float(np.mean(f10))
+        _surface_block(out, "object", pov, pof, gov, gof, M.OBJECT_THRESHOLDS_CM, n_samples, seed)
     if _get(pred, "object_center") is not None and _get(gt, "object_center") is not None:
         out["object_center_error_cm"] = M.object_center_error_cm(pred["object_center"], gt["object_center"])
     if _get(pred, "object_corners") is not None and _get(gt, "object_corners") is not None:
