@@ -11,6 +11,7 @@ from .mesh import (
     self_intersections,
     vertex_normals,
 )
+from .optim import levenberg_marquardt
 from .rotations import (
     axis_angle_to_matrix,
     axis_angle_to_quaternion,
@@ -31,4 +32,5 @@ __all__ = [
     "crop_intrinsics", "intrinsics_from_fov", "project", "unproject",
     "edge_face_counts", "face_areas", "face_normals", "is_watertight", "mesh_edges", "sample_surface",
     "self_intersections", "vertex_normals",
+    "levenberg_marquardt",
 ]

@@ -25,6 +25,7 @@ import torch
 from torch import Tensor
 
 from ..geometry.camera import project
+from ..geometry.optim import levenberg_marquardt
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, quaternion_to_matrix
 from .model import HandModel
 
@@ -292,8 +293,6 @@ def _levenberg_marquardt(res: _Residuals, pose, shape, trans, cfg: FitConfig, fi
         free[48:48 + S] = 0
     if not fit_trans:
         free[48 + S:] = 0
-    h = 1e-6
-    eye = torch.eye(P, dtype=torch.float64, device=x.device)
 
     def r_of(xx):
         n = xx.shape[0] // B
@@ -304,27 +303,7 @@ def _levenberg_marquardt(res: _Residuals, pose, shape, trans, cfg: FitConfig, fi
         sub.K = None if res.K is None else res.K.repeat_interleave(n, 0)
         return sub(xx[:, :48], xx[:, 48:48 + S], xx[:, 48 + S:], model=model64)
 
-    with torch.no_grad():
-        r = r_of(x)
-        cost = (r * r).sum(-1)
-        lam = torch.full((B, 1, 1), 1e-3, dtype=torch.float64, device=x.device)
-        for _ in range(cfg.steps):
-            xp = (x[:, None, :] + h * (eye * free)[None]).reshape(B * P, P)
-            rp = r_of(xp).view(B, P, -1)
-            Jt = (rp - r[:, None]) / h * free[None, :, None]  # (B, P, R) = J^T
-            JtJ = Jt @ Jt.transpose(1, 2)
-            g = (Jt @ r[..., None])[..., 0]
-            A = JtJ + lam * (torch.diag_embed(torch.diagonal(JtJ, dim1=1, dim2=2)) + 1e-6 * eye)
-            step = torch.linalg.solve(A, -g) * free
-            cand = x + step
-            rc = r_of(cand)
-            cc = (rc * rc).sum(-1)
-            better = cc < cost
-            x = torch.where(better[:, None], cand, x)
-            r = torch.where(better[:, None], rc, r)
-            cost = torch.where(better, cc, cost)
-            lam = torch.where(better[:, None, None], lam * 0.3, lam * 5.0).clamp(1e-9, 1e9)
-            history.append(float(cost.mean()))
+    x = levenberg_marquardt(r_of, x, cfg.steps, free=free, h=1e-6, up=5.0, ridge=1e-6, history=history)
     x = x.to(dt)
     return x[:, :48], x[:, 48:48 + S], x[:, 48 + S:]
 

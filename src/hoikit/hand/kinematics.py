@@ -67,6 +67,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from ..geometry.optim import levenberg_marquardt
 from ..geometry.rotations import matrix_to_rotation_6d, rotation_6d_to_matrix
 
 __all__ = [
@@ -372,35 +373,16 @@ def _world_joints(theta: Tensor, L: Tensor) -> Tensor:
 def _refine(theta: Tensor, L: Tensor, target: Tensor, steps: int, h: float = 1e-6) -> Tensor:
     """Levenberg-Marquardt on the finger angles of theta (B, 36) so FK(theta, L) nears target (B, 21, 3)."""
     B = theta.shape[0]
-    lam = torch.full((B, 1, 1), 1e-3, dtype=theta.dtype, device=theta.device)
-    eye = torch.eye(N_PARAMS, dtype=theta.dtype, device=theta.device)
     # Only the finger angles (16..35) move: the palm and the level-0 bones are read off exactly, so
     # the palm parameters keep their anatomical meaning.
-    free = torch.zeros(N_PARAMS, 1, dtype=theta.dtype, device=theta.device)
+    free = torch.zeros(N_PARAMS, dtype=theta.dtype, device=theta.device)
     free[16:] = 1.0
 
     def residual(th):
-        return (_world_joints(th, L.repeat_interleave(th.shape[0] // B, 0)) - target.repeat_interleave(th.shape[0] // B, 0)).reshape(th.shape[0], -1)
+        n = th.shape[0] // B
+        return (_world_joints(th, L.repeat_interleave(n, 0)) - target.repeat_interleave(n, 0)).reshape(th.shape[0], -1)
 
-    r = residual(theta)
-    cost = (r * r).sum(-1)
-    for _ in range(steps):
-        pert = theta[:, None, :] + h * free[None] * eye[None]  # (B, 36, 36)
-        rp = residual(pert.reshape(B * N_PARAMS, N_PARAMS)).view(B, N_PARAMS, -1)
-        Jac = ((rp - r[:, None]) / h).transpose(1, 2) * free[:, 0]  # (B, 63, 36); fixed columns 0
-        JtJ = Jac.transpose(1, 2) @ Jac
-        g = (Jac.transpose(1, 2) @ r[..., None])[..., 0]
-        A = JtJ + lam * (torch.diag_embed(torch.diagonal(JtJ, dim1=1, dim2=2)) + 1e-9 * eye)
-        step = torch.linalg.solve(A, -g)
-        cand = theta + step * free[:, 0]
-        rc = residual(cand)
-        cc = (rc * rc).sum(-1)
-        better = cc < cost
-        theta = torch.where(better[:, None], cand, theta)
-        r = torch.where(better[:, None], rc, r)
-        cost = torch.where(better, cc, cost)
-        lam = torch.where(better[:, None, None], lam * 0.3, lam * 10.0).clamp(1e-9, 1e9)
-    return theta
+    return levenberg_marquardt(residual, theta, steps, free=free, h=h, up=10.0, ridge=1e-9)
 
 
 # ----------------------------------------------------------------------------- forward
