@@ -1,0 +1,8 @@
+"""Data: the sample schema every source returns, the sharded store, the synthetic data engine and
+the dataset adapters."""
+
+from .schema import FIELDS, SCHEMA_VERSION, FieldSpec, HOISample
+from .store import CorruptShardError, HOIDataset, StoreWriter, read_manifest, write_dataset
+
+__all__ = ["FIELDS", "SCHEMA_VERSION", "FieldSpec", "HOISample",
+           "CorruptShardError", "HOIDataset", "StoreWriter", "read_manifest", "write_dataset"]

@@ -1,0 +1,457 @@
+"""Sharded, atomic, resumable sample store and the torch ``Dataset`` that reads it.
+
+Layout of a dataset directory::
+
+    DIR/manifest.json          format, schema version, hoikit version, source/preset, full config,
+                               seed, num_samples, shard_size, num_shards, fields
+    DIR/shards/00000.zip       samples [0, shard_size), ...
+
+A shard is a zip archive (stored, or deflated when ``compress``) of ``index.json`` (the samples'
+scalar fields and array names) and one ``.npy`` member per array field per sample
+(``000017/rgb.npy``). Members are written in a fixed order with a fixed timestamp, so the same
+samples give the same bytes. A shard is written to a temporary file in the same directory and
+renamed into place: a shard file that exists is complete, a killed run leaves at most a temporary
+file, and a rerun skips finished shards. Each member carries its CRC-32, so a truncated or
+corrupted shard is detected when read (:meth:`HOIDataset.verify` checks all of them).
+
+Sample ``i`` of a generated dataset must depend only on ``(seed, i)`` (the data engine seeds it
+so), which makes the shards independent: ``shards=(k, n)`` writes every shard ``j`` with
+``j % n == k`` (a cluster array job), ``workers`` local processes share the pending shards.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import sys
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence, TextIO
+
+import numpy as np
+
+from .. import __version__
+from .schema import FIELDS, SCHEMA_VERSION, HOISample
+
+__all__ = ["StoreWriter", "HOIDataset", "CorruptShardError", "write_dataset", "read_manifest", "parse_shard_spec",
+           "MANIFEST", "FORMAT"]
+
+MANIFEST = "manifest.json"
+FORMAT = "hoikit-store"
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+_SCALAR = ("str", "int")
+
+
+class CorruptShardError(ValueError):
+    """A shard that is missing, truncated or fails its checksums."""
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _json_bytes(obj: Any) -> bytes:
+    return (json.dumps(obj, indent=1, sort_keys=True, default=_json_default) + "\n").encode()
+
+
+def _json_default(o: Any):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def read_manifest(root: str | Path) -> dict:
+    """The manifest of a dataset directory, validated.
+
+    Raises:
+        FileNotFoundError: no directory or no manifest (with what was expected where).
+        ValueError: not a hoikit store, or a schema version this hoikit does not read.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"dataset directory {root} does not exist; create it with `hoikit data generate --out {root}`")
+    p = root / MANIFEST
+    if not p.is_file():
+        raise FileNotFoundError(f"{p} is missing: {root} is not a hoikit dataset (expected {MANIFEST} written by "
+                                "`hoikit data generate` or `hoikit data convert`)")
+    try:
+        m = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{p} is not valid JSON ({e}); regenerate the dataset") from e
+    if m.get("format") != FORMAT:
+        raise ValueError(f"{p} is not a {FORMAT} manifest (format={m.get('format')!r})")
+    if m.get("schema_version") != SCHEMA_VERSION:
+        raise ValueError(f"{root} uses sample schema version {m.get('schema_version')}, this hoikit reads version "
+                         f"{SCHEMA_VERSION}; regenerate or convert the dataset with this hoikit")
+    for k in ("num_samples", "shard_size", "num_shards"):
+        if not isinstance(m.get(k), int) or m[k] < (0 if k == "num_samples" else 1):
+            raise ValueError(f"{p}: bad {k!r} = {m.get(k)!r}")
+    return m
+
+
+def parse_shard_spec(spec: str | None) -> tuple[int, int] | None:
+    """``"i/N"`` -> ``(i, N)`` (0-based slice ``i`` of ``N``); None passes through."""
+    if spec is None:
+        return None
+    try:
+        i, n = (int(x) for x in str(spec).split("/"))
+    except ValueError:
+        raise ValueError(f"--shard must look like i/N (e.g. 0/4), got {spec!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(f"--shard {spec}: need 0 <= i < N")
+    return i, n
+
+
+def _encode_shard(samples: Sequence[HOISample], first: int, compress: bool) -> bytes:
+    buf = io.BytesIO()
+    comp = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    index = {"first": first, "count": len(samples), "samples": []}
+    with zipfile.ZipFile(buf, "w") as zf:
+        for k, s in enumerate(samples):
+            if not isinstance(s, HOISample):
+                raise ValueError(f"sample {first + k} is a {type(s).__name__}, expected HOISample")
+            s.validate()
+            scalars, arrays = {}, []
+            for name, v in s.to_dict().items():
+                if FIELDS[name].dtype in _SCALAR:
+                    scalars[name] = v.item() if isinstance(v, np.generic) else v
+                    continue
+                arrays.append(name)
+                b = io.BytesIO()
+                np.lib.format.write_array(b, v if v.flags.c_contiguous else v.copy(order="C"), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{k:06d}/{name}.npy", date_time=_ZIP_TIME)
+                info.compress_type = comp
+                zf.writestr(info, b.getvalue(), compresslevel=1 if compress else None)
+            index["samples"].append({"scalars": scalars, "arrays": arrays})
+        info = zipfile.ZipInfo("index.json", date_time=_ZIP_TIME)
+        info.compress_type = zipfile.ZIP_DEFLATED
+        zf.writestr(info, _json_bytes(index))
+    return buf.getvalue()
+
+
+class StoreWriter:
+    """Creates (or reopens, to resume) a dataset directory and writes its shards atomically.
+
+    Args:
+        root: the dataset directory.
+        num_samples: total number of samples.
+        shard_size: samples per shard (the last may be shorter).
+        meta: what produced the data: ``source`` (e.g. ``"synth"``, ``"dexycb"``), ``preset``,
+            ``config`` (a JSON-able dict), ``seed``; stored in the manifest.
+        compress: deflate array members (level 1; ~2x smaller images, slower writes).
+
+    Raises:
+        ValueError: ``root`` already holds a dataset made with different parameters (resuming
+            needs exactly the same ones; use another directory or delete it).
+    """
+
+    def __init__(self, root: str | Path, num_samples: int, shard_size: int, meta: dict | None = None,
+                 compress: bool = False):
+        if num_samples < 0:
+            raise ValueError(f"num_samples must be >= 0, got {num_samples}")
+        if shard_size < 1:
+            raise ValueError(f"shard_size must be >= 1, got {shard_size}")
+        self.root = Path(root)
+        self.num_samples, self.shard_size, self.compress = int(num_samples), int(shard_size), bool(compress)
+        self.num_shards = max(1, -(-self.num_samples // self.shard_size))
+        meta = json.loads(_json_bytes(dict(meta or {})))
+        manifest = {
+            "format": FORMAT, "schema_version": SCHEMA_VERSION, "hoikit_version": __version__,
+            "num_samples": self.num_samples, "shard_size": self.shard_size, "num_shards": self.num_shards,
+            "compress": self.compress, **{k: v for k, v in meta.items() if k not in ("format", "schema_version")},
+        }
+        (self.root / "shards").mkdir(parents=True, exist_ok=True)
+        p = self.root / MANIFEST
+        if p.exists():
+            old = read_manifest(self.root)
+            ignore = {"hoikit_version", "created"}
+            diff = sorted(k for k in set(old) | set(manifest) if k not in ignore and old.get(k) != manifest.get(k))
+            if diff:
+                raise ValueError(f"{self.root} already holds a dataset made with other parameters (differs in "
+                                 f"{', '.join(diff)}); to resume, pass exactly the same arguments; otherwise choose "
+                                 "another --out or delete the directory")
+            self.manifest = old
+        else:
+            manifest["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+            _atomic_write_bytes(p, _json_bytes(manifest))
+            self.manifest = manifest
+
+    def shard_path(self, i: int) -> Path:
+        return self.root / "shards" / f"{i:05d}.zip"
+
+    def shard_range(self, i: int) -> range:
+        """Sample indices of shard ``i``."""
+        if not 0 <= i < self.num_shards:
+            raise ValueError(f"shard {i} out of range [0, {self.num_shards})")
+        return range(i * self.shard_size, min((i + 1) * self.shard_size, self.num_samples))
+
+    def is_done(self, i: int) -> bool:
+        return self.shard_path(i).is_file()
+
+    def pending(self, subset: tuple[int, int] | None = None) -> list[int]:
+        """Shards not yet written, optionally only slice ``k`` of ``n`` (``j % n == k``)."""
+        k, n = subset or (0, 1)
+        return [j for j in range(self.num_shards) if j % n == k and not self.is_done(j)]
+
+    def write_shard(self, i: int, samples: Sequence[HOISample]) -> Path:
+        """Validate and write shard ``i`` atomically (its samples, in order)."""
+        r = self.shard_range(i)
+        if len(samples) != len(r):
+            raise ValueError(f"shard {i} holds samples {r.start}..{r.stop - 1} ({len(r)}), got {len(samples)}")
+        data = _encode_shard(samples, r.start, self.compress)
+        path = self.shard_path(i)
+        _atomic_write_bytes(path, data)
+        return path
+
+    def complete(self) -> bool:
+        return not self.pending()
+
+
+class _Progress:
+    """A one-line stderr progress bar: done/total, samples/s, ETA and extra statistics."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, enabled: bool = True, label: str = "samples"):
+        self.total, self.done, self.t0 = total, 0, time.perf_counter()
+        self.stream, self.enabled, self.label = stream or sys.stderr, enabled and total > 0, label
+        self._last = 0.0
+
+    def update(self, n: int, extra: str = "") -> None:
+        self.done += n
+        now = time.perf_counter()
+        if not self.enabled or (now - self._last < 0.2 and self.done < self.total):
+            return
+        self._last = now
+        rate = self.done / max(now - self.t0, 1e-9)
+        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+        width = 24
+        fill = int(width * self.done / self.total)
+        bar = "#" * fill + "." * (width - fill)
+        eta_s = f"{eta:5.0f}s" if np.isfinite(eta) else "   ?s"
+        self.stream.write(f"\r[{bar}] {self.done}/{self.total} {self.label} {rate:6.1f}/s ETA {eta_s} {extra}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _run_shard(args) -> tuple[int, int, dict]:
+    writer, make_sample, i = args
+    samples, stats = [], {}
+    for idx in writer.shard_range(i):
+        s = make_sample(idx)
+        samples.append(s)
+    if hasattr(make_sample, "pop_stats"):
+        stats = make_sample.pop_stats()
+    writer.write_shard(i, samples)
+    return i, len(samples), stats
+
+
+def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int], HOISample], shard_size: int = 64,
+                  meta: dict | None = None, shards: tuple[int, int] | None = None, workers: int = 1,
+                  compress: bool = False, progress: bool = True, stats_line: Callable[[dict], str] | None = None,
+                  stream: TextIO | None = None) -> StoreWriter:
+    """Fill a dataset directory: every pending shard (of slice ``shards``), resumable.
+
+    Args:
+        root: the dataset directory.
+        num_samples: total samples of the dataset.
+        make_sample: ``index -> HOISample``; must depend only on the index (and its own config),
+            be picklable when ``workers > 1``, and may expose ``pop_stats() -> dict`` (summed over
+            shards and shown by ``stats_line``).
+        shard_size, meta, compress: see :class:`StoreWriter`.
+        shards: ``(k, n)``: write only shards ``j % n == k``.
+        workers: local processes (spawned, each with its own ``make_sample`` copy).
+        progress: draw the progress bar.
+        stats_line: turns the accumulated statistics into the bar's extra text.
+
+    Returns:
+        the :class:`StoreWriter` (``complete()`` says whether every shard exists).
+    """
+    w = StoreWriter(root, num_samples, shard_size, meta, compress)
+    todo = w.pending(shards)
+    bar = _Progress(sum(len(w.shard_range(i)) for i in todo), stream, progress)
+    total: dict = {}
+
+    def account(n: int, st: dict) -> None:
+        for k, v in st.items():
+            total[k] = total.get(k, 0) + v
+        bar.update(n, stats_line(total) if stats_line else "")
+
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for i in todo:
+                _, n, st = _run_shard((w, make_sample, i))
+                account(n, st)
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no inherited GL / torch threads
+            with ctx.Pool(min(workers, len(todo))) as pool:
+                for _, n, st in pool.imap_unordered(_run_shard, [(w, make_sample, i) for i in todo]):
+                    account(n, st)
+    finally:
+        bar.close()
+    w.stats = total
+    return w
+
+
+@dataclass
+class _ShardIndex:
+    first: int
+    samples: list
+
+
+class HOIDataset:
+    """Random-access torch-style ``Dataset`` over a store directory, returning :class:`HOISample`.
+
+    Args:
+        root: the dataset directory.
+        fields: the fields to load (default: all present); asking for a field the dataset does
+            not have raises a ValueError listing the ones it has.
+        check_complete: raise at construction when shards are missing (a generation that has not
+            finished); False opens the shards that exist (indices of missing ones raise).
+
+    Raises:
+        FileNotFoundError / ValueError: missing directory or manifest, bad schema version,
+            missing shards (with the command that finishes them).
+        CorruptShardError (a ValueError): a truncated or corrupted shard, naming it.
+    """
+
+    def __init__(self, root: str | Path, fields: Iterable[str] | None = None, check_complete: bool = True):
+        self.root = Path(root)
+        self.manifest = read_manifest(self.root)
+        self.num_samples = self.manifest["num_samples"]
+        self.shard_size = self.manifest["shard_size"]
+        self.num_shards = self.manifest["num_shards"]
+        missing = [i for i in range(self.num_shards) if self.num_samples and not self._path(i).is_file()]
+        if missing and check_complete:
+            shown = ", ".join(map(str, missing[:10])) + (" ..." if len(missing) > 10 else "")
+            raise FileNotFoundError(f"{self.root} is incomplete: {len(missing)} of {self.num_shards} shards missing "
+                                    f"({shown}); rerun the same `hoikit data generate` (or convert) command to finish it")
+        self.fields = None
+        if fields is not None:
+            fields = tuple(fields)
+            bad = [f for f in fields if f not in FIELDS]
+            if bad:
+                raise ValueError(f"unknown fields {bad}; the schema has {list(FIELDS)}")
+            have = self.manifest.get("fields")
+            if have is not None:
+                lacking = [f for f in fields if f not in have]
+                if lacking:
+                    raise ValueError(f"{self.root} has no field(s) {lacking}; it has {have}")
+            self.fields = fields
+        self._zips: dict[int, zipfile.ZipFile] = {}
+        self._index: dict[int, _ShardIndex] = {}
+        self._pid = os.getpid()
+
+    def _path(self, i: int) -> Path:
+        return self.root / "shards" / f"{i:05d}.zip"
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def _corrupt(self, i: int, why: str) -> CorruptShardError:
+        return CorruptShardError(f"shard {self._path(i)} is corrupt ({why}); delete it and rerun the same "
+                                 "`hoikit data generate` (or convert) command to rewrite it")
+
+    def _open(self, i: int) -> tuple[zipfile.ZipFile, _ShardIndex]:
+        if os.getpid() != self._pid:  # a DataLoader worker: don't share file handles across processes
+            self._zips, self._index, self._pid = {}, {}, os.getpid()
+        if i not in self._zips:
+            p = self._path(i)
+            if not p.is_file():
+                raise FileNotFoundError(f"shard {p} is missing; rerun the same `hoikit data generate` command to write it")
+            try:
+                zf = zipfile.ZipFile(p)
+                idx = json.loads(zf.read("index.json"))
+            except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError, EOFError) as e:
+                raise self._corrupt(i, str(e) or type(e).__name__) from e
+            want = len(range(i * self.shard_size, min((i + 1) * self.shard_size, self.num_samples)))
+            if idx.get("count") != want or idx.get("first") != i * self.shard_size:
+                raise self._corrupt(i, f"holds {idx.get('count')} samples from {idx.get('first')}, expected {want} "
+                                       f"from {i * self.shard_size}")
+            self._zips[i], self._index[i] = zf, _ShardIndex(idx["first"], idx["samples"])
+        return self._zips[i], self._index[i]
+
+    def __getitem__(self, index: int) -> HOISample:
+        if not isinstance(index, (int, np.integer)):
+            raise TypeError(f"index must be an int, got {type(index).__name__}")
+        n = self.num_samples
+        if index < 0:
+            index += n
+        if not 0 <= index < n:
+            raise IndexError(f"index {index} out of range for a dataset of {n} samples")
+        i = int(index) // self.shard_size
+        zf, idx = self._open(i)
+        k = int(index) - idx.first
+        entry = idx.samples[k]
+        want = self.fields
+        d: dict[str, Any] = {}
+        for name, v in entry["scalars"].items():
+            if want is None or name in want:
+                d[name] = v
+        for name in entry["arrays"]:
+            if want is not None and name not in want:
+                continue
+            try:
+                with zf.open(f"{k:06d}/{name}.npy") as f:
+                    d[name] = np.lib.format.read_array(io.BytesIO(f.read()), allow_pickle=False)
+            except (zipfile.BadZipFile, KeyError, ValueError, OSError, EOFError) as e:
+                raise self._corrupt(i, f"sample {index} field {name}: {e}") from e
+        if want is not None:
+            lacking = [f for f in want if f not in d]
+            if lacking:
+                raise ValueError(f"sample {index} of {self.root} has no field(s) {lacking}")
+        return HOISample.from_dict(d)
+
+    def verify(self, progress: bool = False) -> None:
+        """Read every member of every shard and check its CRC-32.
+
+        Raises:
+            CorruptShardError naming the first bad shard.
+        """
+        bar = _Progress(self.num_shards, enabled=progress, label="shards")
+        for i in range(self.num_shards):
+            if not self.num_samples:
+                break
+            zf, _ = self._open(i)
+            try:
+                bad = zf.testzip()
+            except (zipfile.BadZipFile, OSError, EOFError) as e:
+                raise self._corrupt(i, str(e)) from e
+            if bad is not None:
+                raise self._corrupt(i, f"member {bad} fails its CRC-32")
+            bar.update(1)
+        bar.close()
+
+    def close(self) -> None:
+        for zf in self._zips.values():
+            zf.close()
+        self._zips, self._index = {}, {}
+
+    def __getstate__(self):
+        d = self.__dict__.copy()
+        d["_zips"], d["_index"] = {}, {}
+        return d
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass

@@ -1,0 +1,164 @@
+"""The sharded store: round trips, determinism, resume after a kill, slices, corruption."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from hoikit.data import CorruptShardError, HOIDataset, HOISample, StoreWriter, write_dataset
+from hoikit.data.store import parse_shard_spec
+
+
+class Maker:
+    """A picklable sample maker that depends only on the index."""
+
+    def __init__(self, size=8, fail_at=None):
+        self.size, self.fail_at = size, fail_at
+        self.calls = []
+
+    def __call__(self, i: int) -> HOISample:
+        if i == self.fail_at:
+            raise KeyboardInterrupt("simulated kill")
+        self.calls.append(i)
+        rng = np.random.default_rng([7, i])
+        return HOISample(
+            rgb=rng.integers(0, 255, (self.size, self.size, 3), dtype=np.uint8),
+            depth=rng.random((self.size, self.size), dtype=np.float32),
+            joints_3d=rng.standard_normal((21, 3)).astype(np.float32),
+            K=np.eye(3, dtype=np.float32),
+            object_family=["box", "mug"][i % 2],
+            object_id=i,
+            sample_id=i,
+        )
+
+
+def _digest(root):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted((root / "shards").iterdir())}
+
+
+def test_round_trip_all_fields(tmp_path):
+    m = Maker()
+    write_dataset(tmp_path / "d", 10, m, shard_size=4, meta={"source": "test", "seed": 7}, progress=False)
+    ds = HOIDataset(tmp_path / "d")
+    assert len(ds) == 10 and ds.num_shards == 3
+    for i in (0, 3, 4, 9, -1):
+        got, want = ds[i], Maker()(i % 10)
+        for k, v in want.to_dict().items():
+            g = getattr(got, k)
+            if isinstance(v, np.ndarray):
+                assert g.dtype == v.dtype and np.array_equal(g, v)
+            else:
+                assert g == v
+    with pytest.raises(IndexError):
+        ds[10]
+
+
+def test_fields_subset_loads_only_those(tmp_path):
+    write_dataset(tmp_path / "d", 5, Maker(), shard_size=2, progress=False)
+    s = HOIDataset(tmp_path / "d", fields=["joints_3d", "object_family"])[3]
+    assert s.present() == ("joints_3d", "object_family")
+    with pytest.raises(ValueError, match="unknown fields"):
+        HOIDataset(tmp_path / "d", fields=["rgbb"])
+
+
+def test_same_samples_same_bytes(tmp_path):
+    write_dataset(tmp_path / "a", 9, Maker(), shard_size=4, progress=False)
+    write_dataset(tmp_path / "b", 9, Maker(), shard_size=4, progress=False, compress=False)
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    write_dataset(tmp_path / "c", 9, Maker(), shard_size=4, progress=False, compress=True)
+    write_dataset(tmp_path / "e", 9, Maker(), shard_size=4, progress=False, compress=True)
+    assert _digest(tmp_path / "c") == _digest(tmp_path / "e")
+    assert np.array_equal(HOIDataset(tmp_path / "c")[8].rgb, HOIDataset(tmp_path / "a")[8].rgb)
+
+
+def test_resume_after_kill_skips_finished_shards(tmp_path):
+    root = tmp_path / "d"
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(root, 10, Maker(fail_at=6), shard_size=4, progress=False)
+    # shard 0 (samples 0-3) finished; shard 1 was being made: no partial file left behind
+    assert sorted(p.name for p in (root / "shards").iterdir()) == ["00000.zip"]
+    with pytest.raises(FileNotFoundError, match="incomplete: 2 of 3 shards missing"):
+        HOIDataset(root)
+    m = Maker()
+    w = write_dataset(root, 10, m, shard_size=4, progress=False)
+    assert w.complete() and m.calls == list(range(4, 10))
+    fresh = tmp_path / "fresh"
+    write_dataset(fresh, 10, Maker(), shard_size=4, progress=False)
+    assert _digest(root) == _digest(fresh)
+
+
+def test_slices_fill_disjoint_shards(tmp_path):
+    root = tmp_path / "d"
+    for k in range(3):
+        write_dataset(root, 11, Maker(), shard_size=2, shards=(k, 3), progress=False)
+    whole = tmp_path / "w"
+    write_dataset(whole, 11, Maker(), shard_size=2, progress=False)
+    assert _digest(root) == _digest(whole)
+    assert parse_shard_spec("2/4") == (2, 4)
+    for bad in ("4/4", "x", "1/0"):
+        with pytest.raises(ValueError, match="--shard"):
+            parse_shard_spec(bad)
+
+
+def test_workers_match_single_process(tmp_path):
+    write_dataset(tmp_path / "p", 8, Maker(), shard_size=2, workers=2, progress=False)
+    write_dataset(tmp_path / "s", 8, Maker(), shard_size=2, progress=False)
+    assert _digest(tmp_path / "p") == _digest(tmp_path / "s")
+
+
+def test_other_parameters_refuse_to_resume(tmp_path):
+    write_dataset(tmp_path / "d", 4, Maker(), shard_size=2, meta={"seed": 1}, progress=False)
+    with pytest.raises(ValueError, match="differs in seed"):
+        StoreWriter(tmp_path / "d", 4, 2, meta={"seed": 2})
+    with pytest.raises(ValueError, match="num_samples"):
+        StoreWriter(tmp_path / "d", 5, 2, meta={"seed": 1})
+
+
+def test_truncated_and_corrupted_shards_are_named(tmp_path):
+    root = tmp_path / "d"
+    write_dataset(root, 6, Maker(), shard_size=2, progress=False)
+    p = root / "shards" / "00001.zip"
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    ds = HOIDataset(root)
+    ds[0]
+    with pytest.raises(CorruptShardError, match="00001.zip is corrupt"):
+        ds[2]
+    # flip bytes inside an array member: the CRC catches it
+    p.write_bytes(data)
+    q = root / "shards" / "00002.zip"
+    raw = bytearray(q.read_bytes())
+    pos = raw.find(b"\x93NUMPY") + 200
+    raw[pos:pos + 8] = bytes(8)
+    q.write_bytes(bytes(raw))
+    with pytest.raises(CorruptShardError, match="00002.zip"):
+        HOIDataset(root).verify()
+    with pytest.raises(CorruptShardError, match="00002.zip"):
+        HOIDataset(root)[4]
+
+
+def test_missing_and_wrong_manifest(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        HOIDataset(tmp_path / "nope")
+    (tmp_path / "x").mkdir()
+    with pytest.raises(FileNotFoundError, match="manifest.json is missing"):
+        HOIDataset(tmp_path / "x")
+    write_dataset(tmp_path / "d", 2, Maker(), shard_size=2, progress=False)
+    m = json.loads((tmp_path / "d" / "manifest.json").read_text())
+    m["schema_version"] = 999
+    (tmp_path / "d" / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match="schema version 999"):
+        HOIDataset(tmp_path / "d")
+
+
+def test_invalid_sample_rejected_before_writing(tmp_path):
+    bad = HOISample(joints_3d=np.zeros((20, 3), np.float32))
+    w = StoreWriter(tmp_path / "d", 1, 1)
+    with pytest.raises(ValueError, match="joints_3d"):
+        w.write_shard(0, [bad])
+    assert not w.is_done(0)
+    with pytest.raises(ValueError, match="NaN"):
+        w.write_shard(0, [HOISample(joints_3d=np.full((21, 3), np.nan, np.float32))])
