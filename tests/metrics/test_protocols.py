@@ -88,3 +88,62 @@ def test_bad_protocol_and_shapes(hands):
         evaluate({"joints": J}, {"joints": J}, "coco")
     with pytest.raises(ValueError, match=r"\(N, 21, 3\)"):
         evaluate({"joints": J[:, :20]}, {"joints": J[:, :20]}, "stb")
+
+
+# ----------------------------------------------------------------------------- rhd, do, ed (dataset adapters)
+def _tips_visible(n, missing=()):
+    vis = np.zeros((n, 21), dtype=bool)
+    vis[:, [4, 8, 12, 16, 20]] = True
+    for i, j in missing:
+        vis[i, j] = False
+    return vis
+
+
+def test_rhd_root_relative_on_visible_joints(hands):
+    _, J, _, _ = hands
+    pred = J + np.array([0.05, -0.02, 0.1])  # a global offset: root-relative error 0
+    pred[0, 7] += np.array([0.0, 0.03, 0.0])  # 30 mm on one joint of sample 0
+    vis = np.ones((4, 21), dtype=bool)
+    vis[0, 0] = False  # an occluded root still anchors the alignment (its 3D label exists)
+    m, curves = evaluate({"joints": pred}, {"joints": J, "visible": vis}, "rhd")
+    assert m["rr_mpjpe_mm"] == pytest.approx(30.0 / vis.sum(), abs=1e-9)
+    assert m["rr_mpjpe_median_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert 0.99 < m["rr_mpjpe_auc"] < 1.0 and set(curves) == {"rr_mpjpe"}
+    vis[0, 7] = False  # the bad joint not visible: perfect
+    m, _ = evaluate({"joints": pred}, {"joints": J, "visible": vis}, "rhd")
+    assert m["rr_mpjpe_mm"] == pytest.approx(0.0, abs=1e-9) and m["rr_mpjpe_auc"] == pytest.approx(1.0)
+    uv = np.random.default_rng(0).random((4, 21, 2)) * 300
+    m, curves = evaluate({"joints": J, "joints_2d": uv + [3.0, 4.0]}, {"joints": J, "joints_2d": uv}, "rhd")
+    assert m["epe2d_px"] == pytest.approx(5.0) and "epe2d" in curves
+    with pytest.raises(ValueError, match=r"\(N, 21, 2\)"):
+        evaluate({"joints": J, "joints_2d": uv[:, :5]}, {"joints": J, "joints_2d": uv[:, :5]}, "rhd")
+
+
+def test_fingertip_protocols_use_only_the_annotated_tips(hands):
+    _, J, _, _ = hands
+    gt = np.zeros_like(J)
+    gt[:, [4, 8, 12, 16, 20]] = J[:, [4, 8, 12, 16, 20]]  # DO / ED: only the tips are labelled (0 elsewhere)
+    vis = _tips_visible(4, missing=[(1, 12)])
+    pred = J + np.array([0.0, 0.0, 0.04])  # 40 mm along z, the other joints wildly off on purpose
+    pred[:, [0, 1, 5, 9]] += 1.0
+    pred[1, 12] += 5.0  # a huge error at an unannotated tip
+    for protocol in ("do", "ed"):
+        m, curves = evaluate({"joints": pred}, {"joints": gt, "visible": vis}, protocol)
+        assert m["tip_mpjpe_mm"] == pytest.approx(40.0)
+        assert m["tip_mpjpe_auc"] == pytest.approx(np.mean(np.linspace(0, 100, 101) >= 40.0), abs=0.01)
+        # translating onto the annotated tips' centroid removes a common offset
+        assert m["tip_ca_mpjpe_mm"] == pytest.approx(0.0, abs=1e-9) and m["tip_ca_mpjpe_auc"] > 0.99
+        assert set(curves) == {"tip_mpjpe", "tip_ca_mpjpe"}
+        assert curves["tip_mpjpe"][0][-1] == 100.0
+    uv = np.random.default_rng(1).random((4, 21, 2)) * 400
+    m, _ = evaluate({"joints": pred, "joints_2d": uv + [6.0, 8.0]}, {"joints": gt, "visible": vis, "joints_2d": uv}, "ed")
+    assert m["tip_epe2d_px"] == pytest.approx(10.0) and 0.0 < m["tip_epe2d_auc"] < 1.0
+    with pytest.raises(ValueError, match="no annotated joint"):
+        evaluate({"joints": pred}, {"joints": gt, "visible": np.zeros((4, 21), bool)}, "do")
+
+
+def test_protocol_names_match_the_adapters():
+    from hoikit.data.adapters import ADAPTERS, PROTOCOL_OF
+    from hoikit.metrics.protocols import PROTOCOLS
+
+    assert set(PROTOCOL_OF) == set(ADAPTERS) and set(PROTOCOL_OF.values()) <= set(PROTOCOLS)

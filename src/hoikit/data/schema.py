@@ -66,6 +66,7 @@ FIELDS: dict[str, FieldSpec] = {
     # hand (2D per view, 3D in the world frame)
     "joints_2d": FieldSpec("float32", (21, 2), True, "hand joints projected, pixels, hoikit (FreiHAND) order"),
     "joint_visible": FieldSpec("bool", (21,), True, "joint not occluded: rendered depth at its pixel not closer than the joint by more than 30 mm"),
+    "joints_valid": FieldSpec("bool", (21,), False, "joint is annotated (datasets labelling a subset, e.g. DO/ED fingertips; unlabelled joints hold 0); absent = all 21 labelled"),
     "joints_3d": FieldSpec("float32", (21, 3), False, "hand joints, metres, world frame, hoikit order"),
     "hand_vertices": FieldSpec("float32", ("N", 3), False, "hand mesh vertices, metres, world frame"),
     "hand_pose": FieldSpec("float32", (48,), False, "HandModel axis-angle pose (global + 15 joints), flat_hand_mean=True"),
@@ -150,6 +151,7 @@ class HOISample:
     cam_t: np.ndarray | None = None
     joints_2d: np.ndarray | None = None
     joint_visible: np.ndarray | None = None
+    joints_valid: np.ndarray | None = None
     joints_3d: np.ndarray | None = None
     hand_vertices: np.ndarray | None = None
     hand_pose: np.ndarray | None = None

@@ -8,7 +8,8 @@ Keys (all optional except ``joints``; a metric is reported when its keys are pre
 * ``joints`` (N, 21, 3); ``visible`` (N, 21) in the ground truth;
 * ``vertices`` (N, V, 3) and ``faces`` (F, 3): hand meshes;
 * ``object_vertices`` (N, Vo, 3) and ``object_faces`` (Fo, 3): object meshes (one topology);
-* ``object_center`` (N, 3), ``object_corners`` (N, 8, 3).
+* ``object_center`` (N, 3), ``object_corners`` (N, 8, 3);
+* ``joints_2d`` (N, 21, 2), pixels (``rhd``, ``do``, ``ed``).
 
 Protocols:
 
@@ -25,6 +26,17 @@ Protocols:
   error Eh (cm), hand Chamfer (cm^2) and F-scores Fh@1/Fh@5, object Chamfer and Fo@5/Fo@10, object
   centre error Eo and box-corner error (cm), contact ratio Cr (%), penetration depth Pd (cm),
   intersection volume Iv (cm^3).
+* ``rhd`` (Zimmermann & Brox 2017, their RHD evaluation): root-relative joint error (mean and
+  median, mm) and AUC over 20..50 mm on the joints RHD marks visible (``visible`` in ``gt``); with
+  ``joints_2d`` (N, 21, 2) pixels on both sides, the 2D error (px) and the 2D PCK AUC over 0..30 px.
+  The root is keypoint 0 (the wrist in hoikit's order; Zimmermann & Brox used the palm centre).
+* ``do`` (Dexter+Object, Sridhar et al. 2016) and ``ed`` (EgoDexter, Mueller et al. 2017), the
+  fingertip benchmarks of seed 000 Fig. 4: only the five fingertips are annotated (``visible``
+  marks the annotated ones, as ``hoikit.data.adapters`` writes them). 3D PCK over 0..100 mm and
+  its AUC on the camera-space fingertip error (``tip_*``; GANerated / Iqbal et al. report absolute
+  3D), the same after translating the prediction onto the annotated fingertips' centroid
+  (``tip_ca_*``, for root-relative predictors), and with ``joints_2d`` the fingertip 2D error and
+  2D PCK AUC over 0..30 px (``tip_*2d*``; seed 000 Fig. 4(c) shows the 2D PCK on ED).
 """
 
 from __future__ import annotations
@@ -37,9 +49,13 @@ from . import contact as C
 from . import mesh as M
 from . import pose as P
 
-__all__ = ["PROTOCOLS", "evaluate"]
+__all__ = ["PROTOCOLS", "evaluate", "THRESHOLDS_3D_0_100_MM"]
 
-PROTOCOLS: tuple[str, ...] = ("freihand", "ho3d", "dexycb", "stb", "obman")
+PROTOCOLS: tuple[str, ...] = ("freihand", "ho3d", "dexycb", "stb", "obman", "rhd", "do", "ed")
+
+#: 3D PCK thresholds of the fingertip benchmarks (DO, ED): 0..100 mm in 1 mm steps.
+THRESHOLDS_3D_0_100_MM: np.ndarray = np.linspace(0.0, 100.0, 101)
+THRESHOLDS_3D_0_100_MM.setflags(write=False)
 
 
 def _get(d: dict, key: str):
@@ -54,6 +70,65 @@ def _pose_block(out: dict, curves: dict, pred, gt, vis, align: str, name: str, t
     pck = P.pck_curve(np.nan_to_num(err, nan=0.0), thresholds, visible=finite)
     out[f"{name}_auc"] = P.auc(pck, thresholds)
     curves[name] = (np.asarray(thresholds, dtype=float), np.asarray(pck, dtype=float))
+
+
+def _error_block(out: dict, curves: dict, err: np.ndarray, name: str, unit: str, thresholds,
+                 median: bool = False) -> None:
+    """Mean (and median) error and PCK AUC of (N, J) errors with NaN at the joints not evaluated."""
+    finite = np.isfinite(err)
+    if not finite.any():
+        raise ValueError(f"no annotated joint to evaluate for {name!r} (every entry of `visible` is False)")
+    out[f"{name}_{unit}"] = float(np.mean(err[finite]))
+    if median:
+        out[f"{name}_median_{unit}"] = float(np.median(err[finite]))
+    pck = P.pck_curve(np.nan_to_num(err, nan=0.0), thresholds, visible=finite)
+    out[f"{name}_auc"] = P.auc(pck, thresholds)
+    curves[name] = (np.asarray(thresholds, dtype=float), np.asarray(pck, dtype=float))
+
+
+def _mask_errors(err: np.ndarray, vis) -> np.ndarray:
+    err = np.asarray(err, dtype=np.float64).copy()
+    if vis is not None:
+        err[~vis] = np.nan
+    return err
+
+
+def _joints_2d(pred: dict, gt: dict):
+    p2, g2 = _get(pred, "joints_2d"), _get(gt, "joints_2d")
+    if p2 is None or g2 is None:
+        return None, None
+    p2, g2 = p2.astype(np.float64), g2.astype(np.float64)
+    if p2.shape != g2.shape or p2.ndim != 3 or p2.shape[1:] != (21, 2):
+        raise ValueError(f"pred and gt 'joints_2d' must both be (N, 21, 2) pixels, got {p2.shape} and {g2.shape}")
+    return p2, g2
+
+
+def _rhd(out: dict, curves: dict, pj, gj, vis, pred: dict, gt: dict) -> None:
+    # Root-relative with the ground-truth root whatever its visibility (its 3D label exists), errors
+    # kept on the visible joints (Zimmermann & Brox's EvalUtil with the keypoint visibility mask).
+    err = _mask_errors(P.per_joint_errors(pj, gj, align="root"), vis)
+    _error_block(out, curves, err, "rr_mpjpe", "mm", P.THRESHOLDS_3D_20_50_MM, median=True)
+    p2, g2 = _joints_2d(pred, gt)
+    if p2 is not None:
+        err2 = _mask_errors(P.per_joint_errors(p2, g2, unit_scale=1.0), vis)
+        _error_block(out, curves, err2, "epe2d", "px", P.THRESHOLDS_2D_0_30_PX, median=True)
+
+
+def _fingertips(out: dict, curves: dict, pj, gj, vis, pred: dict, gt: dict) -> None:
+    tips = list(P.FINGERTIP_JOINTS)
+    tv = np.ones((len(pj), len(tips)), dtype=bool) if vis is None else vis[:, tips]
+    p, g = pj[:, tips], gj[:, tips]
+    err = np.where(tv, np.linalg.norm(p - g, axis=-1) * 1000.0, np.nan)
+    _error_block(out, curves, err, "tip_mpjpe", "mm", THRESHOLDS_3D_0_100_MM)
+    w = tv[..., None].astype(np.float64)
+    n = np.maximum(w.sum(1, keepdims=True), 1.0)
+    shift = ((g - p) * w).sum(1, keepdims=True) / n  # centroid of the annotated tips
+    err_ca = np.where(tv, np.linalg.norm(p + shift - g, axis=-1) * 1000.0, np.nan)
+    _error_block(out, curves, err_ca, "tip_ca_mpjpe", "mm", THRESHOLDS_3D_0_100_MM)
+    p2, g2 = _joints_2d(pred, gt)
+    if p2 is not None:
+        err2 = np.where(tv, np.linalg.norm(p2[:, tips] - g2[:, tips], axis=-1), np.nan)
+        _error_block(out, curves, err2, "tip_epe2d", "px", P.THRESHOLDS_2D_0_30_PX)
 
 
 def _surface_block(out: dict, prefix: str, pv, pf, gv, gf, thresholds_cm, n_samples: int, seed: int) -> None:
@@ -142,4 +217,8 @@ def evaluate(pred: dict[str, Any], gt: dict[str, Any], protocol: str, allow_open
     elif protocol == "obman":
         out["hand_joint_error_cm"] = M.joint_error_cm(pj, gj)
         _mesh_block(out, pred, gt, allow_open, n_samples, seed)
+    elif protocol == "rhd":
+        _rhd(out, curves, pj, gj, vis, pred, gt)
+    elif protocol in ("do", "ed"):
+        _fingertips(out, curves, pj, gj, vis, pred, gt)
     return out, curves
