@@ -250,6 +250,19 @@ class _Progress:
             self.stream.flush()
 
 
+def _worker_init() -> None:
+    """One thread per worker process for every library that would start its own pool (torch,
+    OpenMP, libigl, Mesa's llvmpipe): k workers on k cores instead of k x cores threads."""
+    for var in ("OMP_NUM_THREADS", "IGL_NUM_THREADS", "LP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
 def _run_shard(args) -> tuple[int, int, dict]:
     writer, make_sample, i = args
     samples, stats = [], {}
@@ -302,7 +315,7 @@ def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no inherited GL / torch threads
-            with ctx.Pool(min(workers, len(todo))) as pool:
+            with ctx.Pool(min(workers, len(todo)), initializer=_worker_init) as pool:
                 for _, n, st in pool.imap_unordered(_run_shard, [(w, make_sample, i) for i in todo]):
                     account(n, st)
     finally:
