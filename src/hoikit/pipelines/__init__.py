@@ -1,0 +1,1 @@
+"""Pipelines: one subpackage per seed method, each exposing make_pipeline(cfg) and PRESETS."""

@@ -1,0 +1,44 @@
+"""Seed 000: weakly-supervised domain adaptation (GAN + mesh renderer) for 3D hand pose under object occlusion.
+
+Baek, Kim and Kim, "Weakly-supervised Domain Adaptation via GAN and Mesh Model for Estimating 3D
+Hand Poses Interacting Objects" (CVPR 2020). ``make_pipeline`` and ``PRESETS`` register it with the
+shared trainer (``hoikit.train.registry.discover``) as ``da_pose``.
+"""
+
+from .batch import HAND, HOI, PAIRED, DABatch, collate, prepare_batch, to_sample
+from .config import CONFIG_PRESETS, MEAN_ORIENTATION, DAPoseConfig
+from .losses import (
+    DiscriminatorLosses, GeneratorLosses, discriminator_losses, discriminator_terms, generator_adversarial,
+    generator_losses, heatmap_loss, heatmap_targets, image_l1, masked_mean, pose_loss,
+)
+from .model import (
+    DAPoseNet, DAPoseOutput, HandImageGenerator, HandMesh, HandMeshEstimator, NeuralRenderer, ParamLayout,
+    TextureEstimator, build_discriminators,
+)
+from .pipeline import DAPosePipeline, PhaseSpec, make_pipeline, resolve_dataset
+from .refine import DAPosePrediction, RefineResult, infer, refine_params, reprojection_energy
+from .synthetic import RandomHOIDataset, random_hand_params
+
+#: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
+PRESETS = {
+    "cpu-tiny": dict(steps=2, batch_size=4, lr=1e-3, device="cpu", progress=False, out_dir="out/da_pose/cpu-tiny",
+                     pipeline=CONFIG_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
+    "cpu": dict(steps=6000, batch_size=8, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, grad_clip=10.0, device="cpu",
+                eval_every=1000, checkpoint_every=500, log_every=20, out_dir="out/da_pose/cpu",
+                pipeline=CONFIG_PRESETS["cpu"]()),
+    "paper": dict(steps=150000, batch_size=32, lr=1e-4, schedule="step", lr_milestones=(100000,), grad_clip=10.0,
+                  device="auto", eval_every=5000, checkpoint_every=5000, log_every=50, out_dir="out/da_pose/paper",
+                  pipeline=CONFIG_PRESETS["paper"]()),
+}
+
+__all__ = [
+    "PRESETS", "make_pipeline", "DAPosePipeline", "PhaseSpec", "resolve_dataset",
+    "DAPoseConfig", "CONFIG_PRESETS", "MEAN_ORIENTATION",
+    "DAPoseNet", "DAPoseOutput", "HandMesh", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer",
+    "HandImageGenerator", "ParamLayout", "build_discriminators",
+    "HAND", "HOI", "PAIRED", "DABatch", "prepare_batch", "collate", "to_sample",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "generator_adversarial",
+    "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
+    "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult",
+    "RandomHOIDataset", "random_hand_params",
+]

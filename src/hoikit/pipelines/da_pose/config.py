@@ -1,0 +1,214 @@
+"""Configuration of the ``da_pose`` pipeline (seed 000) and its named presets.
+
+Presets: ``cpu-tiny`` (64x64, a few channels: the 2-step test), ``cpu`` (128x128: a CPU run of about
+two hours on two cores), ``paper`` (256x256 and the sizes of seed 000 Table 1 / Sec. 3.1: features
+128x32x32, heatmaps 21x32x32, a 3-stage CPM with 7x7 stage kernels; for a GPU).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from ...nn.conv import NORMS
+
+__all__ = ["DAPoseConfig", "CONFIG_PRESETS", "MEAN_ORIENTATION"]
+
+#: Axis-angle of the default mean global rotation: the built-in right hand (template: fingers +X,
+#: back of the hand +Y, thumb -Z) turned to show its back to the camera with the fingers up the
+#: image and the thumb to the left (2 pi / 3 about (-1, 1, -1) / sqrt 3).
+MEAN_ORIENTATION = (-1.2091995761561452, 1.2091995761561452, -1.2091995761561452)
+
+
+@dataclass
+class DAPoseConfig:
+    """Model, loss, schedule, refinement and data settings of seed 000's domain adaptation network.
+
+    The defaults are the ``cpu-tiny`` sizes (a forward/backward in well under a second on a CPU).
+    """
+
+    # ------------------------------------------------------------------ input
+    image_size: int = 64
+    """Side of the square input crop x, pixels (seed 000: 256); divisible by 2 ** len(fpe_widths)."""
+
+    # ------------------------------------------------------------------ g_FPE (Sec. 3.1)
+    fpe_widths: tuple[int, ...] = (16, 24, 32)
+    """Channels of the CPM feature extractor's levels; each level halves the resolution (3 levels: 8x)."""
+    fpe_convs_per_level: int = 1
+    """3x3 blocks per feature-extractor level."""
+    feature_channels: int = 32
+    """Channels of the feature maps f (seed 000 Table 1: 128)."""
+    cpm_stages: int = 3
+    """CPM stages (seed 000 Sec. 3.1: 3); L_Heat supervises every stage."""
+    cpm_channels: int = 32
+    """Width of each CPM stage network."""
+    cpm_depth: int = 2
+    """Large-kernel blocks per refinement stage (Wei et al. 2016: 5)."""
+    cpm_kernel: int = 3
+    """Kernel of the refinement stages' blocks (Wei et al. 2016: 7)."""
+    norm: str = "group"
+    """Normalisation of every conv block: group, batch, instance or none (group: independent of the
+    batch's domain mix and identical in train and eval mode)."""
+
+    # ------------------------------------------------------------------ g_HME (Sec. 3.2)
+    hme_widths: tuple[int, ...] = (32, 32)
+    """Channels of the stride-2 blocks of the mesh estimator's encoder over [f, h]."""
+    hme_hidden: tuple[int, ...] = (128,)
+    """Hidden widths of the MLP that regresses the parameter vector p."""
+    articulation: str = "axis_angle"
+    """Finger articulation in p: axis_angle (15 joints x 3 = 45 entries) or pca (pca_comps
+    coefficients of the hand model's pose space)."""
+    pca_comps: int = 45
+    """Number of PCA coefficients when articulation = pca."""
+    mean_pose: bool = True
+    """Add the hand model's mean (relaxed) finger pose, so p = 0 is a relaxed hand."""
+    num_betas: int = 10
+    """Shape coefficients in p (MANO: 10)."""
+    mean_orientation: tuple[float, float, float] = MEAN_ORIENTATION
+    """Axis-angle of the global rotation at p = 0; p's rotation is applied on top of it."""
+    hand_extent_m: float = 0.18
+    """Camera prior: the hand size (metres) that, at zero depth offset, spans crop_fill of the crop."""
+    crop_fill: float = 0.75
+    """Camera prior: fraction of the crop the hand spans at zero depth offset."""
+    depth_range: float = 1.0
+    """The log-depth offset is bounded to +-depth_range (tanh), so the mesh stays in front of the camera."""
+
+    # ------------------------------------------------------------------ g_Tex, g_NR (Sec. 3.2)
+    tex_widths: tuple[int, ...] = (32, 32)
+    """Channels of the texture estimator's encoder over [f, h]."""
+    tex_hidden: tuple[int, ...] = (64,)
+    """Hidden widths of the texture estimator's MLP (output: one RGB per face)."""
+    render_sigma: float = 0.5
+    """Soft rasteriser edge sharpness, pixels^2 (SoftRas sigma)."""
+    render_gamma: float = 1e-4
+    """Soft rasteriser depth-aggregation temperature (SoftRas gamma)."""
+    render_shading: bool = True
+    """Shade the per-face colours with hoikit's default lights (False: flat albedo)."""
+
+    # ------------------------------------------------------------------ g_GAN, d1, d2 (Sec. 3.3-3.4)
+    gan_base: int = 16
+    """Channels after the generator's first block."""
+    gan_down: int = 1
+    """Stride-2 blocks of the generator's encoder (below the 1/8 input maps)."""
+    gan_residual: int = 1
+    """Residual blocks at the generator's bottleneck."""
+    disc_base: int = 16
+    """Channels of the discriminators' first layer."""
+    disc_layers: int = 3
+    """Stride-2 layers of the PatchGAN discriminators d1 and d2."""
+
+    # ------------------------------------------------------------------ losses (Eq. 1-5)
+    heatmap_sigma: float = 1.0
+    """Standard deviation of the Gaussian target heatmaps h_GT, heatmap cells."""
+    w_heat: float = 1.0
+    """Weight of L_Heat (Eq. 1; per stage and image: mean over joints of the summed squared error)."""
+    w_pos3d: float = 1.0
+    """Weight of the 3D part of L_Pos (Eq. 4; squared joint error in cm^2, mean over joints)."""
+    w_pos2d: float = 1.0
+    """Weight of the 2D part of L_Pos (squared reprojection error in percent of the crop, mean over joints / 100)."""
+    pos3d_root_relative: bool = False
+    """Compare root-relative joints in the 3D term (Eq. 4 compares absolute camera-frame joints)."""
+    w_img_adv: float = 0.1
+    """Weight of the adversarial terms of L_Img (Eq. 2) for the generator side."""
+    w_img_l1: float = 5.0
+    """Weight of the L1 terms of L_Img (Eq. 2; mean absolute pixel error)."""
+    w_d: float = 1.0
+    """Weight of L_d (Eq. 3) for the discriminators."""
+    adv_loss: str = "nonsaturating"
+    """Generator adversarial objective: nonsaturating (-log d(x''), Goodfellow et al. 2014's
+    practical form) or minimax (log(1 - d(x'')), Eq. 2 as printed)."""
+    d2_on_generated: bool = False
+    """Also show x'' to d2 as a negative (Sec. 3.4's text says generated images are fakes "in both
+    tasks"; Eq. 3 uses x'' for d1 only, the default)."""
+    use_hoi_pose_labels: bool = False
+    """The "+ HOI 3D annot." configuration (Table 3): use pose labels of HOI and paired samples too
+    (by default only hand-only samples supervise L_Heat and L_Pos)."""
+
+    # ------------------------------------------------------------------ schedule (Sec. 3.4)
+    pretrain_steps: int = 1
+    """Steps of the warm-up of g_FPE and g_HME on L_Heat + L_Pos (of x only) before joint training
+    (the paper: 30 epochs); 0 skips it."""
+    gen_lr: float = 0.0
+    """Learning rate of the generator side (0: the trainer's lr)."""
+    disc_lr: float = 0.0
+    """Learning rate of the discriminators (0: the trainer's lr)."""
+
+    # ------------------------------------------------------------------ test-time refinement (Eq. 6)
+    refine_steps: int = 50
+    """Steepest-descent iterations T of Eq. 6 (the paper: 50)."""
+    refine_gamma: float = 0.01
+    """Step size gamma of Eq. 6 (the paper: 0.01), on 2D joints in units of the crop side."""
+    eval_refine: bool = True
+    """Evaluate with the refinement (the metrics without it are reported as well)."""
+
+    # ------------------------------------------------------------------ data
+    train_data: str = "random:16"
+    """Training set: a dataset folder read with hoikit.data.HOIDataset, or random:N for N synthetic
+    samples rendered on the fly (smoke runs and tests)."""
+    eval_data: str = ""
+    """Evaluation set, same forms as train_data (empty: no evaluation)."""
+    data_seed: int = 0
+    """Seed of random:N data."""
+
+    def __post_init__(self) -> None:
+        ds = 2 ** len(self.fpe_widths)
+        if not self.fpe_widths or self.image_size < ds or self.image_size % ds:
+            raise ValueError(f"image_size must be a positive multiple of 2 ** len(fpe_widths) = {ds}, got {self.image_size}")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
+        if self.articulation not in ("axis_angle", "pca"):
+            raise ValueError(f"articulation must be 'axis_angle' or 'pca', got {self.articulation!r}")
+        if not 1 <= self.pca_comps <= 45 or not 0 <= self.num_betas <= 10:
+            raise ValueError(f"need 1 <= pca_comps <= 45 and 0 <= num_betas <= 10, got {self.pca_comps}, {self.num_betas}")
+        if self.adv_loss not in ("nonsaturating", "minimax"):
+            raise ValueError(f"adv_loss must be 'nonsaturating' or 'minimax', got {self.adv_loss!r}")
+        if self.cpm_stages < 1 or self.cpm_kernel % 2 == 0:
+            raise ValueError(f"need cpm_stages >= 1 and an odd cpm_kernel, got {self.cpm_stages}, {self.cpm_kernel}")
+        for name in ("pretrain_steps", "refine_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("heatmap_sigma", "hand_extent_m", "crop_fill", "render_sigma", "render_gamma", "depth_range"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if len(self.mean_orientation) != 3:
+            raise ValueError(f"mean_orientation must be 3 numbers (axis-angle), got {self.mean_orientation}")
+
+    @property
+    def downsample(self) -> int:
+        """Stride of f and h relative to the image (seed 000: 8)."""
+        return 2 ** len(self.fpe_widths)
+
+    @property
+    def map_size(self) -> int:
+        """Side of f and h (seed 000: 32)."""
+        return self.image_size // self.downsample
+
+    def replace(self, **changes) -> "DAPoseConfig":
+        return dataclasses.replace(self, **changes)
+
+
+def _cpu_tiny() -> DAPoseConfig:
+    return DAPoseConfig()
+
+
+def _cpu() -> DAPoseConfig:
+    return DAPoseConfig(
+        image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
+        cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
+        gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
+        pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="",
+    )
+
+
+def _paper() -> DAPoseConfig:
+    return DAPoseConfig(
+        image_size=256, fpe_widths=(64, 128, 256), fpe_convs_per_level=2, feature_channels=128, cpm_stages=3,
+        cpm_channels=128, cpm_depth=5, cpm_kernel=7, hme_widths=(256, 256), hme_hidden=(1024, 512),
+        tex_widths=(128, 256), tex_hidden=(512,), gan_base=64, gan_down=2, gan_residual=6, disc_base=64,
+        disc_layers=3, heatmap_sigma=1.0, pretrain_steps=20000, train_data="", eval_data="",
+    )
+
+
+#: Model configs of the named presets (the trainer presets, with batch sizes and steps, are
+#: :data:`hoikit.pipelines.da_pose.PRESETS`).
+CONFIG_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "paper": _paper}

@@ -1,0 +1,167 @@
+"""Inference of seed 000 (Sec. 3.5) and its test-time refinement (Eq. 6).
+
+Inference follows the training graph without supervision::
+
+    x -> (f, h) -> x' -> (f', h') -> x'' = g_GAN(f, h, f', h') -> (f'', h'') = g_FPE(x'')
+      -> p(0) = g_HME(f'', h'') -> p(T) by Eq. 6 -> mesh m'', joints y, final render z
+
+Eq. 6 is plain steepest descent on ``E(p) = || [y(p)]_XY - j ||_2^2``, ``j`` the 2D joints read
+from the heatmaps h'' (sub-pixel argmax, :func:`hoikit.nn.heatmap_argmax`), ``[y]_XY`` the joints
+projected through the crop's K, T = 50 steps of size gamma = 0.01. The paper leaves the unit of the
+2D joints open; we measure them in units of the crop side (``pixels / S``), the reading under which
+a 0.01 step is stable (``hoikit.hand.FitConfig.seed000_refinement`` makes the same choice for a
+256-pixel crop). It is implemented here directly with autograd over our parameter vector p (the
+camera part included) rather than through ``hoikit.hand.fit_to_keypoints``, whose variables are the
+hand model's raw pose, shape and metric translation: Eq. 6 is a descent on p itself, and the
+step's meaning depends on that parametrisation. Every sample descends independently (batched).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from ...geometry.camera import project
+from ...nn.heatmaps import heatmap_argmax
+from .model import DAPoseNet, HandMeshEstimator, check_inputs
+
+__all__ = ["RefineResult", "refine_params", "DAPosePrediction", "infer"]
+
+
+@dataclass
+class RefineResult:
+    """Result of :func:`refine_params`.
+
+    Attributes:
+        params: (B, P) p(T).
+        energy: (T + 1, B) E(p(t)) per step, crop-side units squared (``energy[0]`` at p(0)).
+    """
+
+    params: Tensor
+    energy: Tensor
+
+
+def reprojection_energy(hme: HandMeshEstimator, p: Tensor, target: Tensor, K: Tensor, image_size: int,
+                        weights: Tensor | None = None) -> Tensor:
+    """(B,) ``E(p) = sum_j w_j |project(y_j(p)) / S - target_j / S|^2`` (Eq. 6's energy; w = 1 by default)."""
+    uv = project(hme.decode(p, K, image_size).joints, K)
+    e = ((uv - target) / float(image_size)).pow(2).sum(-1)
+    if weights is not None:
+        e = e * weights
+    return e.sum(-1)
+
+
+def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
+                  gamma: float = 0.01, weights: Tensor | None = None) -> RefineResult:
+    """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``.
+
+    Args:
+        hme: the mesh estimator whose :meth:`~HandMeshEstimator.decode` maps p to joints.
+        p0: (B, P) initial parameters (detached inside).
+        target: (B, 21, 2) 2D joints j, pixels.
+        K: (B, 3, 3) intrinsics.
+        image_size: crop side S.
+        steps: T.
+        gamma: step size.
+        weights: optional (B, 21) per-joint weights (Eq. 6 has none).
+
+    Returns:
+        :class:`RefineResult`. Runs with gradients enabled even under ``torch.no_grad()``; the
+        network's parameters receive no gradient.
+    """
+    B = p0.shape[0]
+    if target.shape != (B, 21, 2) or K.shape != (B, 3, 3):
+        raise ValueError(f"expected target (B, 21, 2) and K (B, 3, 3) with B={B}, got {tuple(target.shape)}, {tuple(K.shape)}")
+    if steps < 0 or gamma < 0:
+        raise ValueError(f"need steps >= 0 and gamma >= 0, got {steps}, {gamma}")
+    target, K = target.detach(), K.detach()
+    history = []
+    with torch.enable_grad():
+        p = p0.detach().clone().requires_grad_(True)
+        for _ in range(steps):
+            e = reprojection_energy(hme, p, target, K, image_size, weights)
+            (g,) = torch.autograd.grad(e.sum(), p)
+            history.append(e.detach())
+            p = (p - gamma * g).detach().requires_grad_(True)
+        with torch.no_grad():
+            history.append(reprojection_energy(hme, p, target, K, image_size, weights))
+    return RefineResult(params=p.detach(), energy=torch.stack(history))
+
+
+@dataclass
+class DAPosePrediction:
+    """Result of :func:`infer` (Sec. 3.5).
+
+    Attributes:
+        x_prime: (B, 3, S, S) x', the mesh render from x.
+        x_dprime: (B, 3, S, S) x'', the GAN's hand-only image.
+        z: (B, 3, S, S) the final mesh m'' rendered with the texture of (f'', h'').
+        params: (B, P) the final parameters p(T) (p(0) without refinement).
+        params_init: (B, P) p(0) = g_HME(f'', h'').
+        vertices: (B, 778, 3) the final mesh m'', camera frame, metres.
+        joints: (B, 21, 3) the final joints y, camera frame, metres.
+        joints_2d: (B, 21, 2) y projected, pixels.
+        joints_norefine: (B, 21, 3) the joints of p(0) ("wo/ test refine." of Fig. 4).
+        joints_x: (B, 21, 3) the joints of the mesh m estimated from x ("init. mesh est." of Fig. 4).
+        heatmap_joints: (B, 21, 2) j, the sub-pixel peaks of h'', pixels.
+        heatmap_confidence: (B, 21) the peaks' heatmap values.
+        energy: (T + 1, B) Eq. 6's energy along the refinement (one row without refinement).
+    """
+
+    x_prime: Tensor
+    x_dprime: Tensor
+    z: Tensor
+    params: Tensor
+    params_init: Tensor
+    vertices: Tensor
+    joints: Tensor
+    joints_2d: Tensor
+    joints_norefine: Tensor
+    joints_x: Tensor
+    heatmap_joints: Tensor
+    heatmap_confidence: Tensor
+    energy: Tensor
+
+
+@torch.no_grad()
+def infer(net: DAPoseNet, x: Tensor, K: Tensor, refine: bool = True, steps: int | None = None,
+          gamma: float | None = None) -> DAPosePrediction:
+    """Seed 000's test-time pipeline on a batch of crops.
+
+    Args:
+        net: the trained generator side.
+        x: (B, 3, S, S) input crops in [0, 1].
+        K: (B, 3, 3) intrinsics of the crops.
+        refine: run Eq. 6.
+        steps, gamma: override the config's T and gamma.
+
+    Returns:
+        :class:`DAPosePrediction`.
+    """
+    cfg = net.cfg
+    check_inputs(x, K, cfg.image_size)
+    S = cfg.image_size
+    fpe = net.fpe(x)
+    mesh_x, _, render = net.mesh_renderer(fpe, K)
+    fpe_p = net.fpe(render.rgb)
+    x2 = net.gan(fpe.features, fpe.heatmaps, fpe_p.features, fpe_p.heatmaps)
+    fpe_pp = net.fpe(x2)
+    p0 = net.hme(fpe_pp.features, fpe_pp.heatmaps)
+    peaks = heatmap_argmax(fpe_pp.heatmaps, cfg.downsample)
+    mesh0 = net.hme.decode(p0, K, S)
+    if refine and (steps if steps is not None else cfg.refine_steps) > 0:
+        res = refine_params(net.hme, p0, peaks.points, K, S, cfg.refine_steps if steps is None else steps,
+                            cfg.refine_gamma if gamma is None else gamma)
+        p, energy = res.params, res.energy
+        mesh = net.hme.decode(p, K, S)
+    else:
+        p, mesh = p0, mesh0
+        energy = reprojection_energy(net.hme, p0, peaks.points, K, S)[None]
+    colors = net.tex(fpe_pp.features, fpe_pp.heatmaps)
+    z = net.nr(mesh.vertices, colors, K).rgb
+    return DAPosePrediction(
+        x_prime=render.rgb, x_dprime=x2, z=z, params=p, params_init=p0, vertices=mesh.vertices, joints=mesh.joints,
+        joints_2d=project(mesh.joints, K), joints_norefine=mesh0.joints, joints_x=mesh_x.joints,
+        heatmap_joints=peaks.points, heatmap_confidence=peaks.confidence, energy=energy)

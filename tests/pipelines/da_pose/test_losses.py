@@ -1,0 +1,120 @@
+import pytest
+import torch
+
+from hoikit.pipelines.da_pose import (
+    DAPosePipeline, collate, discriminator_losses, generator_adversarial, heatmap_loss, heatmap_targets, masked_mean,
+    prepare_batch,
+)
+from hoikit.pipelines.da_pose.batch import HAND, HOI, PAIRED
+
+from .helpers import ctx
+
+
+def test_masked_mean():
+    v = torch.tensor([1.0, 2.0, 30.0])
+    assert masked_mean(v, torch.tensor([True, True, False])) == 1.5
+    assert masked_mean(v, torch.zeros(3, dtype=torch.bool)) == 0
+
+
+def test_domain_resolution(tiny_cfg, tiny_batch):
+    b = prepare_batch(tiny_batch, 64)
+    dom = tiny_batch["domain"]
+    assert dom.tolist() == [HAND, HOI, PAIRED, HAND, HOI, PAIRED]
+    assert b.pose.tolist() == (dom == HAND).tolist() == b.pose3d.tolist()  # HOI labels unused by default
+    assert b.has_target.tolist() == (dom != HOI).tolist() and b.has_hoi.tolist() == (dom != HAND).tolist()
+    # hand-only target x * s_Hand; paired target the hand-only twin masked by its silhouette
+    assert torch.equal(b.hand_target[0], tiny_batch["rgb"][0] * tiny_batch["mask_hand"][0])
+    assert torch.equal(b.hand_target[2], tiny_batch["rgb_hand_only"][2] * tiny_batch["mask_hand_full"][2])
+    assert torch.equal(b.hand_target[1], torch.zeros(3, 64, 64))
+    plus = prepare_batch(tiny_batch, 64, use_hoi_pose_labels=True)
+    assert plus.pose.all()
+
+
+def test_prepare_batch_errors(tiny_batch):
+    with pytest.raises(ValueError, match="lacks 'K'"):
+        prepare_batch({k: v for k, v in tiny_batch.items() if k != "K"}, 64)
+    with pytest.raises(ValueError, match=r"rgb'\] must have shape \(6, 3, 32, 32\)"):
+        prepare_batch(tiny_batch, 32)
+    bad = dict(tiny_batch, domain=torch.tensor([0, 1, 2, 3, 0, 0]))
+    with pytest.raises(ValueError, match="domain"):
+        prepare_batch(bad, 64)
+    j = tiny_batch["joints_3d"].clone()
+    j[0, 3, 1] = float("nan")
+    with pytest.raises(ValueError, match="labelled samples \\[0\\]"):
+        prepare_batch(dict(tiny_batch, joints_3d=j), 64)
+    j = tiny_batch["joints_3d"].clone()
+    j[1] = float("nan")  # an HOI sample: its labels are not used, NaN is fine
+    b = prepare_batch(dict(tiny_batch, joints_3d=j), 64)
+    assert torch.isfinite(b.joints_3d).all()
+
+
+def test_heatmap_loss_zero_at_target(tiny_cfg, tiny_batch):
+    b = prepare_batch(tiny_batch, 64)
+    t = heatmap_targets(b.joints_2d, tiny_cfg)
+    assert t.shape == (6, 21, 8, 8)
+    assert heatmap_loss([t, t], t, b.pose) == 0
+    assert heatmap_loss([t + 0.1], t, b.pose) == pytest.approx(0.01 * 64)
+
+
+def test_hoi_only_batch_gives_zero_pose_gradient(tiny_cfg, tiny_data):
+    """HOI images have no pose labels: L_Heat + L_Pos of an HOI-only batch (whose synthetic labels
+    exist and are finite) has exactly zero gradient for every generator parameter."""
+    hoi = collate([tiny_data[i] for i in (1, 4, 7)])
+    assert (hoi["domain"] == HOI).all() and hoi["has_pose"].all()
+    pl = DAPosePipeline(tiny_cfg)
+    out = pl.training_step(hoi, ctx())
+    assert out["heat"] == 0 and out["pos"] == 0
+    (out["heat"] + out["pos"]).backward()
+    grads = [p.grad for p in pl.net.parameters() if p.grad is not None]
+    assert grads and all(torch.count_nonzero(g) == 0 for g in grads)
+    # ... while the same images labelled as hand-only do supervise the pose
+    pl.net.zero_grad()
+    hand = dict(hoi, domain=torch.zeros(3, dtype=torch.long))
+    out = pl.training_step(hand, ctx())
+    assert out["heat"] > 0 and out["pos"] > 0
+
+
+def test_generator_adversarial_modes():
+    logits = torch.tensor([-2.0, 0.0, 3.0]).view(3, 1, 1, 1)
+    ns = generator_adversarial(logits, "nonsaturating")
+    mm = generator_adversarial(logits, "minimax")
+    s = torch.sigmoid(logits.view(3))
+    assert torch.allclose(ns, -torch.log(s)) and torch.allclose(mm, torch.log(1 - s), atol=1e-6)
+    with pytest.raises(ValueError):
+        generator_adversarial(logits, "wgan")
+
+
+def test_discriminator_loss_decreases_on_fixed_problem(tiny_cfg, tiny_batch):
+    """L_d (Eq. 3) on a fixed batch and fixed fakes x'' falls within a few Adam steps."""
+    torch.manual_seed(0)
+    pl = DAPosePipeline(tiny_cfg)
+    b = prepare_batch(tiny_batch, 64)
+    with torch.no_grad():
+        fake = pl.net(b.rgb, b.K).x_dprime
+    opt = torch.optim.Adam(list(pl.d1.parameters()) + list(pl.d2.parameters()), lr=2e-4, betas=(0.5, 0.999))
+    hist, d1 = [], []
+    for _ in range(8):
+        dl = discriminator_losses(pl.d1, pl.d2, b, fake, tiny_cfg)
+        opt.zero_grad()
+        dl.d.backward()
+        opt.step()
+        hist.append(float(dl.d.detach()))
+        d1.append(float(dl.terms["d1_real"] + dl.terms["d1_fake"]))
+    assert set(dl.terms) == {"d1_real", "d1_fake", "d2_hand", "d2_hoi"}
+    assert hist[-1] < 0.7 * hist[0], hist
+    assert d1[-1] < 0.7 * d1[0], d1  # d1 alone learns real hand-only vs synthesised x''
+    assert not any(p.grad is not None and p.grad.abs().sum() > 0 for p in pl.net.parameters())
+
+
+def test_discriminator_step_reuses_generator_fakes(tiny_cfg, tiny_batch):
+    pl = DAPosePipeline(tiny_cfg.replace(d2_on_generated=True))
+    g = pl.training_step(tiny_batch, ctx(step=5))
+    fake = pl._fake[2]
+    d = pl.training_step(tiny_batch, ctx(step=5, optimizer="discriminator"))
+    assert set(d) == {"d", "d1_real", "d1_fake", "d2_hand", "d2_hoi", "d2_fake"} and pl._fake is None
+    b = prepare_batch(tiny_batch, 64)
+    ref = discriminator_losses(pl.d1, pl.d2, b, fake, pl.cfg)
+    assert torch.allclose(d["d"], ref.d)
+    assert set(g) == {"heat", "pos", "img_adv", "img_l1", "mpjpe_mm"}
+    warm = pl.training_step(tiny_batch, ctx(phase="pretrain", losses=("heat", "pos")))
+    assert set(warm) == {"heat", "pos", "mpjpe_mm"} and pl._fake is None

@@ -1,0 +1,106 @@
+import pytest
+import torch
+
+from hoikit.geometry import intrinsics_from_fov, project
+from hoikit.pipelines.da_pose import CONFIG_PRESETS, DAPoseConfig, DAPoseNet, DAPosePipeline, ParamLayout, build_discriminators
+from hoikit.pipelines.da_pose.model import ANCHOR_JOINT
+
+from .helpers import ctx
+
+
+def _K(B, S):
+    return intrinsics_from_fov(40.0, (S, S)).repeat(B, 1, 1)
+
+
+def test_param_layout_61_and_pca():
+    cfg = DAPoseConfig()
+    net = DAPoseNet(cfg)
+    assert net.hme.layout == ParamLayout(45, 10) and net.hme.layout.dim == 61
+    pca = DAPoseNet(cfg.replace(articulation="pca", pca_comps=12))
+    assert pca.hme.layout.dim == 3 + 12 + 10 + 3
+    rot, art, beta, cam = pca.hme.layout.split(torch.zeros(2, 28))
+    assert (rot.shape, art.shape, beta.shape, cam.shape) == ((2, 3), (2, 12), (2, 10), (2, 3))
+    with pytest.raises(ValueError, match="rotation 3 \\+ articulation 12"):
+        pca.hme.layout.split(torch.zeros(2, 61))
+
+
+def test_decode_zero_params_is_centred_in_front_of_camera():
+    cfg = DAPoseConfig()
+    hme = DAPoseNet(cfg).hme
+    K = _K(2, 64)
+    m = hme.decode(torch.zeros(2, 61), K, 64)
+    assert m.vertices.shape == (2, 778, 3) and m.joints.shape == (2, 21, 3)
+    uv = project(m.joints, K)
+    assert torch.allclose(uv[:, ANCHOR_JOINT], torch.full((2, 2), 31.5), atol=1e-3)
+    z_ref = K[0, 0, 0] * cfg.hand_extent_m / (cfg.crop_fill * 64)
+    assert torch.allclose(m.joints[:, ANCHOR_JOINT, 2], z_ref.expand(2), rtol=1e-5)
+    assert (m.vertices[..., 2] > 0.05).all() and (uv > 0).all() and (uv < 64).all()
+    with pytest.raises(ValueError, match="K must be"):
+        hme.decode(torch.zeros(2, 61), K[:1], 64)
+
+
+@pytest.mark.parametrize("name", ["cpu-tiny", "cpu"])
+def test_full_pass_shapes(name):
+    cfg = CONFIG_PRESETS[name]()
+    S, s = cfg.image_size, cfg.image_size // 8
+    net = DAPoseNet(cfg)
+    with torch.no_grad():
+        out = net(torch.rand(2, 3, S, S), _K(2, S))
+    assert out.fpe.features.shape == (2, cfg.feature_channels, s, s) and out.fpe.heatmaps.shape == (2, 21, s, s)
+    assert out.colors.shape == (2, 1552, 3)
+    for img in (out.x_prime, out.x_dprime):
+        assert img.shape == (2, 3, S, S) and img.min() >= 0 and img.max() <= 1
+    assert out.fpe_prime.heatmaps.shape == out.fpe_dprime.heatmaps.shape == (2, 21, s, s)
+    assert out.mesh_prime.joints.shape == (2, 21, 3)
+    d1, _ = build_discriminators(cfg)
+    assert d1.score(out.x_dprime).shape == (2,)
+
+
+def test_paper_preset_maps_at_256():
+    cfg = CONFIG_PRESETS["paper"]()
+    assert (cfg.image_size, cfg.feature_channels, cfg.cpm_stages, cfg.cpm_kernel, cfg.map_size) == (256, 128, 3, 7, 32)
+    net = DAPoseNet(cfg)
+    with torch.no_grad():
+        f = net.fpe(torch.rand(1, 3, 256, 256))
+    assert f.features.shape == (1, 128, 32, 32) and f.heatmaps.shape == (1, 21, 32, 32)
+
+
+def test_input_checks():
+    net = DAPoseNet(DAPoseConfig())
+    with pytest.raises(ValueError, match=r"x must be \(B, 3, 64, 64\)"):
+        net(torch.rand(1, 3, 32, 32), _K(1, 32))
+    with pytest.raises(ValueError, match="K must be"):
+        net(torch.rand(2, 3, 64, 64), _K(1, 64))
+    with pytest.raises(ValueError, match="multiple of"):
+        DAPoseConfig(image_size=60)
+    with pytest.raises(ValueError, match="articulation"):
+        DAPoseConfig(articulation="6d")
+
+
+def test_gradient_reaches_every_generator_parameter(tiny_cfg, tiny_batch):
+    """The joint-phase generator objective (Eq. 5 minus L_d) trains every parameter of g_FPE, g_HME,
+    g_Tex and g_GAN; the discriminators are frozen during that step."""
+    pl = DAPosePipeline(tiny_cfg)
+    losses = pl.training_step(tiny_batch, ctx())
+    total = sum(losses[k] for k in ("heat", "pos", "img_adv", "img_l1"))
+    total.backward()
+    missing = [n for n, p in pl.net.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0]
+    assert not missing, missing
+    assert all(p.grad is None for p in list(pl.d1.parameters()) + list(pl.d2.parameters()))
+    assert all(p.requires_grad for p in pl.d1.parameters())  # unfrozen again
+
+
+def test_decode_gradcheck_float64():
+    hme = DAPoseNet(DAPoseConfig()).hme.double()
+    K = _K(1, 64).double()
+    g = torch.Generator().manual_seed(0)
+    p = (0.2 * torch.randn(1, 61, generator=g, dtype=torch.float64)).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda q: project(hme.decode(q, K, 64).joints, K), (p,), eps=1e-6, atol=1e-5)
+
+
+def test_bf16_autocast_keeps_mesh_in_float32(tiny_cfg, tiny_batch):
+    pl = DAPosePipeline(tiny_cfg)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = pl.net(tiny_batch["rgb"][:2], tiny_batch["K"][:2])
+    assert out.mesh.vertices.dtype == torch.float32 and out.render.rgb.dtype == torch.float32
+    assert torch.isfinite(out.x_dprime.float()).all()

@@ -1,0 +1,67 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from hoikit.pipelines.da_pose import (
+    PRESETS, DAPoseConfig, DAPosePipeline, collate, make_pipeline, prepare_batch, resolve_dataset,
+)
+from hoikit.train import Trainer, get_pipeline, load_checkpoint
+
+
+def test_registry_finds_presets():
+    e = get_pipeline("da_pose")
+    assert list(e.presets) == ["cpu-tiny", "cpu", "paper"] == list(PRESETS)
+    sizes = {k: e.preset(k).pipeline.image_size for k in e.presets}
+    assert sizes == {"cpu-tiny": 64, "cpu": 128, "paper": 256}
+    tiny = e.preset("cpu-tiny")
+    assert tiny.steps == 2 and isinstance(make_pipeline(tiny), DAPosePipeline)
+    p = make_pipeline(tiny)
+    assert [ph.name for ph in p.phases()] == ["pretrain", "joint"] and set(p.optimizers()) == {"generator", "discriminator"}
+
+
+def test_two_step_training_and_exact_resume(tmp_path, tiny_data):
+    """cpu-tiny through the shared trainer: a warm-up step then a joint step (both optimisers);
+    1 + 1 steps with a resume equal 2 straight steps bit for bit."""
+    preset = get_pipeline("da_pose").preset("cpu-tiny")
+    cfg = dataclasses.replace(preset, out_dir=str(tmp_path / "a"), tensorboard=False,
+                              pipeline=preset.pipeline.replace(refine_steps=2))
+    a = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline, train_data=tiny_data, eval_data=tiny_data), name="da_pose")
+    res = a.fit()
+    assert res.finished and res.step == 2
+    assert {"heat", "pos", "img_adv", "img_l1", "d", "d1_fake"} <= set(res.losses)
+    assert all(np.isfinite(v) for v in res.losses.values())
+    assert {"mpjpe_mm", "mpjpe_mm_norefine", "mpjpe_mm_init", "auc_20_50", "err2d_px"} <= set(res.metrics)
+    assert res.metrics["labelled"] == 8  # evaluation uses every sample's labels, HOI included
+
+    b_cfg = dataclasses.replace(cfg, out_dir=str(tmp_path / "b"))
+    make = lambda c: DAPosePipeline(c.pipeline, train_data=tiny_data)  # noqa: E731
+    Trainer(b_cfg, make, name="da_pose").fit(stop_at=1)
+    b = Trainer(dataclasses.replace(b_cfg, resume="last"), make, name="da_pose")
+    b.fit()
+    sa = load_checkpoint(res.checkpoint)["modules"]
+    sb = load_checkpoint(b.last_checkpoint)["modules"]
+    for m in sa:
+        for k in sa[m]:
+            assert torch.equal(sa[m][k], sb[m][k]), (m, k)
+
+
+def test_resolve_dataset_and_collate_conversions(tiny_data):
+    cfg = DAPoseConfig()
+    ds = resolve_dataset("random:3", cfg)
+    assert len(ds) == 3 and resolve_dataset("", cfg) is None and resolve_dataset(tiny_data, cfg) is tiny_data
+    with pytest.raises(ValueError, match="random:N"):
+        resolve_dataset("random:x", cfg)
+    # numpy HWC uint8 images, (H, W) masks, a domain name, a missing rgb_hand_only and joints_3d
+    s0 = {"rgb": (np.random.rand(64, 64, 3) * 255).astype(np.uint8), "mask_hand": np.ones((64, 64), np.uint8),
+          "mask_object": np.zeros((64, 64), np.uint8), "K": tiny_data[0]["K"].numpy(),
+          "joints_2d": tiny_data[0]["joints_2d"].numpy(), "domain": "hand", "source": "test"}
+    s1 = dict(tiny_data[2])
+    b = collate([s0, s1])
+    assert b["rgb"].shape == (2, 3, 64, 64) and b["rgb"].dtype == torch.float32 and b["rgb"].max() <= 1
+    assert b["mask_hand"].shape == (2, 1, 64, 64) and b["domain"].tolist() == [0, 2]
+    assert b["has_joints_3d"].tolist() == [False, True] and "source" not in b
+    assert b["rgb_hand_only"][0].abs().sum() == 0
+    pb = prepare_batch(b, 64)
+    assert pb.pose.tolist() == [True, False] and pb.pose3d.tolist() == [False, False]
