@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml constraints.txt
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq $(GL_PKGS); \
 	  else echo "hoikit: OpenGL rendering needs: sudo apt-get install -y $(GL_PKGS)"; fi; fi
 	test -x $(VPY) || $(PY) -m venv $(VENV)
-	$(VPY) -m pip install -q -c constraints.txt -e '.[dev,bench]'
+	$(VPY) -m pip install -q -c constraints.txt -e '.[dev,bench,mediapipe]'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -7,7 +7,8 @@ import sys
 
 from .. import __version__
 from . import eval as eval_cmd
-from . import hand, train
+from . import data, hand, train
+from . import predict
 
 __all__ = ["main", "build_parser"]
 
@@ -15,10 +16,12 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: 3D hand-object interaction perception toolkit.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,train,eval}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,data,train,eval,predict}")
     hand.add_parser(sub)
+    data.add_parser(sub)
     train.add_parser(sub)
     eval_cmd.add_parser(sub)
+    predict.add_parser(sub)
     return p
 
 

@@ -1,0 +1,29 @@
+"""Real photos in: MediaPipe hand keypoints, HandModel fitting, a 3D hand mesh in camera space.
+
+``detect_hands`` (:mod:`.mediapipe_hands`) finds hands and their 21 keypoints with MediaPipe
+Hands (the optional extra ``hoikit[mediapipe]``); ``reconstruct_hand`` (:mod:`.reconstruct`)
+fits the HandModel to them through the camera; ``draw_overlay`` (:mod:`.overlay`) draws the result
+over the photo. ``hoikit predict hand`` is the command-line front end.
+
+Layering: imports ``geometry``, ``hand`` and (for the overlay) ``render``.
+"""
+
+from .image import LoadedImage, as_rgb_array, load_image
+from .mediapipe_hands import (
+    INSTALL_HINT, MEDIAPIPE_VERSION, Attempt, Detections, HandDetection, MediaPipeUnavailable,
+    detect_hands, detection_attempts, mediapipe_available, require_mediapipe,
+)
+from .overlay import draw_overlay
+from .reconstruct import (
+    DEFAULT_FOV_DEG, FittedHands, HandReconstruction, ReconstructConfig, as_intrinsics, default_intrinsics,
+    fit_hands, hand_model, reconstruct_hand,
+)
+
+__all__ = [
+    "LoadedImage", "load_image", "as_rgb_array",
+    "HandDetection", "Detections", "Attempt", "detect_hands", "detection_attempts",
+    "MediaPipeUnavailable", "require_mediapipe", "mediapipe_available", "MEDIAPIPE_VERSION", "INSTALL_HINT",
+    "ReconstructConfig", "HandReconstruction", "FittedHands", "fit_hands", "reconstruct_hand",
+    "default_intrinsics", "as_intrinsics", "DEFAULT_FOV_DEG", "hand_model",
+    "draw_overlay",
+]
