@@ -1,6 +1,7 @@
 """``hoikit train``: listing, the resolved config, overrides, a run, resume, errors."""
 
 import argparse
+import re
 import json
 
 import pytest
@@ -21,7 +22,8 @@ def _run(argv):
 def test_list_shows_pipelines_and_presets(capsys):
     assert _run(["--list"]) == 0
     out = capsys.readouterr().out
-    assert "toy  two-head regression MLP with a critic (tests only)" in out
+    assert re.search(r"^  toy +two-head regression MLP with a critic \(tests only\)$", out, re.M)
+    assert re.search(r"^  da-pose +Seed 000", out, re.M)  # built-ins listed under their command-line names
     assert "--preset tiny: 6 steps, batch 8, lr 0.001, fp32" in out and "--preset phased" in out
 
 

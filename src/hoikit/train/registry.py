@@ -4,7 +4,7 @@ Pipelines never import ``hoikit.train``; they are registered from above (the CLI
 given to ``hoikit train --import``, a test), or found by :func:`discover`: a subpackage
 ``hoikit.pipelines.<name>`` that exposes ``make_pipeline(cfg)`` and ``PRESETS`` (``{preset:
 dict of TrainConfig fields, "pipeline" holding the pipeline's config dataclass}``) is registered as
-``<name>``.
+``<name>`` with underscores written as hyphens (``da_pose`` -> ``da-pose``; lookups accept both).
 """
 
 from __future__ import annotations
@@ -101,13 +101,14 @@ def discover() -> None:
     except ImportError:
         return
     for info in pkgutil.iter_modules(getattr(pkg, "__path__", [])):
-        if info.name in _REGISTRY:
+        name = info.name.replace("_", "-")  # the command-line spelling: da_pose -> da-pose
+        if name in _REGISTRY:
             continue
         mod = importlib.import_module(f"hoikit.pipelines.{info.name}")
         make, presets = getattr(mod, "make_pipeline", None), getattr(mod, "PRESETS", None)
         if callable(make) and presets:
             doc = (mod.__doc__ or "").strip().splitlines()
-            register_pipeline(info.name, make, presets, doc[0] if doc else "")
+            register_pipeline(name, make, presets, doc[0] if doc else "")
 
 
 def list_pipelines() -> list[PipelineEntry]:
@@ -123,6 +124,8 @@ def get_pipeline(name: str) -> PipelineEntry:
         ValueError: an unknown name (with the registered ones).
     """
     discover()
+    if name not in _REGISTRY and name.replace("_", "-") in _REGISTRY:  # da_pose is da-pose
+        name = name.replace("_", "-")
     if name not in _REGISTRY:
         close = difflib.get_close_matches(name, list(_REGISTRY), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""

@@ -55,8 +55,8 @@ def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0):
     Args:
         spec: a map-style ``Dataset`` (used as is), a zero-argument callable returning one, ``""``
             (none), ``"random:N"`` (:class:`~hoikit.pipelines.da_pose.synthetic.RandomHOIDataset`
-            of N samples at the config's size, seeded by ``data_seed + seed_offset``) or a dataset
-            folder read with ``hoikit.data.HOIDataset``.
+            of N samples at the config's size, seeded by ``data_seed + seed_offset``) or dataset
+            folders by domain, ``"hand=DIR,hoi=DIR,paired=DIR"`` (:mod:`.data`).
         cfg: the pipeline config.
         seed_offset: added to ``data_seed`` for random data (the evaluation set uses 1).
 
@@ -64,7 +64,7 @@ def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0):
         The dataset, or None for ``""``.
 
     Raises:
-        ValueError: a malformed ``random:N`` or a folder while ``hoikit.data.HOIDataset`` is unavailable.
+        ValueError: a malformed ``random:N`` or data spec, or folders unfit for the model (see :mod:`.data`).
     """
     if spec is None or (isinstance(spec, str) and not spec.strip()):
         return None
@@ -80,12 +80,9 @@ def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0):
         except ValueError:
             raise ValueError(f"random data is 'random:N' with an integer N, got {spec!r}") from None
         return RandomHOIDataset(n, cfg.image_size, seed=cfg.data_seed + seed_offset)
-    try:
-        from ...data import HOIDataset  # the data engine's reader
-    except ImportError as e:
-        raise ValueError(f"data {spec!r} is a dataset folder, but hoikit.data.HOIDataset is not available ({e}); "
-                         f"use random:N or pass a Dataset to DAPosePipeline") from None
-    return HOIDataset(spec)
+    from .data import mixed_dataset
+
+    return mixed_dataset(spec, cfg.image_size)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,110 @@
+"""Seed 000's training data (Table 2) from hoikit dataset folders.
+
+A data spec names one folder per domain: ``"hand=DIR_A,hoi=DIR_B,paired=DIR_C"`` (any subset;
+a bare ``DIR`` is one domain inferred from its preset). Each folder is an ``hoikit.data`` store,
+e.g. made by ``hoikit data generate --preset hand-only|hoi|paired``:
+
+* ``hand`` — D_Hand: (x, s_Hand, y): the image, the hand mask, 2D/3D joints (pose labels used);
+* ``hoi`` — D_HOI: (x, s_HOI): the image and the hand + object masks; its joints are loaded
+  (for evaluation and the "+ HOI 3D labels" configuration) but the losses ignore them unless
+  ``use_hoi_pose_labels``;
+* ``paired`` — D_Paired: (x, x_*, s_Hand, s_HOI): the HOI image, its hand-only twin and the
+  masks; no pose labels are used.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .batch import HAND, HOI, PAIRED
+
+__all__ = ["DomainDataset", "parse_data_spec", "mixed_dataset", "DOMAIN_FIELDS"]
+
+_BASE = ("rgb", "K", "mask_hand", "joints_2d", "joints_3d")
+#: The fields each domain loads.
+DOMAIN_FIELDS: dict[str, tuple[str, ...]] = {
+    "hand": _BASE,
+    "hoi": _BASE + ("mask_object",),
+    "paired": _BASE + ("mask_object", "rgb_hand_only", "mask_hand_full"),
+}
+_CODES = {"hand": HAND, "hoi": HOI, "paired": PAIRED}
+_PRESET_DOMAIN = {"hand-only": "hand", "hoi": "hoi", "paired": "paired", "rgbd": "hoi"}
+
+
+class DomainDataset(torch.utils.data.Dataset):
+    """One domain of the training data: an ``hoikit.data.HOIDataset`` read with the domain's fields,
+    each sample a dict with its ``domain`` code and ``has_pose`` (joints present).
+
+    Args:
+        root: dataset folder.
+        domain: 'hand', 'hoi' or 'paired' (None: from the folder's preset).
+        image_size: the model's input size; the data must have been made at it.
+
+    Raises:
+        ValueError: unknown domain, a folder whose images are not ``image_size`` square, or one
+            lacking a field the domain needs (with the generate command that makes the right one).
+    """
+
+    def __init__(self, root: str | Path, domain: str | None, image_size: int):
+        from ...data import HOIDataset, read_manifest
+
+        m = read_manifest(root)
+        if domain is None:
+            preset = m.get("preset")
+            if preset not in _PRESET_DOMAIN:
+                raise ValueError(f"cannot tell the domain of {root} (preset {preset!r}); name it: hand=DIR, hoi=DIR "
+                                 "or paired=DIR")
+            domain = _PRESET_DOMAIN[preset]
+        if domain not in DOMAIN_FIELDS:
+            raise ValueError(f"unknown domain {domain!r}; expected one of {list(DOMAIN_FIELDS)}")
+        size = (m.get("config") or {}).get("image_size")
+        if size is not None and size != image_size:
+            raise ValueError(f"{root} holds {size}x{size} images but the model takes {image_size}x{image_size}; "
+                             f"generate it with --set image_size={image_size}")
+        have = m.get("fields")
+        need = DOMAIN_FIELDS[domain]
+        if have is not None:
+            lacking = [f for f in need if f not in have and f not in ("joints_2d", "joints_3d")]
+            if lacking:
+                preset = {"hand": "hand-only", "hoi": "hoi", "paired": "paired"}[domain]
+                raise ValueError(f"{root} lacks {lacking} for the {domain!r} domain; make it with "
+                                 f"`hoikit data generate --preset {preset} --set image_size={image_size} ...`")
+            need = tuple(f for f in need if f in have)
+        self.root, self.domain = Path(root), domain
+        self.ds = HOIDataset(root, fields=need)
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        d = self.ds[i].to_dict()
+        d["domain"] = _CODES[self.domain]
+        d["has_pose"] = "joints_2d" in d
+        return d
+
+
+def parse_data_spec(spec: str) -> list[tuple[str | None, str]]:
+    """``"hand=A,hoi=B"`` -> ``[("hand", "A"), ("hoi", "B")]``; a bare path has domain None."""
+    out = []
+    for part in (p.strip() for p in spec.split(",")):
+        if not part:
+            continue
+        if "=" in part:
+            dom, path = (x.strip() for x in part.split("=", 1))
+            if dom not in DOMAIN_FIELDS:
+                raise ValueError(f"unknown domain {dom!r} in data spec {spec!r}; expected {list(DOMAIN_FIELDS)}")
+            out.append((dom, path))
+        else:
+            out.append((None, part))
+    if not out:
+        raise ValueError(f"empty data spec {spec!r}")
+    return out
+
+
+def mixed_dataset(spec: str, image_size: int) -> torch.utils.data.Dataset:
+    """The concatenation of the spec's domain datasets (the training loop shuffles across them)."""
+    parts = [DomainDataset(path, dom, image_size) for dom, path in parse_data_spec(spec)]
+    return parts[0] if len(parts) == 1 else torch.utils.data.ConcatDataset(parts)

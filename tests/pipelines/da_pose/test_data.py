@@ -1,0 +1,64 @@
+"""da_pose on the data engine's folders: Table 2's three domains, and 2 training steps on them."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from hoikit.pipelines.da_pose import DAPosePipeline, collate, prepare_batch
+from hoikit.pipelines.da_pose.data import DomainDataset, mixed_dataset, parse_data_spec
+from hoikit.train import Trainer, get_pipeline
+
+
+@pytest.fixture(scope="module")
+def folders(synth_dataset):
+    return {"hand": synth_dataset("hand-only"), "hoi": synth_dataset("hoi"), "paired": synth_dataset("paired")}
+
+
+def test_domains_load_what_table_2_lists(folders):
+    for dom, path in folders.items():
+        ds = DomainDataset(path, None, 64)
+        assert ds.domain == dom  # inferred from the folder's preset
+        s = ds[0]
+        assert {"rgb", "K", "mask_hand"} <= set(s) and s["has_pose"]
+        assert ("mask_object" in s) == (dom != "hand") and ("rgb_hand_only" in s) == (dom == "paired")
+    spec = ",".join(f"{k}={v}" for k, v in folders.items())
+    assert [d for d, _ in parse_data_spec(spec)] == ["hand", "hoi", "paired"]
+    mix = mixed_dataset(spec, 64)
+    b = prepare_batch(collate([mix[i] for i in range(len(mix))]), 64)
+    dom = b.domain.tolist()
+    assert dom == [0] * 3 + [1] * 3 + [2] * 3
+    # pose labels supervise the hand-only domain only; the others bring masks and the paired twin
+    assert b.pose.tolist() == [True] * 3 + [False] * 6
+    assert b.has_target.tolist() == [True] * 3 + [False] * 3 + [True] * 3
+    assert b.has_hoi.tolist() == [False] * 3 + [True] * 6
+    # the paired target is the hand-only twin on black: zero outside the full hand mask
+    paired = b.hand_target[6:]
+    full = torch.stack([torch.from_numpy(mix[i]["mask_hand_full"]) for i in range(6, 9)]).float()[:, None]
+    assert (paired * (1 - full)).abs().max() == 0 and paired.abs().sum() > 0
+    # the labels are consistent with the camera: joints_3d projects to joints_2d
+    j = b.joints_3d[:3] @ b.K[:3].transpose(1, 2)
+    assert torch.allclose(j[..., :2] / j[..., 2:], b.joints_2d[:3], atol=1e-3)
+
+
+def test_wrong_size_and_missing_fields_are_named(folders, synth_dataset):
+    with pytest.raises(ValueError, match="holds 64x64 images but the model takes 128x128"):
+        DomainDataset(folders["hand"], "hand", 128)
+    with pytest.raises(ValueError, match="lacks .*rgb_hand_only.*--preset paired"):
+        DomainDataset(folders["hoi"], "paired", 64)
+    with pytest.raises(ValueError, match="unknown domain"):
+        parse_data_spec("hands=/x")
+
+
+def test_two_steps_on_generated_data(tmp_path, folders):
+    preset = get_pipeline("da_pose").preset("cpu-tiny")
+    spec = ",".join(f"{k}={v}" for k, v in folders.items())
+    pc = preset.pipeline.replace(train_data=spec, eval_data=f"hoi={folders['hoi']}", refine_steps=2)
+    cfg = dataclasses.replace(preset, out_dir=str(tmp_path), tensorboard=False, pipeline=pc)
+    res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
+    assert res.finished and res.step == 2
+    assert all(np.isfinite(v) for v in res.losses.values())
+    assert res.metrics["labelled"] == 3 and 0 < res.metrics["mpjpe_mm"] < 1000
