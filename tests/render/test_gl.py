@@ -325,3 +325,17 @@ def test_missing_egl_names_the_library_and_the_apt_line(monkeypatch):
         GLRenderer(4, 4).render([MeshInstance(v, f)], intrinsics(4.0, 4, 4))
     assert "libEGL.so.1" in str(err.value) and APT_LINE in str(err.value)
     assert "eglGetDisplay failed" in str(err.value)
+
+
+def test_numpy_vertex_normals_match_the_geometry_module():
+    import numpy as np
+    import torch
+
+    from hoikit.geometry.mesh import vertex_normals
+    from hoikit.hand import HandModel
+    from hoikit.render.gl import _vertex_normals
+
+    h = HandModel(dtype=torch.float64)
+    v = h(torch.randn(1, 48, dtype=torch.float64) * 0.3).vertices[0]
+    want = vertex_normals(v, h.faces).numpy()
+    assert np.abs(_vertex_normals(v.numpy(), h.faces.numpy()) - want).max() < 1e-12

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..geometry.mesh import vertex_normals
 from .scene import DEFAULT_GREY, Lights, MeshInstance, texture_array
 
 __all__ = ["GLRenderer", "GLRender", "projection_matrix", "APT_LINE", "DEFAULT_GREY", "MAX_LIGHTS"]
@@ -154,6 +153,15 @@ def _check_K(K) -> np.ndarray:
     return K
 
 
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """:func:`hoikit.geometry.mesh.vertex_normals` in numpy (float64; no torch dispatch per draw)."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    out = np.zeros_like(v)
+    for i in range(3):
+        np.add.at(out, f[:, i], n)
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-20)
+
+
 def _mesh_arrays(mesh: MeshInstance, k: int) -> np.ndarray:
     """Validate one mesh and expand it to (3F, 12) float32 rows: position, normal, albedo, uv, id bits."""
     if not isinstance(mesh, MeshInstance):
@@ -177,7 +185,7 @@ def _mesh_arrays(mesh: MeshInstance, k: int) -> np.ndarray:
     corners = f.reshape(-1)
     out[:, 0:3] = v[corners]
     if F:
-        out[:, 3:6] = vertex_normals(torch.from_numpy(v), torch.from_numpy(f)).numpy()[corners]
+        out[:, 3:6] = _vertex_normals(v, f)[corners]
     if mesh.colors is None:
         out[:, 6:9] = DEFAULT_GREY
     else:

@@ -53,32 +53,39 @@ def random_lights(rng: np.random.Generator) -> Lights:
 def procedural_background(rng: np.random.Generator, size: tuple[int, int]) -> np.ndarray:
     """Clutter: a colour gradient, 8-20 random rectangles / discs / bars, and fine noise.
 
+    Rectangles and discs are drawn inside their bounding boxes only (a full-image mask per shape
+    cost ~20 ms a background at 256x256).
+
     Returns:
         (H, W, 3) uint8.
     """
     H, W = size
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
-    c0, c1 = rng.random(3), rng.random(3)
+    c0, c1 = rng.random(3).astype(np.float32), rng.random(3).astype(np.float32)
     ang = rng.uniform(0, 2 * np.pi)
     g = (np.cos(ang) * xx / W + np.sin(ang) * yy / H)
     g = (g - g.min()) / max(float(np.ptp(g)), 1e-6)
-    img = c0[None, None] * (1 - g[..., None]) + c1[None, None] * g[..., None]
+    img = c0 * (1 - g[..., None]) + c1 * g[..., None]
     for _ in range(int(rng.integers(8, 21))):
-        col = rng.random(3)
+        col = (rng.random(3) * rng.uniform(0.6, 1.0)).astype(np.float32)
         kind = rng.integers(0, 3)
         cx, cy = rng.uniform(0, W), rng.uniform(0, H)
         if kind == 0:
             w, h = rng.uniform(0.05, 0.5) * W, rng.uniform(0.05, 0.5) * H
-            m = (np.abs(xx - cx) < w / 2) & (np.abs(yy - cy) < h / 2)
+            x0, x1 = int(np.ceil(cx - w / 2)), int(np.ceil(cx + w / 2))
+            y0, y1 = int(np.ceil(cy - h / 2)), int(np.ceil(cy + h / 2))
+            img[max(y0, 0):max(y1, 0), max(x0, 0):max(x1, 0)] = col
         elif kind == 1:
             r = rng.uniform(0.03, 0.25) * min(H, W)
-            m = (xx - cx) ** 2 + (yy - cy) ** 2 < r * r
+            x0, x1 = max(int(cx - r), 0), min(int(cx + r) + 2, W)
+            y0, y1 = max(int(cy - r), 0), min(int(cy + r) + 2, H)
+            sub = img[y0:y1, x0:x1]
+            sub[(xx[y0:y1, x0:x1] - cx) ** 2 + (yy[y0:y1, x0:x1] - cy) ** 2 < r * r] = col
         else:
             t = rng.uniform(0, np.pi)
             width = rng.uniform(0.01, 0.06) * min(H, W)
-            m = np.abs((xx - cx) * np.sin(t) - (yy - cy) * np.cos(t)) < width
-        img[m] = col * rng.uniform(0.6, 1.0) + img[m] * 0.0
-    img = img + rng.normal(0, 0.02, img.shape)
+            img[np.abs((xx - cx) * np.sin(t) - (yy - cy) * np.cos(t)) < width] = col
+    img += rng.standard_normal(img.shape, dtype=np.float32) * 0.02
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 

@@ -187,6 +187,14 @@ class DAPoseConfig:
         return dataclasses.replace(self, **changes)
 
 
+#: L_Pos weights of the trained presets. Eq. 5 adds its terms with unit weights, but our L_Pos is in
+#: cm^2 (3D) and percent^2 of the crop (2D), ~100x L_Heat: with unit weights its gradient swamps
+#: the heatmaps' in the shared g_FPE trunk and L_Heat does not fall at all (measured on the cpu
+#: preset, 300 warm-up steps on D_Hand: L_Heat 8.65 -> 8.4 with unit weights, -> 7.07 with these,
+#: while the joint error falls 118 -> 85 mm; -> 6.71 with no L_Pos).
+_POS_BALANCE = dict(w_pos3d=0.01, w_pos2d=0.1)
+
+
 def _cpu_tiny() -> DAPoseConfig:
     return DAPoseConfig()
 
@@ -196,7 +204,7 @@ def _cpu() -> DAPoseConfig:
         image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
         gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
-        pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="",
+        pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="", **_POS_BALANCE,
     )
 
 
@@ -205,7 +213,7 @@ def _paper() -> DAPoseConfig:
         image_size=256, fpe_widths=(64, 128, 256), fpe_convs_per_level=2, feature_channels=128, cpm_stages=3,
         cpm_channels=128, cpm_depth=5, cpm_kernel=7, hme_widths=(256, 256), hme_hidden=(1024, 512),
         tex_widths=(128, 256), tex_hidden=(512,), gan_base=64, gan_down=2, gan_residual=6, disc_base=64,
-        disc_layers=3, heatmap_sigma=1.0, pretrain_steps=20000, train_data="", eval_data="",
+        disc_layers=3, heatmap_sigma=1.0, pretrain_steps=20000, train_data="", eval_data="", **_POS_BALANCE,
     )
 
 
