@@ -8,12 +8,18 @@ OUT     ?= out
 .PHONY: setup demo test bench template clean
 
 GL_PKGS := libegl1 libgl1-mesa-dri libegl-mesa0
+# Headless Chromium for the HTML report tests (tests/report); they skip without it.
+BROWSER_PKGS := chromium
 
 $(STAMP): pyproject.toml constraints.txt
 	@# Headless OpenGL (EGL + Mesa) for hoikit.render.gl: installed when missing and root, else the apt line is printed.
 	@if ! ldconfig -p | grep -q 'libEGL.so.1' || ! ls /usr/share/glvnd/egl_vendor.d/*mesa*.json >/dev/null 2>&1; then \
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq $(GL_PKGS); \
 	  else echo "hoikit: OpenGL rendering needs: sudo apt-get install -y $(GL_PKGS)"; fi; fi
+	@# Headless Chromium for the report tests: installed when missing and root, else the apt line is printed.
+	@if ! command -v chromium >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq $(BROWSER_PKGS); \
+	  else echo "hoikit: the HTML report tests need: sudo apt-get install -y $(BROWSER_PKGS)"; fi; fi
 	test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q -c constraints.txt -e '.[dev,bench,mediapipe]'
 	touch $(STAMP)

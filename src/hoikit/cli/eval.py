@@ -52,7 +52,7 @@ def add_parser(sub) -> None:
     from ..metrics.protocols import PROTOCOLS
 
     p = sub.add_parser("eval", help="score predictions with a benchmark protocol", description="Evaluation commands.")
-    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics}")
+    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,da-pose}")
     m = es.add_parser("metrics", help="metrics of predictions vs ground truth (npz files)",
                       description="Score predicted joints / meshes against ground truth with a benchmark's protocol; "
                                   "print a table, write metrics.json and a PCK curve PNG.")
@@ -63,3 +63,7 @@ def add_parser(sub) -> None:
     m.add_argument("--allow-open", action="store_true", help="accept open meshes (MANO) in the contact metrics")
     m.add_argument("--samples", type=int, default=30000, help="surface samples per mesh for Chamfer/F-score")
     m.set_defaults(func=_metrics)
+
+    from .da_pose import add_eval_parser
+
+    add_eval_parser(es)

@@ -302,6 +302,16 @@ def _configure_hand(h: argparse.ArgumentParser) -> None:
 add_predictor("hand", "3D hand meshes from photos: MediaPipe keypoints + HandModel fit", _configure_hand)
 
 
+def _configure_da_pose(p: argparse.ArgumentParser) -> None:
+    from .da_pose import configure_predict
+
+    configure_predict(p)
+
+
+add_predictor("da-pose", "seed 000's domain-adapted 3D hand pose and mesh from a photo (a trained checkpoint)",
+              _configure_da_pose)
+
+
 def add_parser(sub) -> None:
     names = [n for n, _, _ in _PREDICTORS]
     p = sub.add_parser("predict", help="run hoikit on real photos: " + ", ".join(names),

@@ -1,6 +1,10 @@
-"""Figures and reports (matplotlib now; HTML reports later)."""
+"""Figures and reports: matplotlib figures and self-contained HTML reports (plotly 3D, images, tables)."""
 
 from .curves import pck_figure
+from .html import Image, Mesh3D, Row, Section, Table, Text, png_data_uri, render_report, write_report
 from .mesh_figure import draw_mesh, gl_turntable_figure, save_figure, turntable_figure
 
-__all__ = ["draw_mesh", "gl_turntable_figure", "pck_figure", "save_figure", "turntable_figure"]
+__all__ = [
+    "draw_mesh", "gl_turntable_figure", "pck_figure", "save_figure", "turntable_figure",
+    "Image", "Mesh3D", "Row", "Section", "Table", "Text", "png_data_uri", "render_report", "write_report",
+]

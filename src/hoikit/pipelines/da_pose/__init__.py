@@ -18,6 +18,8 @@ from .model import (
 from .pipeline import DAPosePipeline, PhaseSpec, make_pipeline, resolve_dataset
 from .refine import DAPosePrediction, RefineResult, infer, refine_params, reprojection_energy
 from .synthetic import RandomHOIDataset, random_hand_params
+from .data import DomainDataset, mixed_dataset, parse_data_spec
+from .evaluate import evaluate_predictions, joint_metrics, run_evaluation
 
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
@@ -40,5 +42,6 @@ __all__ = [
     "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "generator_adversarial",
     "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
     "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult",
-    "RandomHOIDataset", "random_hand_params",
+    "RandomHOIDataset", "random_hand_params", "DomainDataset", "mixed_dataset", "parse_data_spec",
+    "evaluate_predictions", "joint_metrics", "run_evaluation",
 ]

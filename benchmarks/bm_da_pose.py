@@ -1,0 +1,87 @@
+"""Speed of seed 000's da_pose model on the CPU: per-frame inference with and without the test-time
+refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at the ``cpu`` (128x128)
+and ``paper`` (256x256) presets with random weights.
+
+    .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper]
+
+Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no grad): x -> x' -> x''
+-> p(0) -> 50 steps of Eq. 6 -> z. A training step is what the shared trainer does in the joint
+phase, minus data loading and logging: the generator's pass and losses (L_Heat, L_Pos, L_Img),
+backward and AdamW step, then the discriminators' L_d, backward and step, on a pre-collated batch of
+synthetic samples. Each figure is the median of ``--repeats`` timed calls after one warm-up call.
+The seed's paper reports 600 ms per frame on a GTX 1080 Ti (GPU); these are CPU figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_seconds  # noqa: E402
+
+from hoikit.pipelines.da_pose import (  # noqa: E402
+    CONFIG_PRESETS, DAPosePipeline, RandomHOIDataset, collate, infer,
+)
+from hoikit.pipelines.da_pose.pipeline import GENERATOR_LOSSES  # noqa: E402
+from hoikit.train import StepContext  # noqa: E402
+
+
+def bench(preset: str, batch: int, repeats: int) -> tuple[float, float, float, int]:
+    """(ms per frame with refinement, without, training images/s, parameters of the generator side)."""
+    torch.manual_seed(0)
+    cfg = CONFIG_PRESETS[preset]()
+    pipe = DAPosePipeline(cfg)
+    data = collate([RandomHOIDataset(batch, cfg.image_size, seed=0)[i] for i in range(batch)])
+    net = pipe.net.eval()
+    x, K = data["rgb"][:1], data["K"][:1]
+    with_ref = median_seconds(lambda: infer(net, x, K, refine=True), repeats)
+    without = median_seconds(lambda: infer(net, x, K, refine=False), repeats)
+
+    net.train()
+    groups = pipe.optimizers()
+    opt = {k: torch.optim.AdamW(v, lr=1e-4) for k, v in groups.items()}
+    joint = GENERATOR_LOSSES + ("d",)
+    step = [0]
+
+    def train_step() -> None:
+        step[0] += 1
+        for name in ("generator", "discriminator"):
+            ctx = StepContext(step[0], 0, "joint", name, joint, torch.device("cpu"))
+            losses = pipe.training_step(data, ctx)
+            loss = sum(v for k, v in losses.items() if k in joint)
+            opt[name].zero_grad(set_to_none=True)
+            loss.backward()
+            opt[name].step()
+
+    t = median_seconds(train_step, repeats)
+    n_par = sum(p.numel() for p in net.parameters())
+    return with_ref * 1e3, without * 1e3, batch / t, n_par
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--batch", type=int, default=8, help="training batch (default 8)")
+    ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(CONFIG_PRESETS))
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
+          f"median of {args.repeats} after 1 warm-up\n")
+    print(f"| preset | input | params (M) | inference ms/frame, refined | Eq. 6 steps T | inference ms/frame, no refine | "
+          f"refinement share | training images/s (joint step, batch {args.batch}) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name in args.presets:
+        ref, noref, ips, n_par = bench(name, args.batch, args.repeats)
+        c = CONFIG_PRESETS[name]()
+        print(f"| {name} | {c.image_size}x{c.image_size} | {n_par / 1e6:.1f} | {ref:.0f} | {c.refine_steps} | {noref:.0f} | "
+              f"{(ref - noref) / ref:.0%} | {ips:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

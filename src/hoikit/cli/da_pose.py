@@ -1,0 +1,342 @@
+"""``hoikit eval da-pose`` and ``hoikit predict da-pose``: seed 000's trained model on a labelled
+dataset folder or on a photo.
+
+    hoikit eval da-pose --ckpt out/da_pose/cpu/checkpoints/step_00006000.pt --data bench/hoi --out out/eval_da
+    hoikit predict da-pose --ckpt C --image hand.jpg --bbox 120,80,200,220 --out out/pred
+
+The model and its config come from the checkpoint (``hoikit.train`` format). :func:`add_eval_parser`
+adds the eval child (wired by :mod:`hoikit.cli.eval`), :func:`configure_predict` the predict child
+(registered with :func:`hoikit.cli.predict.add_predictor`).
+
+Cropping a photo (predict): with ``--bbox x,y,w,h`` (a box around the hand) the crop is the square of
+side ``context * max(w, h)`` centred on the box (default context 1.4: the training crops show the
+hand over 55-85% of their side); without it, the square of side ``max(H, W)`` centred on the image.
+Parts of the crop outside the photo are black. The square is resized to the model's input size and
+its intrinsics follow from ``hoikit.geometry.camera.crop_intrinsics``. Without ``--K`` the photo's
+camera is a centred pinhole with a 65 degree horizontal field of view (``--fov``; the default of
+``hoikit predict hand``, about that of phone main cameras and webcams).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_eval_parser", "configure_predict", "load_net", "crop_square", "crop_camera", "square_box",
+           "predict_photo", "DEFAULT_CONTEXT"]
+
+#: Crop side over the bbox's longer side (the synthetic training crops' hand fill is 0.55-0.85).
+DEFAULT_CONTEXT = 1.4
+
+
+def _device(name: str):
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def load_net(path: str | Path, device: str = "cpu"):
+    """``(net, step)``: the :class:`~hoikit.pipelines.da_pose.DAPoseNet` of a training checkpoint (eval mode).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: a corrupt checkpoint, or one of another pipeline.
+    """
+    from ..pipelines.da_pose.evaluate import net_from_checkpoint
+    from ..train import load_checkpoint
+
+    ckpt = load_checkpoint(path)
+    return net_from_checkpoint(ckpt, _device(device)), int(ckpt["step"])
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    tmp.replace(path)
+
+
+def _write_png(path: Path, rgb) -> Path:
+    from PIL import Image
+
+    tmp = path.with_name(path.stem + ".tmp.png")
+    Image.fromarray(rgb).save(tmp)
+    tmp.replace(path)
+    return path
+
+
+# ----------------------------------------------------------------------------- eval
+def _eval(args: argparse.Namespace) -> int:
+    from ..pipelines.da_pose.evaluate import EvalDataset, metric_table, occlusion_table, run_evaluation
+    from ..report import pck_figure
+
+    if args.batch_size < 1:
+        raise ValueError(f"--batch-size must be >= 1, got {args.batch_size}")
+    if args.limit is not None and args.limit < 1:
+        raise ValueError(f"--limit must be >= 1, got {args.limit}")
+    if args.report < 0:
+        raise ValueError(f"--report must be >= 0 examples, got {args.report}")
+    net, step = load_net(args.ckpt, args.device)
+    ds = EvalDataset(args.data, net.cfg.image_size)
+    if args.limit is not None and args.limit < len(ds):
+        import torch
+
+        ds = torch.utils.data.Subset(ds, range(args.limit))
+    refine = not args.no_refine
+    print(f"hoikit eval da-pose: {len(ds)} samples of {args.data}, checkpoint step {step} "
+          f"({net.cfg.image_size}x{net.cfg.image_size}), {'with' if refine else 'without'} test-time refinement", flush=True)
+
+    def progress(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            print(f"\r  {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+
+    run = run_evaluation(net, ds, args.batch_size, refine=refine, keep=args.report, progress=progress)
+    ev = run.evaluation
+    header, rows = metric_table(ev)
+    w0 = max(len(r[0]) for r in rows)
+    print(f"  {'metric':<{w0}}  " + "  ".join(f"{h:>10}" for h in header[1:]))
+    for r in rows:
+        print(f"  {r[0]:<{w0}}  " + "  ".join(f"{v:10.4f}" if v is not None else f"{'-':>10}" for v in r[1:]))
+    if ev.by_occlusion:
+        oh, orows = occlusion_table(ev)
+        print(f"  {'occlusion':<{w0 - 9}} samples  " + "  ".join(f"{h:>10}" for h in header[1:]) + "   (mean joint error, mm)")
+        for r in orows:
+            print(f"  {r[0]:<{w0 - 9}} {r[1]:>7}  " + "  ".join(f"{v:10.2f}" if v is not None else f"{'-':>10}" for v in r[2:]))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "refine": refine,
+           "image_size": net.cfg.image_size, "seconds": run.seconds, "seconds_per_frame": run.seconds / ev.samples,
+           **ev.to_dict()}
+    _write_json(out / "metrics.json", doc)
+    print(f"  wrote {out / 'metrics.json'} (inference {1000 * run.seconds / ev.samples:.0f} ms per frame, "
+          f"batches of {args.batch_size})")
+    t3 = ev.thresholds["pck3d"]
+    png = pck_figure({v: (t3, c["pck3d"]) for v, c in ev.curves.items()}, out / "pck.png", title="da-pose 3D PCK (20-50 mm)")
+    t2 = ev.thresholds["pck2d"]
+    png2 = pck_figure({v: (t2, c["pck2d"]) for v, c in ev.curves.items()}, out / "pck2d.png", title="da-pose 2D PCK",
+                      unit="px")
+    print(f"  wrote {png} and {png2}")
+    if args.report:
+        from ..pipelines.da_pose.report import da_pose_report
+
+        html = da_pose_report(run.examples["rgb"], run.examples, out / "report.html", metrics=ev,
+                              gt_joints_2d=run.examples["gt2d"], max_examples=args.report, pck_png=png,
+                              subtitle=f"{args.ckpt} (step {step}) on {args.data}")
+        print(f"  wrote {html}")
+    return 0
+
+
+def add_eval_parser(sub) -> None:
+    """Add ``da-pose`` to the ``hoikit eval`` subparsers."""
+    p = sub.add_parser("da-pose", help="evaluate a da-pose checkpoint on a dataset folder (seed 000, Fig. 4 metrics)",
+                       description="Run seed 000's inference (Sec. 3.5) on a labelled dataset folder and score it: "
+                                   "3D PCK 20-50 mm and AUC, 2D PCK 0-30 px and AUC, mean and root-relative joint "
+                                   "errors, fingertip variants; for the full model, without test-time refinement and "
+                                   "for the initial mesh; binned by occlusion when the data has both hand masks. "
+                                   "Prints a table, writes metrics.json, pck.png, pck2d.png and report.html.")
+    p.add_argument("--ckpt", type=Path, required=True, help="checkpoint of `hoikit train da-pose` (its config is used)")
+    p.add_argument("--data", required=True, help="dataset folder with joints (hoikit data generate --preset hoi|paired|"
+                                                 "hand-only, at the model's image size), or several as hoi=DIR,hand=DIR")
+    p.add_argument("--out", type=Path, default=Path("out/eval_da_pose"), help="output folder (default: out/eval_da_pose)")
+    p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement (faster; no 'refined' column)")
+    p.add_argument("--batch-size", type=int, default=8, help="crops per forward pass (default 8)")
+    p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
+    p.add_argument("--report", type=int, default=4, metavar="N",
+                   help="examples shown in report.html (default 4; 0: no report)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
+    p.set_defaults(func=_eval)
+
+
+# ----------------------------------------------------------------------------- predict
+def square_box(size: tuple[int, int], bbox=None, context: float = DEFAULT_CONTEXT) -> tuple[float, float, float]:
+    """``(x0, y0, side)`` of the square crop of an (H, W) image (see the module docstring).
+
+    Raises:
+        ValueError: a bbox with no pixel inside the image, or a non-positive context.
+    """
+    H, W = size
+    if bbox is None:
+        side = float(max(H, W))
+        return (W - side) / 2.0, (H - side) / 2.0, side
+    if not context > 0:
+        raise ValueError(f"--context must be positive, got {context}")
+    x, y, w, h = (float(v) for v in bbox)
+    ix0, iy0, ix1, iy1 = max(x, 0.0), max(y, 0.0), min(x + w, float(W)), min(y + h, float(H))
+    if ix1 - ix0 < 1.0 or iy1 - iy0 < 1.0:
+        raise ValueError(f"--bbox {x:g},{y:g},{w:g},{h:g} holds no pixel of the {W}x{H} image: the crop would be empty")
+    side = context * max(w, h)
+    return x + w / 2.0 - side / 2.0, y + h / 2.0 - side / 2.0, side
+
+
+def crop_square(rgb, box: tuple[float, float, float], out_size: int):
+    """The square ``box = (x0, y0, side)`` of an (H, W, 3) uint8 image resized to ``out_size``
+    (antialiased bilinear; black outside the image).
+
+    The box is in edge coordinates (pixel ``i`` spans ``[i, i + 1]``, as a bbox ``x,y,w,h`` usually
+    is): the crop covers exactly ``[x0, x0 + side]``; :func:`crop_camera` gives its intrinsics.
+    """
+    import numpy as np
+    from PIL import Image
+
+    x0, y0, side = box
+    H, W = rgb.shape[:2]
+    # black just where the box leaves the image (Pillow's filter stops at the array's border)
+    pad_l, pad_t = max(0, math.ceil(-x0)), max(0, math.ceil(-y0))
+    pad_r, pad_b = max(0, math.ceil(x0 + side - W)), max(0, math.ceil(y0 + side - H))
+    a = np.pad(rgb, ((pad_t, pad_b), (pad_l, pad_r), (0, 0))) if pad_l or pad_t or pad_r or pad_b else rgb
+    im = Image.fromarray(np.ascontiguousarray(a))
+    box_pil = (x0 + pad_l, y0 + pad_t, x0 + pad_l + side, y0 + pad_t + side)
+    return np.array(im.resize((out_size, out_size), Image.BILINEAR, box=box_pil))
+
+
+def crop_camera(K, box: tuple[float, float, float], out_size: int):
+    """(1, 3, 3) float64 intrinsics of :func:`crop_square`'s crop of an image with intrinsics K (3, 3).
+
+    hoikit's pixel centres sit at integers, so the crop's pixel ``u'`` (a centre) looks at
+    ``u = x0 - 0.5 + (u' + 0.5) side / S`` of the image: ``crop_intrinsics`` with the origin
+    ``x0 - 0.5 + 0.5 side / S``.
+    """
+    import torch
+
+    from ..geometry.camera import crop_intrinsics
+
+    x0, y0, side = box
+    half = 0.5 * side / out_size
+    b = torch.tensor([[x0 - 0.5 + half, y0 - 0.5 + half, side, side]], dtype=torch.float64)
+    return crop_intrinsics(torch.as_tensor(K, dtype=torch.float64).reshape(1, 3, 3), b, (out_size, out_size))
+
+
+def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refine: bool = True) -> dict:
+    """Crop, run Sec. 3.5 inference, and map the joints back to the photo.
+
+    Args:
+        net: a :class:`~hoikit.pipelines.da_pose.DAPoseNet`.
+        rgb: (H, W, 3) uint8 photo.
+        K: (3, 3) intrinsics of the photo, pixels.
+        bbox: optional ``(x, y, w, h)`` around the hand.
+        context: crop side over the bbox's longer side.
+        refine: run Eq. 6.
+
+    Returns:
+        dict with ``pred`` (the :class:`~hoikit.pipelines.da_pose.DAPosePrediction` of the crop),
+        ``crop`` (S, S, 3) uint8, ``box`` (x0, y0, side) in edge coordinates, ``K_crop`` (3, 3), ``joints_2d`` (21, 2)
+        in photo pixels (the 3D joints projected through K), ``seconds``.
+    """
+    import torch
+
+    from ..geometry.camera import project
+    from ..pipelines.da_pose import infer
+
+    S = net.cfg.image_size
+    box = square_box(rgb.shape[:2], bbox, context)
+    crop = crop_square(rgb, box, S)
+    dev = next(net.parameters()).device
+    Kt = torch.as_tensor(K, dtype=torch.float64)[None]
+    Kc = crop_camera(K, box, S).float()
+    x = torch.from_numpy(crop).permute(2, 0, 1)[None].float().div(255.0)
+    t0 = time.perf_counter()
+    pred = infer(net, x.to(dev), Kc.to(dev), refine=refine)
+    seconds = time.perf_counter() - t0
+    j2 = project(pred.joints.detach().cpu().double(), Kt)[0]
+    return {"pred": pred, "crop": crop, "box": box, "K_crop": Kc[0].double(), "joints_2d": j2, "seconds": seconds}
+
+
+def _predict(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..detect.image import load_image
+    from ..detect.reconstruct import DEFAULT_FOV_DEG, default_intrinsics
+    from ..hand.joints import KEYPOINT_NAMES
+    from ..pipelines.da_pose.report import draw_skeleton, to_uint8
+    from .hand import export_mesh
+    from .predict import _sidecar_K, parse_bbox, parse_K
+
+    K_arg, bbox = parse_K(args.K), parse_bbox(args.bbox)
+    fov = DEFAULT_FOV_DEG if args.fov is None else args.fov
+    if not 1.0 < fov < 179.0:
+        raise ValueError(f"--fov must be in (1, 179) degrees, got {fov}")
+    if not args.context > 0:
+        raise ValueError(f"--context must be positive, got {args.context}")
+    img = load_image(args.image)
+    rgb = img.rgb
+    H, W = rgb.shape[:2]
+    if isinstance(K_arg, str):  # sidecar
+        K_arg, cand = _sidecar_K(Path(args.image))
+        if K_arg is None:
+            raise FileNotFoundError(f"--K sidecar: no <stem>_K.npy beside {args.image}")
+        K_src = str(cand)
+    else:
+        K_src = "--K" if K_arg is not None else f"default: {fov:g} deg horizontal field of view"
+    K = np.asarray(K_arg, np.float64) if K_arg is not None else default_intrinsics((H, W), fov).numpy()
+    net, step = load_net(args.ckpt, args.device)
+    r = predict_photo(net, rgb, K, bbox, args.context, refine=not args.no_refine)
+    pred = r["pred"]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = Path(args.image).stem
+    files = {}
+    for key, name in (("crop", None), ("x_prime", "x_prime"), ("x_dprime", "x_dprime"), ("z", "z")):
+        a = r["crop"] if name is None else to_uint8(getattr(pred, name)[0])
+        files[key] = str(_write_png(out / f"{stem}_{key}.png", a))
+    x0, y0, side = r["box"]
+    boxes = [(x0, y0, side, side)] + ([tuple(bbox)] if bbox is not None else [])
+    zoom = max(1, math.ceil(480 / max(H, W)))
+    files["overlay"] = str(_write_png(out / f"{stem}_overlay.png", draw_skeleton(rgb, r["joints_2d"], zoom, boxes=boxes)))
+    files["mesh"] = str(export_mesh(pred.vertices[0].detach().cpu().double().numpy(), net.hme.hand.faces.cpu().numpy(),
+                                    out / f"{stem}_mesh.obj"))
+    e = pred.energy[:, 0]
+    doc = {
+        "image": str(args.image), "image_size": [H, W], "note": img.note, "checkpoint": str(args.ckpt), "step": step,
+        "K": K.tolist(), "K_source": K_src, "bbox": list(bbox) if bbox is not None else None,
+        "crop_box": [x0, y0, side, side], "context": args.context if bbox is not None else None,
+        "K_crop": r["K_crop"].tolist(), "model_input_size": net.cfg.image_size, "refined": not args.no_refine,
+        "refine_energy": [float(e[0]), float(e[-1])], "seconds": r["seconds"],
+        "joint_names": list(KEYPOINT_NAMES), "frame": "camera (OpenCV: x right, y down, z forward), metres",
+        "joints_2d": r["joints_2d"].tolist(), "joints_3d": pred.joints[0].detach().cpu().double().tolist(),
+        "joints_3d_no_refine": pred.joints_norefine[0].detach().cpu().double().tolist(),
+        "joints_2d_crop": pred.joints_2d[0].detach().cpu().double().tolist(),
+        "heatmap_confidence": pred.heatmap_confidence[0].detach().cpu().double().tolist(),
+        "files": files,
+    }
+    js = out / f"{stem}_joints.json"
+    files["joints"] = str(js)
+    if args.report:
+        from ..pipelines.da_pose.report import da_pose_report
+
+        x = pred.x_prime.new_tensor(r["crop"]).permute(2, 0, 1)[None] / 255.0
+        files["report"] = str(da_pose_report(x.cpu(), pred, out / f"{stem}_report.html", names=[Path(args.image).name],
+                                             subtitle=f"{args.ckpt} (step {step})"))
+    _write_json(js, doc)
+    root = pred.joints[0, 0].detach().cpu()
+    print(f"hoikit predict da-pose: {args.image} ({W}x{H}), crop {side:.0f} px at ({x0:.0f}, {y0:.0f}) -> "
+          f"{net.cfg.image_size} px; wrist at {root[2]:.3f} m depth; {1000 * r['seconds']:.0f} ms "
+          f"({'with' if not args.no_refine else 'without'} refinement); K: {K_src}")
+    for k, v in files.items():
+        print(f"  {k}: {v}")
+    return 0
+
+
+def configure_predict(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``hoikit predict da-pose``."""
+    p.add_argument("--ckpt", type=Path, required=True, help="checkpoint of `hoikit train da-pose`")
+    p.add_argument("--image", type=Path, required=True, help="one photo (any format Pillow reads, at least 16 px a side)")
+    p.add_argument("--bbox", default=None, metavar="x,y,w,h", help="box around the hand, pixels (default: the whole image)")
+    p.add_argument("--context", type=float, default=DEFAULT_CONTEXT,
+                   help=f"crop side over the bbox's longer side (default {DEFAULT_CONTEXT})")
+    p.add_argument("--K", default=None, metavar="fx,fy,cx,cy",
+                   help="camera intrinsics in pixels, a .npy/.txt 3x3 matrix, or 'sidecar' (<stem>_K.npy beside the "
+                        "image); default: a centred camera with --fov")
+    p.add_argument("--fov", type=float, default=None, help="horizontal field of view (degrees) without --K (default 65)")
+    p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement")
+    p.add_argument("--report", action="store_true", help="also write <stem>_report.html (images, 3D mesh view)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.epilog = ("Writes <stem>_crop.png (the model input x), _x_prime.png, _x_dprime.png, _z.png, _overlay.png (the "
+                "skeleton on the photo, crop and bbox in yellow), _mesh.obj (camera frame, metres) and _joints.json "
+                "(2D in photo pixels, 3D in metres). Exit status 0, or 2 on an error.")
+    p.set_defaults(func=_predict)

@@ -1,0 +1,246 @@
+"""da_pose evaluation: analytic values of the metric function, occlusion binning, checkpoint
+loading, and a run on a generated folder cross-checked against the pipeline's own evaluate()."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, DAPosePipeline, collate
+from hoikit.pipelines.da_pose.data import DomainDataset
+from hoikit.pipelines.da_pose.evaluate import (
+    OCCLUSION_BINS, VARIANTS, EvalDataset, config_from_checkpoint, evaluate_predictions, joint_metrics, metric_table,
+    net_from_checkpoint, occlusion_levels, occlusion_table, run_evaluation,
+)
+from hoikit.metrics.pose import mpjpe
+from hoikit.train import TrainConfig, config_to_dict
+
+TIPS = (4, 8, 12, 16, 20)
+
+
+def hands(n=6, seed=0):
+    """Hand-sized random joints half a metre in front of the camera, and their projection."""
+    rng = np.random.default_rng(seed)
+    j = rng.normal(scale=0.04, size=(n, 21, 3)) + np.array([0.0, 0.0, 0.5])
+    uv = 500.0 * j[..., :2] / j[..., 2:] + 128.0
+    return j, uv
+
+
+def test_perfect_prediction_scores_zero_error_and_full_pck():
+    j, uv = hands()
+    m = joint_metrics(j, j, uv, uv)
+    for k, v in m.items():
+        if k.startswith(("mpjpe", "err2d")):
+            assert v == pytest.approx(0.0, abs=1e-9), k
+        else:
+            assert v == pytest.approx(1.0), k
+    # every family is there, with its fingertip and root-relative forms
+    for k in ("mpjpe_mm", "mpjpe_root_mm", "mpjpe_tips_mm", "mpjpe_root_tips_mm", "auc3d_20_50", "auc3d_root_20_50",
+              "auc3d_tips_20_50", "pck3d_20mm", "pck3d_50mm", "pck3d_tips_30mm", "err2d_px", "err2d_tips_px",
+              "auc2d_0_30", "auc2d_tips_0_30", "pck2d_10px"):
+        assert k in m
+
+
+def test_constant_10mm_offset():
+    j, uv = hands()
+    off = j + np.array([0.0, 0.006, 0.008])  # |(0, 6, 8)| = 10 mm
+    m = joint_metrics(off, j, pck_mm=(5, 15))
+    assert m["mpjpe_mm"] == pytest.approx(10.0) and m["mpjpe_tips_mm"] == pytest.approx(10.0)
+    assert m["pck3d_5mm"] == 0.0 and m["pck3d_15mm"] == 1.0
+    assert m["auc3d_20_50"] == pytest.approx(1.0)  # every threshold of 21-50 mm is above 10 mm
+    # a rigid offset is what the root-relative alignment removes
+    assert m["mpjpe_root_mm"] == pytest.approx(0.0, abs=1e-9) and m["pck3d_root_5mm"] == 1.0
+
+
+def test_auc_of_a_30mm_offset_by_hand():
+    # Z&B thresholds t_k = 50 k / 19, k = 8..19: the PCK steps from 0 (k <= 11, t < 30) to 1 (k >= 12);
+    # the trapezoids give 0.5 + 7 intervals out of 11.
+    j, _ = hands()
+    m = joint_metrics(j + np.array([0.03, 0.0, 0.0]), j)
+    assert m["auc3d_20_50"] == pytest.approx(7.5 / 11)
+    assert m["pck3d_20mm"] == 0.0 and m["pck3d_40mm"] == 1.0
+
+
+def test_2d_offset_and_fingertip_subset():
+    j, uv = hands()
+    m = joint_metrics(j, j, uv + np.array([3.0, 4.0]), uv, pck_px=(4, 6))  # 5 px
+    assert m["err2d_px"] == pytest.approx(5.0) and m["pck2d_4px"] == 0.0 and m["pck2d_6px"] == 1.0
+    # thresholds linspace(0, 30, 20), step 30/19: 0 below 5 px (k <= 3), 1 from k = 4 on
+    assert m["auc2d_0_30"] == pytest.approx((0.5 + 15) / 19)
+    tips = j.copy()
+    tips[:, TIPS] += np.array([0.025, 0.0, 0.0])
+    m = joint_metrics(tips, j)
+    assert m["mpjpe_tips_mm"] == pytest.approx(25.0) and m["mpjpe_mm"] == pytest.approx(25.0 * 5 / 21)
+    assert m["pck3d_tips_20mm"] == 0.0 and m["pck3d_tips_30mm"] == 1.0
+    assert m["pck3d_20mm"] == pytest.approx(16 / 21) and m["pck3d_30mm"] == 1.0
+
+
+def test_valid_mask_excludes_unannotated_joints():
+    j, _ = hands()
+    bad = j.copy()
+    bad[:, 3] = np.nan  # unannotated in the prediction too: allowed where not valid
+    valid = np.ones((len(j), 21), bool)
+    valid[:, 3] = False
+    m = joint_metrics(bad, j, valid=valid)
+    assert m["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError, match="NaN"):
+        joint_metrics(bad, j)
+    # with a ragged mask the mean is EvalUtil's (per joint, then over joints), as hoikit.metrics.mpjpe
+    rng = np.random.default_rng(1)
+    noisy = j + rng.normal(scale=0.01, size=j.shape)
+    ragged = rng.random((len(j), 21)) > 0.4
+    ragged[0] = True
+    m = joint_metrics(noisy, j, valid=ragged)
+    assert m["mpjpe_mm"] == pytest.approx(mpjpe(noisy, j, visible=ragged))
+    assert m["mpjpe_tips_mm"] == pytest.approx(mpjpe(noisy, j, visible=ragged, joints=TIPS))
+    # root-relative numbers use the samples whose wrist is annotated
+    ok = ragged[:, 0]
+    assert 0 < ok.sum() < len(j)
+    assert m["mpjpe_root_mm"] == pytest.approx(mpjpe(noisy[ok], j[ok], "root", visible=ragged[ok]))
+    no_wrist = ragged.copy()
+    no_wrist[:, 0] = False
+    m = joint_metrics(noisy, j, valid=no_wrist)
+    assert math.isnan(m["mpjpe_root_mm"]) and math.isnan(m["auc3d_root_20_50"]) and np.isfinite(m["mpjpe_mm"])
+    with pytest.raises(ValueError, match="no joint"):
+        joint_metrics(noisy, j, valid=np.zeros((len(j), 21), bool))
+
+
+def test_bad_inputs_are_named():
+    j, uv = hands()
+    with pytest.raises(ValueError, match=r"gt3d must have shape \(6, 21, 3\)"):
+        joint_metrics(j, j[:3])
+    with pytest.raises(ValueError, match="pred3d must have shape"):
+        joint_metrics(j[..., :2], j)
+    with pytest.raises(ValueError, match="both pred2d and gt2d"):
+        joint_metrics(j, j, uv)
+    with pytest.raises(ValueError, match="no samples"):
+        joint_metrics(np.zeros((0, 21, 3)), np.zeros((0, 21, 3)))
+    with pytest.raises(ValueError, match="pred2d must hold the variants"):
+        evaluate_predictions(j, {"refined": j}, uv, {"other": uv})
+    with pytest.raises(ValueError, match="increasing"):
+        evaluate_predictions(j, {"refined": j}, occlusion=np.zeros(6), bins=(0.0, 0.5, 0.5))
+    with pytest.raises(ValueError, match="occlusion must have shape"):
+        evaluate_predictions(j, {"refined": j}, occlusion=np.zeros(5))
+
+
+def test_occlusion_levels_from_masks():
+    full = np.zeros((3, 1, 8, 8), np.uint8)
+    full[:2, 0, :2, :5] = 1  # 10 pixels
+    vis = full.copy()
+    vis[0, 0, 0, :3] = 0  # 3 of 10 hidden
+    vis[1, 0, 5, 5] = 1  # a visible pixel outside the full silhouette does not count
+    occ = occlusion_levels(vis, full)
+    assert occ[0] == pytest.approx(0.3) and occ[1] == 0.0 and math.isnan(occ[2])  # empty silhouette: unknown
+    assert occlusion_levels(torch.from_numpy(vis[:, 0]).float(), torch.from_numpy(full[:, 0]).float())[0] == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="same shape"):
+        occlusion_levels(vis, full[:, :, :4])
+
+
+def test_occlusion_bins_hold_their_samples():
+    n = 7
+    j, uv = hands(n)
+    occ = np.array([0.0, 0.05, 0.1, 0.3, 0.6, 1.0, np.nan])
+    per_sample_mm = np.arange(1, n + 1, dtype=float)  # sample i is off by i + 1 mm along x
+    pred = j + per_sample_mm[:, None, None] * np.array([1e-3, 0.0, 0.0])
+    ev = evaluate_predictions(j, {"refined": pred, "init_mesh": j}, uv, {"refined": uv, "init_mesh": uv}, occlusion=occ)
+    assert [b["bin"] for b in ev.by_occlusion] == ["[0.00, 0.10)", "[0.10, 0.30)", "[0.30, 0.60)", "[0.60, 1.00]"]
+    assert [b["count"] for b in ev.by_occlusion] == [2, 1, 1, 2] and ev.unbinned == 1
+    means = [b["metrics"]["refined"]["mpjpe_mm"] for b in ev.by_occlusion]
+    assert means == pytest.approx([1.5, 3.0, 4.0, 5.5])
+    assert ev.metrics["refined"]["mpjpe_mm"] == pytest.approx(per_sample_mm.mean())
+    assert ev.metrics["init_mesh"]["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert len(ev.curves["refined"]["pck3d"]) == len(ev.thresholds["pck3d"]) == 12
+    assert len(ev.curves["refined"]["pck2d"]) == len(ev.thresholds["pck2d"]) == 20
+    d = json.loads(json.dumps(ev.to_dict()))  # JSON-clean
+    assert d["samples"] == n
+    # an empty bin has no metrics
+    ev = evaluate_predictions(j, {"refined": j}, occlusion=np.zeros(n))
+    assert [b["count"] for b in ev.by_occlusion] == [n, 0, 0, 0] and ev.by_occlusion[1]["metrics"] is None
+    assert OCCLUSION_BINS == (0.0, 0.1, 0.3, 0.6, 1.0)
+    header, rows = metric_table(ev)
+    assert header == ["metric", "refined"] and rows[0][0] == "mean joint error (mm)"
+    oh, orows = occlusion_table(ev)
+    assert oh[:2] == ["occlusion", "samples"] and orows[1][2] is None
+
+
+def _ckpt(cfg: DAPoseConfig, net: DAPoseNet) -> dict:
+    return {"config": json.dumps(config_to_dict(TrainConfig(pipeline=cfg))), "modules": {"net": net.state_dict()}, "step": 0}
+
+
+def test_config_and_net_come_back_from_a_checkpoint_dict():
+    cfg = DAPoseConfig(refine_steps=3, fpe_widths=(8, 16, 16), hme_hidden=(32,))
+    net = DAPoseNet(cfg)
+    ck = _ckpt(cfg, net)
+    assert config_from_checkpoint(ck) == cfg  # tuples restored from JSON lists
+    net2 = net_from_checkpoint(ck)
+    assert not net2.training
+    for (k, a), (_, b) in zip(net.state_dict().items(), net2.state_dict().items()):
+        assert torch.equal(a, b), k
+    bad = json.loads(ck["config"])
+    bad["pipeline"] = {"_class": "tests.train.toy.ToyConfig", "width": 3}
+    with pytest.raises(ValueError, match="not a da_pose model"):
+        config_from_checkpoint({**ck, "config": json.dumps(bad)})
+    with pytest.raises(ValueError, match="no pipeline config"):
+        config_from_checkpoint({"config": "{}"})
+    other = DAPoseNet(DAPoseConfig())  # weights of another size
+    with pytest.raises(ValueError, match="do not fit its config"):
+        net_from_checkpoint({**ck, "modules": {"net": other.state_dict()}})
+    with pytest.raises(ValueError, match="no 'net' module"):
+        net_from_checkpoint({**ck, "modules": {}})
+
+
+@pytest.fixture(scope="module")
+def paired(synth_dataset):
+    return synth_dataset("paired")
+
+
+def test_run_on_a_folder_matches_the_pipelines_evaluate(paired):
+    torch.manual_seed(0)
+    cfg = DAPoseConfig(refine_steps=2)
+    net = DAPoseNet(cfg).eval()
+    ds = EvalDataset(str(paired), cfg.image_size)
+    s = ds[0]
+    assert {"rgb", "K", "joints_2d", "joints_3d", "mask_hand", "mask_hand_full"} <= set(s)
+    run = run_evaluation(net, ds, batch_size=2, keep=2)
+    ev = run.evaluation
+    assert ev.samples == len(ds) == 3 and list(ev.metrics) == list(VARIANTS)
+    for v, m in ev.metrics.items():
+        assert all(np.isfinite(x) for x in m.values()), v
+        assert all(0.0 <= x <= 1.0 for k, x in m.items() if k.startswith(("pck", "auc"))), v
+    assert sum(b["count"] for b in ev.by_occlusion) + ev.unbinned == 3 and ev.unbinned == 0
+    assert run.arrays["pred3d_refined"].shape == (3, 21, 3) and run.arrays["occlusion"].shape == (3,)
+    assert run.examples["rgb"].shape == (2, 3, 64, 64) and run.examples["vertices"].shape == (2, 778, 3)
+    assert run.examples["energy"].shape == (3, 2)
+    # the same numbers as DAPosePipeline.evaluate on the same net (an independent implementation)
+    pipe = DAPosePipeline(cfg)
+    pipe.net = net
+    loader = torch.utils.data.DataLoader(DomainDataset(paired, None, 64), batch_size=2, collate_fn=collate)
+    ref = pipe.evaluate(loader, None)
+    assert ev.metrics["refined"]["mpjpe_mm"] == pytest.approx(ref["mpjpe_mm"], rel=1e-5)
+    assert ev.metrics["no_refine"]["mpjpe_mm"] == pytest.approx(ref["mpjpe_mm_norefine"], rel=1e-5)
+    assert ev.metrics["init_mesh"]["mpjpe_mm"] == pytest.approx(ref["mpjpe_mm_init"], rel=1e-5)
+    assert ev.metrics["refined"]["mpjpe_root_mm"] == pytest.approx(ref["mpjpe_root_mm"], rel=1e-5)
+    assert ev.metrics["refined"]["auc3d_20_50"] == pytest.approx(ref["auc_20_50"], abs=1e-9)
+    assert ev.metrics["refined"]["err2d_px"] == pytest.approx(ref["err2d_px"], rel=1e-5)
+    # without refinement: no refined column, the others unchanged
+    run2 = run_evaluation(net, ds, batch_size=3, refine=False)
+    assert list(run2.evaluation.metrics) == ["no_refine", "init_mesh"]
+    assert run2.evaluation.metrics["no_refine"]["mpjpe_mm"] == pytest.approx(ev.metrics["no_refine"]["mpjpe_mm"], rel=1e-5)
+
+
+def test_eval_dataset_refuses_unfit_folders(paired, synth_dataset):
+    with pytest.raises(ValueError, match="holds 64x64 images but the model takes 128x128"):
+        EvalDataset(str(paired), 128)
+    hand = synth_dataset("hand-only")
+    ds = EvalDataset(f"hoi={paired},hand={hand}", 64)
+    assert len(ds) == 6
+    s = ds[4]  # hand-only: nothing occludes the hand, its mask is the full silhouette
+    assert np.array_equal(s["mask_hand_full"], s["mask_hand"])
+    with pytest.raises(ValueError, match="batch_size"):
+        run_evaluation(DAPoseNet(DAPoseConfig()), ds, batch_size=0)
+    with pytest.raises(ValueError, match="empty"):
+        run_evaluation(DAPoseNet(DAPoseConfig()), torch.utils.data.Subset(ds, []))
