@@ -220,7 +220,7 @@ def test_predict_whole_image_with_default_camera(tmp_path, ckpt, photo, capsys):
     assert d["bbox"] is None and d["crop_box"] == [0.0, -25.0, 200.0, 200.0] and d["refined"] is False
     assert "65 deg" in d["K_source"]
     f = 0.5 * 200 / math.tan(math.radians(32.5))
-    assert np.allclose(d["K"], [[f, 0, 100], [0, f, 75], [0, 0, 1]])
+    assert np.allclose(d["K"], [[f, 0, 99.5], [0, f, 74.5], [0, 0, 1]])  # centre of a 200x150 image
     assert not (tmp_path / "hand_report.html").exists()
 
 

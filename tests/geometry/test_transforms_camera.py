@@ -57,14 +57,25 @@ def test_crop_intrinsics_moves_pixels_like_the_crop():
     Kc = crop_intrinsics(K, box, (128, 256))
     p = torch.tensor([[[0.05, 0.02, 1.0]]], dtype=torch.float64)
     uv, uvc = project(p, K), project(p, Kc)
-    assert torch.allclose(uvc[..., 0], (uv[..., 0] - 100.0) * 256 / 200, atol=1e-10)
-    assert torch.allclose(uvc[..., 1], (uv[..., 1] - 50.0) * 128 / 100, atol=1e-10)
+    assert torch.allclose(uvc[..., 0], (uv[..., 0] - 100.0 + 0.5) * 256 / 200 - 0.5, atol=1e-10)
+    assert torch.allclose(uvc[..., 1], (uv[..., 1] - 50.0 + 0.5) * 128 / 100 - 0.5, atol=1e-10)
+    # pixel centres map to pixel centres: a 2x down-sampling puts crop pixel 0 between source 100 and 101,
+    # and the crop's edges on the source region's edges
+    K2 = crop_intrinsics(K, torch.tensor([[100.0, 50.0, 200.0, 100.0]], dtype=torch.float64), (50, 100))
+    S = K2[0] @ torch.linalg.inv(K[0])
+    edge = S @ torch.tensor([99.5, 49.5, 1.0], dtype=torch.float64)
+    assert torch.allclose(edge[:2], torch.tensor([-0.5, -0.5], dtype=torch.float64), atol=1e-12)
+    centre = S @ torch.tensor([100.5, 50.5, 1.0], dtype=torch.float64)
+    assert torch.allclose(centre[:2], torch.tensor([0.0, 0.0], dtype=torch.float64), atol=1e-12)
+    # no resampling: a pure shift
+    K3 = crop_intrinsics(K, torch.tensor([[10.0, 20.0, 64.0, 64.0]], dtype=torch.float64), (64, 64))
+    assert torch.allclose(K3[0, :2, 2], K[0, :2, 2] - torch.tensor([10.0, 20.0], dtype=torch.float64))
 
 
 def test_intrinsics_from_fov():
     K = intrinsics_from_fov(90.0, (200, 400), dtype=torch.float64)
     assert torch.allclose(K[0, 0, 0], torch.tensor(200.0, dtype=torch.float64))
-    assert K[0, 0, 2] == 200.0 and K[0, 1, 2] == 100.0
+    assert K[0, 0, 2] == 199.5 and K[0, 1, 2] == 99.5  # the image centre; pixel centres at integers
 
 
 def test_errors_name_the_expected_shape():

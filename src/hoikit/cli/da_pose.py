@@ -197,17 +197,16 @@ def crop_square(rgb, box: tuple[float, float, float], out_size: int):
 def crop_camera(K, box: tuple[float, float, float], out_size: int):
     """(1, 3, 3) float64 intrinsics of :func:`crop_square`'s crop of an image with intrinsics K (3, 3).
 
-    hoikit's pixel centres sit at integers, so the crop's pixel ``u'`` (a centre) looks at
-    ``u = x0 - 0.5 + (u' + 0.5) side / S`` of the image: ``crop_intrinsics`` with the origin
-    ``x0 - 0.5 + 0.5 side / S``.
+    ``box`` is in Pillow's edge coordinates (pixel ``i`` spans ``[i, i + 1]``), i.e. the region
+    ``[x0 - 0.5, x0 - 0.5 + side]`` in hoikit's (pixel centres at integers), which is exactly what
+    ``crop_intrinsics`` takes for ``(x0, y0, side, side)``.
     """
     import torch
 
     from ..geometry.camera import crop_intrinsics
 
     x0, y0, side = box
-    half = 0.5 * side / out_size
-    b = torch.tensor([[x0 - 0.5 + half, y0 - 0.5 + half, side, side]], dtype=torch.float64)
+    b = torch.tensor([[x0, y0, side, side]], dtype=torch.float64)
     return crop_intrinsics(torch.as_tensor(K, dtype=torch.float64).reshape(1, 3, 3), b, (out_size, out_size))
 
 

@@ -54,7 +54,13 @@ def unproject(uv: Tensor, depth: Tensor, K: Tensor) -> Tensor:
 
 
 def crop_intrinsics(K: Tensor, box: Tensor, out_size: tuple[int, int]) -> Tensor:
-    """Intrinsics of an image crop resized to ``out_size``.
+    """Intrinsics of an image crop resized to ``out_size``, with hoikit's pixel centres at integers.
+
+    The crop covers the region ``[x0 - 0.5, x0 - 0.5 + w] x [y0 - 0.5, y0 - 0.5 + h]`` of the full
+    image (pixel ``i`` spans ``[i - 0.5, i + 0.5]``; so ``x0, y0`` is the centre of the crop's
+    first source pixel when it starts on the pixel grid), resampled to ``W x H`` pixels whose
+    centres are again at integers: ``u' = (u - x0 + 0.5) W / w - 0.5``. For ``w = W`` this is the
+    plain shift ``u' = u - x0``.
 
     Args:
         K: (B, 3, 3) intrinsics of the full image.
@@ -73,14 +79,15 @@ def crop_intrinsics(K: Tensor, box: Tensor, out_size: tuple[int, int]) -> Tensor
     S = torch.zeros(box.shape[0], 3, 3, dtype=K.dtype, device=K.device)
     S[:, 0, 0] = sx
     S[:, 1, 1] = sy
-    S[:, 0, 2] = -box[:, 0] * sx
-    S[:, 1, 2] = -box[:, 1] * sy
+    S[:, 0, 2] = (0.5 - box[:, 0]) * sx - 0.5
+    S[:, 1, 2] = (0.5 - box[:, 1]) * sy - 0.5
     S[:, 2, 2] = 1.0
     return S @ K
 
 
 def intrinsics_from_fov(fov_deg: float, size: tuple[int, int], dtype=torch.float32) -> Tensor:
-    """Square-pixel intrinsics with the given horizontal field of view, principal point at the centre.
+    """Square-pixel intrinsics with the given horizontal field of view, principal point at the image
+    centre ``((W - 1) / 2, (H - 1) / 2)`` (pixel centres at integers).
 
     Args:
         fov_deg: horizontal field of view in degrees.
@@ -91,5 +98,5 @@ def intrinsics_from_fov(fov_deg: float, size: tuple[int, int], dtype=torch.float
     """
     H, W = size
     f = 0.5 * W / torch.tan(torch.deg2rad(torch.tensor(fov_deg / 2.0, dtype=torch.float64)))
-    K = torch.tensor([[f, 0.0, W / 2.0], [0.0, f, H / 2.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    K = torch.tensor([[f, 0.0, (W - 1) / 2.0], [0.0, f, (H - 1) / 2.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
     return K.to(dtype)[None]
