@@ -49,9 +49,13 @@ def load_net(path: str | Path, device: str = "cpu"):
         ValueError: a corrupt checkpoint, or one of another pipeline.
     """
     from ..pipelines.da_pose.evaluate import net_from_checkpoint
+    from ..pipelines.da_pose.weights import read_weights, resolve_checkpoint
     from ..train import load_checkpoint
 
-    ckpt = load_checkpoint(path)
+    path = resolve_checkpoint(path)
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    ckpt = read_weights(path) or load_checkpoint(path)
     return net_from_checkpoint(ckpt, _device(device)), int(ckpt["step"])
 
 
@@ -139,7 +143,8 @@ def add_eval_parser(sub) -> None:
                                    "errors, fingertip variants; for the full model, without test-time refinement and "
                                    "for the initial mesh; binned by occlusion when the data has both hand masks. "
                                    "Prints a table, writes metrics.json, pck.png, pck2d.png and report.html.")
-    p.add_argument("--ckpt", type=Path, required=True, help="checkpoint of `hoikit train da-pose` (its config is used)")
+    p.add_argument("--ckpt", type=Path, default=Path("shipped"),
+                   help="checkpoint of `hoikit train da-pose` or exported weights (default: the shipped cpu model)")
     p.add_argument("--data", required=True, help="dataset folder with joints (hoikit data generate --preset hoi|paired|"
                                                  "hand-only, at the model's image size), or several as hoi=DIR,hand=DIR")
     p.add_argument("--out", type=Path, default=Path("out/eval_da_pose"), help="output folder (default: out/eval_da_pose)")
@@ -322,7 +327,8 @@ def _predict(args: argparse.Namespace) -> int:
 
 def configure_predict(p: argparse.ArgumentParser) -> None:
     """Arguments of ``hoikit predict da-pose``."""
-    p.add_argument("--ckpt", type=Path, required=True, help="checkpoint of `hoikit train da-pose`")
+    p.add_argument("--ckpt", type=Path, default=Path("shipped"),
+                   help="checkpoint of `hoikit train da-pose` or exported weights (default: the shipped cpu model)")
     p.add_argument("--image", type=Path, required=True, help="one photo (any format Pillow reads, at least 16 px a side)")
     p.add_argument("--bbox", default=None, metavar="x,y,w,h", help="box around the hand, pixels (default: the whole image)")
     p.add_argument("--context", type=float, default=DEFAULT_CONTEXT,

@@ -244,3 +244,29 @@ def test_eval_dataset_refuses_unfit_folders(paired, synth_dataset):
         run_evaluation(DAPoseNet(DAPoseConfig()), ds, batch_size=0)
     with pytest.raises(ValueError, match="empty"):
         run_evaluation(DAPoseNet(DAPoseConfig()), torch.utils.data.Subset(ds, []))
+
+
+def test_exported_weights_load_like_the_checkpoint(tmp_path, synth_dataset):
+    """The slim weights file (config + g only) rebuilds the same network as the training checkpoint."""
+    import dataclasses
+
+    import torch
+
+    from hoikit.cli.da_pose import load_net
+    from hoikit.pipelines.da_pose import DAPosePipeline
+    from hoikit.pipelines.da_pose.weights import export_weights, read_weights, resolve_checkpoint
+    from hoikit.train import Trainer, get_pipeline
+
+    preset = get_pipeline("da-pose").preset("cpu-tiny")
+    pc = preset.pipeline.replace(train_data=f"hand={synth_dataset('hand-only')}", refine_steps=1)
+    cfg = dataclasses.replace(preset, steps=1, batch_size=2, out_dir=str(tmp_path / "run"), tensorboard=False, pipeline=pc)
+    res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
+    w = export_weights(res.checkpoint, tmp_path / "w.pt", meta={"note": "test"})
+    assert read_weights(w)["meta"] == {"note": "test"} and read_weights(res.checkpoint) is None
+    assert w.stat().st_size < 0.6 * res.checkpoint.stat().st_size  # no optimiser state, no discriminators
+    a, sa = load_net(res.checkpoint)
+    b, sb = load_net(w)
+    assert sa == sb == 1
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert ka == kb and torch.equal(va, vb)
+    assert resolve_checkpoint(tmp_path / "x.pt") == tmp_path / "x.pt"
