@@ -6,8 +6,20 @@ from pathlib import Path
 
 import pytest
 
-#: ../shared/real_images beside the repository (override with HOIKIT_REAL_IMAGES).
-REAL_IMAGES = Path(os.environ.get("HOIKIT_REAL_IMAGES", Path(__file__).resolve().parents[3] / "shared" / "real_images"))
+_REPO = Path(__file__).resolve().parents[2]
+
+
+def _find_real_images() -> Path:
+    """HOIKIT_REAL_IMAGES, else shared/real_images beside the repository, inside it, or in the
+    workspace (the first that exists; the first candidate otherwise, so skips name it)."""
+    if os.environ.get("HOIKIT_REAL_IMAGES"):
+        return Path(os.environ["HOIKIT_REAL_IMAGES"])
+    cands = [_REPO.parent / "shared" / "real_images", _REPO / "shared" / "real_images", Path("/work/shared/real_images")]
+    return next((c for c in cands if c.is_dir()), cands[0])
+
+
+#: The real development photos (never copied into the repository).
+REAL_IMAGES = _find_real_images()
 
 
 def _mediapipe():
