@@ -26,8 +26,14 @@ $(STAMP): pyproject.toml constraints.txt
 
 setup: $(STAMP)
 
+# The main job on the built-in default: a small held-out synthetic HOI set (object families and
+# seeds unseen in training), the shipped da_pose model on it, one self-contained HTML report.
 demo: $(STAMP)
 	$(VENV)/bin/hoikit hand demo --out $(OUT)/hand_demo
+	$(VENV)/bin/hoikit data generate --preset paired --num 16 --out $(OUT)/demo/data --seed 7 --no-progress \
+	  --set image_size=128 --set sdf=false --set object_seed=1 --set 'families=["ellipsoid","bowl","torus"]'
+	$(VENV)/bin/hoikit eval da-pose --ckpt shipped --data $(OUT)/demo/data --out $(OUT)/demo --report 8
+	@echo "hoikit demo: open $(OUT)/demo/report.html"
 
 test: $(STAMP)
 	$(VPY) -m pytest -n 2 -q tests
