@@ -7,15 +7,15 @@ import json
 import time
 from pathlib import Path
 
-__all__ = ["add_parser"]
+__all__ = ["add_parser", "parse_set"]
 
 
-def _parse_set(items: list[str]) -> dict:
-    """``name=value`` pairs; values parsed as JSON when they are (numbers, lists, true/false)."""
+def parse_set(items: list[str] | None, what: str = "a DataConfig field") -> dict:
+    """``--set name=value`` pairs; values parsed as JSON when they are (numbers, lists, true/false)."""
     out = {}
     for it in items or []:
         if "=" not in it:
-            raise ValueError(f"--set expects name=value, got {it!r}")
+            raise ValueError(f"--set expects name=value ({what}), got {it!r}")
         k, v = it.split("=", 1)
         try:
             out[k] = json.loads(v)
@@ -31,7 +31,7 @@ def _generate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     w = generate(args.out, args.num, preset=args.preset, seed=args.seed, shards=parse_shard_spec(args.shard),
                  workers=args.workers, shard_size=args.shard_size, progress=not args.no_progress,
-                 compress=args.compress, **_parse_set(args.set))
+                 compress=args.compress, **parse_set(args.set))
     dt = time.perf_counter() - t0
     st = getattr(w, "stats", {})
     n = int(st.get("samples", 0))

@@ -43,19 +43,6 @@ class AdapterMaker:
         return d
 
 
-def _parse_set(items: list[str] | None) -> dict:
-    out = {}
-    for it in items or []:
-        if "=" not in it:
-            raise ValueError(f"--set expects name=value (an adapter option), got {it!r}")
-        k, v = it.split("=", 1)
-        try:
-            out[k] = json.loads(v)
-        except json.JSONDecodeError:
-            out[k] = v
-    return out
-
-
 def convert(name: str, root, split: str | None, out, shard_size: int = 64, options: dict | None = None,
             workers: int = 1, compress: bool = False, limit: int | None = None, progress: bool = True):
     """Convert ``name``'s ``split`` under ``root`` into a store at ``out``; returns the StoreWriter.
@@ -94,7 +81,9 @@ def convert(name: str, root, split: str | None, out, shard_size: int = 64, optio
 
 
 def _run(args: argparse.Namespace) -> int:
-    options = _parse_set(args.set)
+    from .data import parse_set
+
+    options = parse_set(args.set, what="an adapter option")
     if args.mano is not None:
         options["mano"] = str(args.mano)
     w = convert(args.dataset, args.root, args.split, args.out, shard_size=args.shard_size, options=options,
