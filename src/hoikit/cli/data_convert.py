@@ -12,7 +12,6 @@ root and adapter options. ``hoikit eval`` then scores predictions on it with the
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 __all__ = ["add_convert_parser", "convert", "AdapterMaker"]
