@@ -1,6 +1,7 @@
 """Data parallel over 2 gloo processes on 127.0.0.1: equal ranks, equal to one process with the same global batch."""
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -29,7 +30,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _spawn(world: int, out: Path, kw: dict, timeout: float = 60.0) -> None:
+def _spawn_once(world: int, out: Path, kw: dict, timeout: float) -> None:
     ctx = mp.spawn(run_rank, args=(world, _free_port(), str(out), kw), nprocs=world, join=False)
     deadline = time.monotonic() + timeout
     while not ctx.join(timeout=1):
@@ -37,6 +38,20 @@ def _spawn(world: int, out: Path, kw: dict, timeout: float = 60.0) -> None:
             for p in ctx.processes:
                 p.kill()
             pytest.fail(f"DDP processes did not finish in {timeout} s")
+
+
+def _spawn(world: int, out: Path, kw: dict, timeout: float = 60.0) -> None:
+    try:
+        _spawn_once(world, out, kw, timeout)
+    except mp.ProcessExitedException as e:
+        # The known gloo teardown race (a rank aborts with SIGABRT, "terminate called without an
+        # active exception", while its peer tears the group down): one retry on a clean directory;
+        # any other failure, or a second one, fails the test.
+        if e.signal_name != "SIGABRT":
+            raise
+        shutil.rmtree(out)
+        out.mkdir()
+        _spawn_once(world, out, kw, timeout)
 
 
 @pytest.fixture(scope="module")
