@@ -20,11 +20,12 @@ camera is a centred pinhole with a 65 degree horizontal field of view (``--fov``
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 from pathlib import Path
+
+from .predict import _write_json, _write_png
 
 __all__ = ["add_eval_parser", "configure_predict", "load_net", "crop_square", "crop_camera", "square_box",
            "predict_photo", "DEFAULT_CONTEXT"]
@@ -57,21 +58,6 @@ def load_net(path: str | Path, device: str = "cpu"):
         raise FileNotFoundError(f"no checkpoint at {path}")
     ckpt = read_weights(path) or load_checkpoint(path)
     return net_from_checkpoint(ckpt, _device(device)), int(ckpt["step"])
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
-
-
-def _write_png(path: Path, rgb) -> Path:
-    from PIL import Image
-
-    tmp = path.with_name(path.stem + ".tmp.png")
-    Image.fromarray(rgb).save(tmp)
-    tmp.replace(path)
-    return path
 
 
 # ----------------------------------------------------------------------------- eval

@@ -85,12 +85,13 @@ def _write_json(path: Path, obj) -> None:
     tmp.replace(path)
 
 
-def _write_png(path: Path, rgb) -> None:
+def _write_png(path: Path, rgb) -> Path:
     from PIL import Image
 
     tmp = path.with_name(path.stem + ".tmp.png")
     Image.fromarray(rgb).save(tmp)
     tmp.replace(path)
+    return path
 
 
 class _Progress:

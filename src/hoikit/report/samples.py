@@ -8,24 +8,11 @@ import numpy as np
 
 from ..data.schema import HOISample
 from ..hand.joints import KEYPOINT_PARENTS
+from .mesh_figure import save_figure
 
 __all__ = ["draw_skeleton", "contact_sheet", "dataset_stats", "stats_figure"]
 
 _FINGER_COLOURS = ("#e41a1c", "#ff7f00", "#4daf4a", "#377eb8", "#984ea3")
-
-
-def _save(fig, path: str | Path, dpi: int) -> Path:
-    """Lay out, write atomically (temporary file, then rename) and close a figure."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
 
 
 def draw_skeleton(ax, joints_2d: np.ndarray, visible: np.ndarray | None = None) -> None:
@@ -105,7 +92,7 @@ def contact_sheet(sample: HOISample, path: str | Path, max_views: int = 8, title
             bits.append(f"seq {sample.sequence_id} frame {sample.frame_index}")
         title = "  ".join(b for b in bits if b)
     fig.suptitle(title, fontsize=9)
-    return _save(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=110)
 
 
 def dataset_stats(ds, limit: int | None = None, contact_mm: float = 2.0) -> dict:
@@ -168,4 +155,4 @@ def stats_figure(stats: dict, path: str | Path) -> Path:
     if len(stats["penetration_mm"]):
         ax[3].hist(stats["penetration_mm"], bins=20, color="#e41a1c")
     ax[3].set(title="max penetration", xlabel="mm", ylabel="samples")
-    return _save(fig, path, dpi=100)
+    return save_figure(fig, path, dpi=100)
