@@ -122,6 +122,22 @@ def test_eval_without_refinement_and_on_hand_only_data(tmp_path, ckpt, folders, 
         _finite_fractions(m)
 
 
+def test_eval_with_a_benchmark_protocol(tmp_path, ckpt, folders, capsys):
+    """--protocol scores the final joints with hoikit.metrics.protocols (FreiHAND: root- and
+    Procrustes-aligned errors), which can only be below the table's unaligned error."""
+    out = tmp_path / "p"
+    assert main(["eval", "da-pose", "--ckpt", str(ckpt), "--data", str(folders["paired"]), "--out", str(out),
+                 "--protocol", "freihand", "--report", "0"]) == 0
+    assert "protocol freihand (refined)" in capsys.readouterr().out
+    d = json.loads((out / "metrics.json").read_text())
+    pm = d["protocol"]["metrics"]
+    assert d["protocol"]["name"] == "freihand" and pm["samples"] == 3
+    assert all(np.isfinite(v) for v in pm.values())
+    # aligned errors can only be smaller than the unaligned error of the same predictions
+    aligned = [v for k, v in pm.items() if "mpjpe" in k and "mm" in k]
+    assert aligned and max(aligned) <= d["metrics"]["refined"]["mpjpe_mm"] + 1e-6
+
+
 def test_eval_errors_are_clear(tmp_path, ckpt, folders, synth_dataset, capsys):
     def err(argv):
         assert main(argv) == 2

@@ -102,6 +102,17 @@ def _eval(args: argparse.Namespace) -> int:
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "refine": refine,
            "image_size": net.cfg.image_size, "seconds": run.seconds, "seconds_per_frame": run.seconds / ev.samples,
            **ev.to_dict()}
+    if args.protocol:  # a benchmark's official alignment and units on the final predictions
+        from ..metrics.protocols import evaluate
+
+        a, v = run.arrays, "refined" if refine else "no_refine"
+        pm, _ = evaluate({"joints": a[f"pred3d_{v}"], "joints_2d": a[f"pred2d_{v}"]},
+                         {"joints": a["gt3d"], "joints_2d": a["gt2d"]}, args.protocol)
+        print(f"  protocol {args.protocol} ({v}):")
+        for k, val in pm.items():
+            if k != "samples":
+                print(f"    {k:<28} {val:10.4f}")
+        doc["protocol"] = {"name": args.protocol, "variant": v, "metrics": pm}
     _write_json(out / "metrics.json", doc)
     print(f"  wrote {out / 'metrics.json'} (inference {1000 * run.seconds / ev.samples:.0f} ms per frame, "
           f"batches of {args.batch_size})")
@@ -123,6 +134,8 @@ def _eval(args: argparse.Namespace) -> int:
 
 def add_eval_parser(sub) -> None:
     """Add ``da-pose`` to the ``hoikit eval`` subparsers."""
+    from ..metrics.protocols import PROTOCOLS
+
     p = sub.add_parser("da-pose", help="evaluate a da-pose checkpoint on a dataset folder (seed 000, Fig. 4 metrics)",
                        description="Run seed 000's inference (Sec. 3.5) on a labelled dataset folder and score it: "
                                    "3D PCK 20-50 mm and AUC, 2D PCK 0-30 px and AUC, mean and root-relative joint "
@@ -137,6 +150,8 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement (faster; no 'refined' column)")
     p.add_argument("--batch-size", type=int, default=8, help="crops per forward pass (default 8)")
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
+    p.add_argument("--protocol", default=None, choices=list(PROTOCOLS),
+                   help="also score the final joints with a benchmark's official protocol (hoikit.metrics.protocols)")
     p.add_argument("--report", type=int, default=4, metavar="N",
                    help="examples shown in report.html (default 4; 0: no report)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
