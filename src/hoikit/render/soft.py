@@ -18,9 +18,13 @@ Work is organised as (face, tile) pairs: every face is binned into the 4x4-pixel
 screen-space box (grown by the sigmoid's reach) touches. A first pass without autograd evaluates
 every pair's 16 pixels, keeps the (pixel, face) elements whose coverage exceeds ``cutoff`` (about a
 fifth of them) and takes the per-pixel stabiliser of the depth aggregation; the differentiable
-pass then runs on the kept elements only (1.8x faster forward + backward than differentiating
-every element) and scatters per-pixel sums with ``index_add``. Large scenes run in chunks under
-activation checkpointing, so memory stays bounded. There is no Python loop over pixels or faces
+pass then runs on the kept elements only and scatters per-pixel sums. By default
+(``analytic_backward=True``) both passes run in :mod:`hoikit.render._soft_grad`: pass 1 screens
+the pairs' pixels with a cheap edge-line distance bound before the exact geometry, and pass 2 is
+an autograd Function with SoftRas' gradients written out by hand (forward + backward ~2.6x
+faster than autograd through the same maths on a 2-core CPU, with ~2.4x less memory). Textured meshes, and
+``analytic_backward=False``, take the autograd path (the previous implementation: large scenes
+run in chunks under activation checkpointing). There is no Python loop over pixels or faces
 (only over chunks).
 """
 
@@ -35,11 +39,12 @@ from torch.utils.checkpoint import checkpoint
 
 from ..geometry.camera import project
 from ..geometry.mesh import vertex_normals
+from . import _soft_grad
 from .scene import DEFAULT_GREY, Lights, MeshInstance, shade, texture_array
 
 __all__ = ["SoftRasterSettings", "SoftRender", "soft_render", "combine_meshes"]
 
-_TILE = 4
+_TILE = _soft_grad.TILE
 
 
 @dataclass
@@ -65,8 +70,13 @@ class SoftRasterSettings:
     face) elements are dropped before the differentiable pass (each would change the silhouette by
     less than the cutoff and colour / depth by nothing). 1e-3 is 1.2x faster than 1e-4."""
     chunk_pairs: int = 65536
-    """(face, tile) pairs per chunk: bounds memory (each pair holds 64 pixels; ~0.5 GB of autograd
-    state per chunk, recomputed in backward when there is more than one chunk)."""
+    """(face, tile) pairs per chunk: bounds memory (each pair holds 16 pixels; on the autograd path
+    ~0.5 GB of autograd state per chunk, recomputed in backward when there is more than one chunk)."""
+    analytic_backward: bool = True
+    """Differentiate the soft pass with the hand-written SoftRas gradients
+    (:mod:`hoikit.render._soft_grad`, faster, not twice differentiable). False: autograd through the
+    same maths (the previous implementation, twice differentiable). Textured meshes always use
+    autograd."""
 
 
 @dataclass
@@ -321,6 +331,8 @@ def soft_render(
     HW = B * H * W
     if st.hard:
         return _hard(p2, zf, b, f, tx, ty, H, W, B, V, Fc, C, fid, per_face, normals, lights, bg, st, sc)
+    if st.analytic_backward and sc.uv is None:
+        return _soft_analytic(p2, zf, b, f, tx, ty, H, W, Fc, C, per_face, normals, lights, bg, st, margin)
 
     def interp(A_, b_, f_, bary):
         a = A_[b_[:, None], Fc[f_]]  # (P, 3 vertices, 3 channels)
@@ -394,6 +406,46 @@ def soft_render(
     return SoftRender(
         silhouette=sil.view(B, 1, H, W),
         rgb=rgb.view(B, H, W, 3).permute(0, 3, 1, 2),
+        depth=depth.view(B, 1, H, W),
+    )
+
+
+def _soft_analytic(p2, zf, b, f, tx, ty, H, W, Fc, C, per_face, normals, lights, bg, st, margin) -> SoftRender:
+    """The soft pass through :mod:`hoikit.render._soft_grad` (same maths as the autograd path)."""
+    B, F = p2.shape[:2]
+    BF, HW = B * F, B * H * W
+    dt, dev = p2.dtype, p2.device
+    # Row tables over the faces (autograd tracks these; the Function returns their gradients).
+    geo_t = torch.cat([p2.reshape(BF, 6), zf.reshape(BF, 3)], 1).T.contiguous()  # (9, BF)
+    col_t = (C.reshape(BF, 3) if per_face else C[:, Fc].reshape(BF, 9)).T.contiguous()
+    nrm_t = None if normals is None else normals[:, Fc].reshape(BF, 9).T.contiguous()
+    if lights is not None:
+        dirs = torch.as_tensor(lights.direction_array(), dtype=dt, device=dev)
+        inten = torch.as_tensor(lights.intensities, dtype=dt, device=dev)
+        ambient = float(lights.ambient)
+    else:
+        dirs = inten = torch.zeros(0, dtype=dt, device=dev)
+        ambient = 0.0
+    fc = _soft_grad.face_constants(geo_t[:6], geo_t[6:9])
+    zmax = torch.full((HW,), st.eps, dtype=dt, device=dev)
+    flat = b * F + f
+    lives = [
+        _soft_grad.find_live(fc, flat[s:e], tx[s:e], ty[s:e], F, H, W, st.sigma, st.cutoff, margin, st.zfar, st.znear, zmax)
+        for s, e in [(s, min(s + st.chunk_pairs, len(b))) for s in range(0, len(b), st.chunk_pairs)] or [(0, 0)]
+    ]  # an empty scene still runs one (empty) chunk: the outputs stay connected to the inputs
+    cfg = _soft_grad.AggregateConfig(st.sigma, st.gamma, st.znear, st.zfar, HW, per_face, ambient)
+    acc = None
+    for live in lives:  # zmax is complete: pass 2, chunk by chunk
+        out = _soft_grad.SoftAggregate.apply(geo_t, col_t, nrm_t, fc, live, zmax, dirs, inten, cfg)
+        acc = out if acc is None else acc + out
+    bgw = torch.exp((st.eps - zmax) / st.gamma)
+    total = acc[5] + bgw
+    rgb = (acc[1:4] + bgw * bg[:, None]) / total
+    depth = acc[4] / total
+    sil = 1.0 - torch.exp(acc[0])
+    return SoftRender(
+        silhouette=sil.view(B, 1, H, W),
+        rgb=rgb.view(3, B, H, W).permute(1, 0, 2, 3),
         depth=depth.view(B, 1, H, W),
     )
 
