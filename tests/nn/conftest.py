@@ -1,12 +1,2 @@
-import pytest
-import torch
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """These tests run many small ops; on a shared 2-core machine two intra-op threads contend
-    badly (measured 50x slower under load), so they run single-threaded; restored afterwards."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+# The same single-thread guard as the pipeline tests (many small ops; see its docstring).
+from tests.pipelines.conftest import _one_thread  # noqa: F401
