@@ -138,6 +138,41 @@ def test_eval_with_a_benchmark_protocol(tmp_path, ckpt, folders, capsys):
     assert aligned and max(aligned) <= d["metrics"]["refined"]["mpjpe_mm"] + 1e-6
 
 
+def test_eval_on_a_converted_real_dataset_at_another_size(tmp_path, ckpt, capsys):
+    """RHD's 320x320 images, converted with `hoikit data convert`, are cropped around their joints to
+    the model's 64x64 and scored with the official RHD protocol; 2D errors stay in RHD's pixels."""
+    from tests.data.adapters.test_rhd import write_rhd
+
+    root = tmp_path / "RHD_published_v2"
+    write_rhd(root, ids=(0, 1, 2))
+    conv = tmp_path / "rhd_store"
+    assert main(["data", "convert", "--from", "rhd", "--root", str(root), "--split", "evaluation", "--out", str(conv),
+                 "--set", "depth=false", "--no-progress"]) == 0
+    out = tmp_path / "eval_rhd"
+    assert main(["eval", "da-pose", "--ckpt", str(ckpt), "--data", str(conv), "--out", str(out), "--protocol", "rhd",
+                 "--report", "0", "--no-refine"]) == 0
+    assert "protocol rhd" in capsys.readouterr().out
+    d = json.loads((out / "metrics.json").read_text())
+    assert d["samples"] == 3 and d["protocol"]["metrics"]["samples"] == 3
+    m = d["metrics"]["no_refine"]
+    _finite_fractions(m)
+    # the 2D error is measured in RHD's 320-pixel frame: the 64-pixel crop's K maps it back, so it is
+    # the projection of the 3D prediction through RHD's own K, not through the crop's
+    from hoikit.data import HOIDataset
+    from hoikit.cli.da_pose import load_net
+    from hoikit.pipelines.da_pose.evaluate import EvalDataset, run_evaluation
+
+    ds = EvalDataset(str(conv), 64)
+    s, raw = ds[0], HOIDataset(conv)[0]
+    assert s["rgb"].shape == (64, 64, 3) and raw.rgb.shape == (320, 320, 3)
+    assert np.allclose(s["joints_2d_full"], raw.joints_2d) and np.allclose(s["K_full"], raw.K)
+    assert np.allclose(project(torch.from_numpy(raw.joints_3d[None]).double(), torch.from_numpy(s["K"][None]).double())[0],
+                       s["joints_2d"], atol=1e-3)
+    run = run_evaluation(load_net(ckpt)[0], ds, refine=False)
+    assert np.allclose(run.arrays["gt2d"], np.stack([HOIDataset(conv)[i].joints_2d for i in range(3)]), atol=1e-4)
+    assert np.allclose(run.arrays["K"][:, 0, 0], np.stack([HOIDataset(conv)[i].K for i in range(3)])[:, 0, 0])
+
+
 def test_eval_errors_are_clear(tmp_path, ckpt, folders, synth_dataset, capsys):
     def err(argv):
         assert main(argv) == 2
@@ -154,7 +189,8 @@ def test_eval_errors_are_clear(tmp_path, ckpt, folders, synth_dataset, capsys):
     save_checkpoint({**c, "config": json.dumps(cfg)}, tmp_path / "other.pt")
     assert "not a da_pose model" in err(base + ["--ckpt", str(tmp_path / "other.pt"), "--data", str(folders["paired"])])
     small = synth_dataset("hoi", image_size=32)
-    assert "holds 32x32 images but the model takes 64x64" in err(base + ["--ckpt", str(ckpt), "--data", str(small)])
+    assert "holds 32x32 images but the model takes 64x64" in err(base + ["--ckpt", str(ckpt), "--data", str(small),
+                                                                          "--crop", "none"])
     assert "does not exist" in err(base + ["--ckpt", str(ckpt), "--data", str(tmp_path / "missing")])
     assert "--batch-size" in err(base + ["--ckpt", str(ckpt), "--data", str(folders["paired"]), "--batch-size", "0"])
 

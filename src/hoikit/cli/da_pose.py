@@ -25,13 +25,14 @@ import sys
 import time
 from pathlib import Path
 
+from ..data.transforms import BOX_CONTEXT, crop_camera, crop_image, square_box
 from .predict import _write_json, _write_png
 
 __all__ = ["add_eval_parser", "configure_predict", "load_net", "crop_square", "crop_camera", "square_box",
            "predict_photo", "DEFAULT_CONTEXT"]
 
 #: Crop side over the bbox's longer side (the synthetic training crops' hand fill is 0.55-0.85).
-DEFAULT_CONTEXT = 1.4
+DEFAULT_CONTEXT = BOX_CONTEXT
 
 
 def _device(name: str):
@@ -72,7 +73,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.report < 0:
         raise ValueError(f"--report must be >= 0 examples, got {args.report}")
     net, step = load_net(args.ckpt, args.device)
-    ds = EvalDataset(args.data, net.cfg.image_size)
+    ds = EvalDataset(args.data, net.cfg.image_size, crop=args.crop, context=args.context)
     if args.limit is not None and args.limit < len(ds):
         import torch
 
@@ -145,7 +146,13 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--ckpt", type=Path, default=Path("shipped"),
                    help="checkpoint of `hoikit train da-pose` or exported weights (default: the shipped cpu model)")
     p.add_argument("--data", required=True, help="dataset folder with joints (hoikit data generate --preset hoi|paired|"
-                                                 "hand-only, at the model's image size), or several as hoi=DIR,hand=DIR")
+                                                 "hand-only, or hoikit data convert of a real dataset), or several as "
+                                                 "hoi=DIR,hand=DIR")
+    p.add_argument("--crop", choices=("auto", "joints", "none"), default="auto",
+                   help="auto: crop images not at the model's size to the square around their 2D joints (real "
+                        "datasets); joints: crop every sample so; none: refuse other sizes (default auto)")
+    p.add_argument("--context", type=float, default=None,
+                   help="crop side over the joints' box's longer side (default 1.8, the training crops' framing)")
     p.add_argument("--out", type=Path, default=Path("out/eval_da_pose"), help="output folder (default: out/eval_da_pose)")
     p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement (faster; no 'refined' column)")
     p.add_argument("--batch-size", type=int, default=8, help="crops per forward pass (default 8)")
@@ -159,61 +166,10 @@ def add_eval_parser(sub) -> None:
 
 
 # ----------------------------------------------------------------------------- predict
-def square_box(size: tuple[int, int], bbox=None, context: float = DEFAULT_CONTEXT) -> tuple[float, float, float]:
-    """``(x0, y0, side)`` of the square crop of an (H, W) image (see the module docstring).
-
-    Raises:
-        ValueError: a bbox with no pixel inside the image, or a non-positive context.
-    """
-    H, W = size
-    if bbox is None:
-        side = float(max(H, W))
-        return (W - side) / 2.0, (H - side) / 2.0, side
-    if not context > 0:
-        raise ValueError(f"--context must be positive, got {context}")
-    x, y, w, h = (float(v) for v in bbox)
-    ix0, iy0, ix1, iy1 = max(x, 0.0), max(y, 0.0), min(x + w, float(W)), min(y + h, float(H))
-    if ix1 - ix0 < 1.0 or iy1 - iy0 < 1.0:
-        raise ValueError(f"--bbox {x:g},{y:g},{w:g},{h:g} holds no pixel of the {W}x{H} image: the crop would be empty")
-    side = context * max(w, h)
-    return x + w / 2.0 - side / 2.0, y + h / 2.0 - side / 2.0, side
-
-
 def crop_square(rgb, box: tuple[float, float, float], out_size: int):
-    """The square ``box = (x0, y0, side)`` of an (H, W, 3) uint8 image resized to ``out_size``
-    (antialiased bilinear; black outside the image).
-
-    The box is in edge coordinates (pixel ``i`` spans ``[i, i + 1]``, as a bbox ``x,y,w,h`` usually
-    is): the crop covers exactly ``[x0, x0 + side]``; :func:`crop_camera` gives its intrinsics.
-    """
-    import numpy as np
-    from PIL import Image
-
-    x0, y0, side = box
-    H, W = rgb.shape[:2]
-    # black just where the box leaves the image (Pillow's filter stops at the array's border)
-    pad_l, pad_t = max(0, math.ceil(-x0)), max(0, math.ceil(-y0))
-    pad_r, pad_b = max(0, math.ceil(x0 + side - W)), max(0, math.ceil(y0 + side - H))
-    a = np.pad(rgb, ((pad_t, pad_b), (pad_l, pad_r), (0, 0))) if pad_l or pad_t or pad_r or pad_b else rgb
-    im = Image.fromarray(np.ascontiguousarray(a))
-    box_pil = (x0 + pad_l, y0 + pad_t, x0 + pad_l + side, y0 + pad_t + side)
-    return np.array(im.resize((out_size, out_size), Image.BILINEAR, box=box_pil))
-
-
-def crop_camera(K, box: tuple[float, float, float], out_size: int):
-    """(1, 3, 3) float64 intrinsics of :func:`crop_square`'s crop of an image with intrinsics K (3, 3).
-
-    ``box`` is in Pillow's edge coordinates (pixel ``i`` spans ``[i, i + 1]``), i.e. the region
-    ``[x0 - 0.5, x0 - 0.5 + side]`` in hoikit's (pixel centres at integers), which is exactly what
-    ``crop_intrinsics`` takes for ``(x0, y0, side, side)``.
-    """
-    import torch
-
-    from ..geometry.camera import crop_intrinsics
-
-    x0, y0, side = box
-    b = torch.tensor([[x0, y0, side, side]], dtype=torch.float64)
-    return crop_intrinsics(torch.as_tensor(K, dtype=torch.float64).reshape(1, 3, 3), b, (out_size, out_size))
+    """The square ``box = (x0, y0, side)`` (edge coordinates) of an (H, W, 3) uint8 image resized to
+    ``out_size`` (antialiased bilinear; black outside the image): :func:`hoikit.data.transforms.crop_image`."""
+    return crop_image(rgb, box, out_size)
 
 
 def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refine: bool = True) -> dict:

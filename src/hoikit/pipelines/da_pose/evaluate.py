@@ -330,21 +330,41 @@ class EvalDataset(torch.utils.data.Dataset):
     mask_hand_full (paired data), joints_valid. Folders of hand-only scenes (no object field) use
     mask_hand as the full silhouette: nothing occludes those hands, occlusion 0.
 
+    Images at another size than the model's (converted real datasets: FreiHAND 224, RHD 320, ...)
+    are cropped to the square around their labelled 2D joints (:func:`hoikit.data.transforms.joints_box`,
+    the training crops' framing) and resized (:func:`~hoikit.data.transforms.crop_sample`); such
+    samples also carry ``K_full`` and ``joints_2d_full``, so that 2D metrics stay in the dataset's pixels.
+
+    Args:
+        spec: the folder(s).
+        image_size: the model's input side.
+        crop: ``"auto"`` (crop the samples whose size differs), ``"joints"`` (crop every sample around
+            its joints, as benchmark crops around the ground-truth hand do) or ``"none"`` (refuse
+            another size).
+        context: crop side over the joints' box's longer side.
+
     Raises:
-        ValueError: a folder without joints, with multi-view samples, or made at another image size.
+        ValueError: a folder without joints, with multi-view samples, or (``crop="none"``) made at
+            another image size.
     """
 
-    def __init__(self, spec: str, image_size: int):
+    def __init__(self, spec: str, image_size: int, crop: str = "auto", context: float | None = None):
         from ...data import HOIDataset, read_manifest
         from .data import parse_data_spec
 
+        from ...data.transforms import JOINTS_CONTEXT
+
+        self.image_size, self.crop = int(image_size), crop
+        self.context = JOINTS_CONTEXT if context is None else float(context)
         self.parts, self.lengths = [], []
         for _, root in parse_data_spec(str(spec)):
             m = read_manifest(root)
             conf, have = m.get("config") or {}, set(m.get("fields") or ())
             if (conf.get("num_views") or 1) != 1:
                 raise ValueError(f"{root} holds multi-view samples ({conf['num_views']} views); eval da-pose takes single-view crops")
-            if conf.get("image_size") not in (None, image_size):
+            if crop not in ("auto", "joints", "none"):
+                raise ValueError(f"crop must be 'auto', 'joints' or 'none', got {crop!r}")
+            if crop == "none" and conf.get("image_size") not in (None, image_size):
                 raise ValueError(f"{root} holds {conf['image_size']}x{conf['image_size']} images but the model takes "
                                  f"{image_size}x{image_size}; generate it with --set image_size={image_size}")
             if have and not {"joints_3d", "joints_2d"} <= have:
@@ -370,6 +390,14 @@ class EvalDataset(torch.utils.data.Dataset):
             out["mask_hand_full"] = out["mask_hand"]
         if any(key not in out for key in ("joints_2d", "joints_3d")):
             raise ValueError(f"sample {i} of {ds.root} has no joints")
+        S = self.image_size
+        if self.crop == "joints" or out["rgb"].shape[:2] != (S, S):
+            if self.crop == "none":
+                raise ValueError(f"sample {i} of {ds.root} is {out['rgb'].shape[1]}x{out['rgb'].shape[0]} but the model takes "
+                                 f"{S}x{S}; use crop='auto' (eval: --crop auto) to crop it around its joints")
+            from ...data.transforms import crop_sample, joints_box
+
+            out = crop_sample(out, joints_box(out["joints_2d"], out.get("joints_valid"), self.context), S)
         return out
 
 
@@ -443,11 +471,13 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
             torch.cuda.synchronize(dev)
         seconds += time.perf_counter() - t0
         j3 = {"refined": pred.joints, "no_refine": pred.joints_norefine, "init_mesh": pred.joints_x}
-        rows = {"gt3d": b["joints_3d"], "gt2d": b["joints_2d"], "K": b["K"],
+        # 2D metrics in the dataset's own pixels: a crop only changed K (same camera centre and axes)
+        K2d = b.get("K_full", b["K"])
+        rows = {"gt3d": b["joints_3d"], "gt2d": b.get("joints_2d_full", b["joints_2d"]), "K": K2d,
                 "energy": torch.stack([pred.energy[0], pred.energy[-1]], -1)}
         for v in variants:
             rows[f"pred3d_{v}"] = j3[v]
-            rows[f"pred2d_{v}"] = project(j3[v], K)
+            rows[f"pred2d_{v}"] = project(j3[v], K2d.to(j3[v]))
         B = rgb.shape[0]
         rows["occlusion"] = (torch.from_numpy(occlusion_levels(b["mask_hand"], b["mask_hand_full"]))
                              if "mask_hand" in b and "mask_hand_full" in b else torch.full((B,), float("nan")))
