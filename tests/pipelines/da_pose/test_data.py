@@ -62,3 +62,28 @@ def test_two_steps_on_generated_data(tmp_path, folders):
     assert res.finished and res.step == 2
     assert all(np.isfinite(v) for v in res.losses.values())
     assert res.metrics["labelled"] == 3 and 0 < res.metrics["mpjpe_mm"] < 1000
+
+
+def test_training_on_a_converted_real_dataset(tmp_path, folders):
+    """A converted RHD store (320x320, source 'rhd'): the hand domain is inferred, every sample is
+    cropped around its joints to the model's size with its K, and 2 training steps run on it."""
+    from hoikit.cli.main import main
+    from hoikit.geometry.camera import project
+    from tests.data.adapters.test_rhd import write_rhd
+
+    root = tmp_path / "RHD_published_v2"
+    write_rhd(root, ids=(0, 1, 2))
+    conv = tmp_path / "rhd_store"
+    assert main(["data", "convert", "--from", "rhd", "--root", str(root), "--split", "evaluation", "--out", str(conv),
+                 "--set", "depth=false", "--no-progress"]) == 0
+    ds = DomainDataset(conv, None, 64)
+    assert ds.domain == "hand"
+    s = ds[1]
+    assert s["rgb"].shape == (64, 64, 3) and s["mask_hand"].shape == (64, 64) and "K_full" not in s
+    uv = project(torch.from_numpy(s["joints_3d"][None]).double(), torch.from_numpy(s["K"][None]).double())[0]
+    assert torch.allclose(uv, torch.from_numpy(s["joints_2d"]).double(), atol=1e-3)
+    preset = get_pipeline("da_pose").preset("cpu-tiny")
+    pc = preset.pipeline.replace(train_data=f"hand={conv},hoi={folders['hoi']}", refine_steps=2)
+    cfg = dataclasses.replace(preset, out_dir=str(tmp_path / "run"), tensorboard=False, pipeline=pc)
+    res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
+    assert res.finished and res.step == 2 and all(np.isfinite(v) for v in res.losses.values())

@@ -32,6 +32,9 @@ DOMAIN_FIELDS: dict[str, tuple[str, ...]] = {
 }
 _CODES = {"hand": HAND, "hoi": HOI, "paired": PAIRED}
 _PRESET_DOMAIN = {"hand-only": "hand", "hoi": "hoi", "paired": "paired", "rgbd": "hoi"}
+#: Domain of a converted real dataset (``hoikit data convert``'s ``source``): hands alone or with objects.
+_SOURCE_DOMAIN = {"freihand": "hand", "rhd": "hand", "stb": "hand", "obman": "hoi", "dexycb": "hoi", "ho3d": "hoi",
+                  "dexter_object": "hoi", "ego_dexter": "hoi"}
 
 
 class DomainDataset(torch.utils.data.Dataset):
@@ -41,11 +44,14 @@ class DomainDataset(torch.utils.data.Dataset):
     Args:
         root: dataset folder.
         domain: 'hand', 'hoi' or 'paired' (None: from the folder's preset).
-        image_size: the model's input size; the data must have been made at it.
+        image_size: the model's input size. Synthetic folders must have been made at it; samples of
+            converted real datasets at other sizes are cropped to the square around their labelled
+            2D joints (the whole image's centred square without labels) and resized
+            (:mod:`hoikit.data.transforms`).
 
     Raises:
-        ValueError: unknown domain, a folder whose images are not ``image_size`` square, or one
-            lacking a field the domain needs (with the generate command that makes the right one).
+        ValueError: unknown domain, a synthetic folder whose images are not ``image_size`` square, or
+            one lacking a field the domain needs (with the generate command that makes the right one).
     """
 
     def __init__(self, root: str | Path, domain: str | None, image_size: int):
@@ -53,15 +59,15 @@ class DomainDataset(torch.utils.data.Dataset):
 
         m = read_manifest(root)
         if domain is None:
-            preset = m.get("preset")
-            if preset not in _PRESET_DOMAIN:
-                raise ValueError(f"cannot tell the domain of {root} (preset {preset!r}); name it: hand=DIR, hoi=DIR "
-                                 "or paired=DIR")
-            domain = _PRESET_DOMAIN[preset]
+            preset, source = m.get("preset"), m.get("source")
+            if preset not in _PRESET_DOMAIN and source not in _SOURCE_DOMAIN:
+                raise ValueError(f"cannot tell the domain of {root} (preset {preset!r}, source {source!r}); name it: "
+                                 "hand=DIR, hoi=DIR or paired=DIR")
+            domain = _PRESET_DOMAIN[preset] if preset in _PRESET_DOMAIN else _SOURCE_DOMAIN[source]
         if domain not in DOMAIN_FIELDS:
             raise ValueError(f"unknown domain {domain!r}; expected one of {list(DOMAIN_FIELDS)}")
         size = (m.get("config") or {}).get("image_size")
-        if size is not None and size != image_size:
+        if m.get("preset") is not None and size is not None and size != image_size:
             raise ValueError(f"{root} holds {size}x{size} images but the model takes {image_size}x{image_size}; "
                              f"generate it with --set image_size={image_size}")
         have = m.get("fields")
@@ -73,7 +79,9 @@ class DomainDataset(torch.utils.data.Dataset):
                 raise ValueError(f"{root} lacks {lacking} for the {domain!r} domain; make it with "
                                  f"`hoikit data generate --preset {preset} --set image_size={image_size} ...`")
             need = tuple(f for f in need if f in have)
-        self.root, self.domain = Path(root), domain
+        self.root, self.domain, self.image_size = Path(root), domain, int(image_size)
+        if "joints_2d" in need and have is not None and "joints_valid" in have:
+            need = need + ("joints_valid",)
         self.ds = HOIDataset(root, fields=need)
 
     def __len__(self) -> int:
@@ -81,6 +89,16 @@ class DomainDataset(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         d = self.ds[i].to_dict()
+        S = self.image_size
+        if d["rgb"].shape[:2] != (S, S):  # a real dataset's frame: the crop the model was trained on
+            from ...data.transforms import crop_sample, joints_box, square_box
+
+            if "K" not in d:
+                raise ValueError(f"sample {i} of {self.root} is {d['rgb'].shape[1]}x{d['rgb'].shape[0]}, not the model's "
+                                 f"{S}x{S}, and has no intrinsics K to crop it with")
+            box = joints_box(d["joints_2d"], d.get("joints_valid")) if "joints_2d" in d else square_box(d["rgb"].shape[:2])
+            d = crop_sample(d, box, S)
+            d = {k: v for k, v in d.items() if not k.endswith("_full") or k == "mask_hand_full"}
         d["domain"] = _CODES[self.domain]
         d["has_pose"] = "joints_2d" in d
         return d
