@@ -28,10 +28,10 @@ import itertools
 import os
 from dataclasses import dataclass, field
 
-import igl
 import numpy as np
 
 from ...geometry.mesh import edge_face_counts
+from ...geometry.sdf import MeshSDF
 from ._lathe import revolve, rounded_profile, sweep_handle
 from ._resample import exact_vertex_count, remesh_winding, signed_volume
 
@@ -106,45 +106,14 @@ class SynthObject:
         """Largest side of the axis-aligned bounding box, metres."""
         return float((self.vertices.max(0) - self.vertices.min(0)).max())
 
-    def _sdf_cache(self) -> dict:
+    def _sdf_cache(self) -> MeshSDF:
         if self._cache is None:
-            v = np.ascontiguousarray(self.vertices, dtype=np.float64)
-            f = np.ascontiguousarray(self.faces, dtype=np.int64)
-            tree = igl.AABB()
-            tree.init(v, f)
-            a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-            fn = np.cross(b - a, c - a)
-            fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
-            # Edge pseudo-normal of local edge e (corner e -> e + 1) of each face: n_f + n_twin.
-            d = np.stack([f, np.roll(f, -1, axis=1)], -1).reshape(-1, 2)
-            n = len(v) + 1
-            key, twin_key = d[:, 0] * n + d[:, 1], d[:, 1] * n + d[:, 0]
-            order = np.argsort(key)
-            twin = order[np.searchsorted(key, twin_key, sorter=order)]
-            en = (fn.repeat(3, 0) + fn[twin // 3]).reshape(-1, 3, 3)
-            # Angle-weighted vertex pseudo-normals (Baerentzen & Aanaes 2005).
-            tri = v[f]
-            e1 = np.roll(tri, -1, axis=1) - tri
-            e2 = np.roll(tri, 1, axis=1) - tri
-            cosang = np.einsum("fki,fki->fk", e1, e2) / np.maximum(
-                np.linalg.norm(e1, axis=2) * np.linalg.norm(e2, axis=2), 1e-300)
-            ang = np.arccos(np.clip(cosang, -1, 1))
-            vn = np.zeros_like(v)
-            np.add.at(vn, f.reshape(-1), (ang[..., None] * fn[:, None, :]).reshape(-1, 3))
-            # Zero-area faces have no normal: such (file) meshes take the winding-number sign.
-            ext2 = float(np.ptp(v, axis=0).max()) ** 2
-            degenerate = bool((0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1) <= 1e-14 * ext2).any())
-            self._cache = {"v": v, "f": f, "tree": tree, "fn": fn, "en": en, "vn": vn, "degenerate": degenerate}
+            self._cache = MeshSDF(self.vertices, self.faces)
         return self._cache
 
     def closest_points(self, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Exact signed distance, closest surface point and its face, for each query point.
-
-        Distance and closest point come from libigl's AABB tree (built once per object and
-        cached); the sign from the angle-weighted pseudo-normal of the closest feature (face, edge
-        or vertex), which is exact for a closed, consistently oriented mesh (Baerentzen & Aanaes
-        2005) and equals ``igl.signed_distance`` with pseudo-normal or winding-number sign. A mesh
-        with zero-area faces (possible for files) takes the fast winding number sign instead.
+        """Exact signed distance, closest surface point and its face, for each query point
+        (:meth:`hoikit.geometry.sdf.MeshSDF.closest_points`; the tree is built once per object).
 
         Args:
             points: (N, 3) object frame, metres.
@@ -152,49 +121,15 @@ class SynthObject:
         Returns:
             ``(sdf (N,) float64, negative inside; closest (N, 3) float64; face (N,) int64)``.
         """
-        p = np.asarray(points, dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 3:
-            raise ValueError(f"points must have shape (N, 3), got {p.shape}")
-        if not np.isfinite(p).all():
-            raise ValueError("points contain NaN or inf")
-        p = np.ascontiguousarray(p)
-        c = self._sdf_cache()
-        if len(p) == 0:
-            return np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.int64)
-        d2, idx, cp = c["tree"].squared_distance(c["v"], c["f"], p)
-        if c["degenerate"]:
-            w = igl.fast_winding_number(c["v"], c["f"], p)
-            return np.sqrt(d2) * np.where(w > 0.5, -1.0, 1.0), cp, idx.astype(np.int64)
-        tri = c["v"][c["f"][idx]]
-        e0, e1, r = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], cp - tri[:, 0]
-        d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
-        d20, d21 = (r * e0).sum(1), (r * e1).sum(1)
-        den = np.maximum(d00 * d11 - d01 * d01, 1e-300)
-        bv = (d11 * d20 - d01 * d21) / den
-        bw = (d00 * d21 - d01 * d20) / den
-        bary = np.stack([1 - bv - bw, bv, bw], 1)
-        zero = bary < 1e-9
-        nz = zero.sum(1)
-        nrm = c["fn"][idx].copy()
-        on_edge = nz == 1
-        if on_edge.any():
-            k = np.argmax(zero[on_edge], axis=1)  # the vertex opposite the edge
-            nrm[on_edge] = c["en"][idx[on_edge], (k + 1) % 3]
-        on_vert = nz >= 2
-        if on_vert.any():
-            j = np.argmax(~zero[on_vert], axis=1)
-            nrm[on_vert] = c["vn"][c["f"][idx[on_vert], j]]
-        side = np.einsum("ij,ij->i", p - cp, nrm)
-        return np.sqrt(d2) * np.where(side < 0, -1.0, 1.0), cp, idx.astype(np.int64)
+        return self._sdf_cache().closest_points(points)
 
     def sdf(self, points, sign: str = "pseudonormal") -> np.ndarray:
         """Exact signed distance to the surface, negative inside.
 
         Args:
             points: (N, 3) object frame, metres.
-            sign: ``'pseudonormal'`` (default; cached AABB, fast for small batches, see
-                :meth:`closest_points`) or ``'winding'`` (``igl.signed_distance`` with the fast
-                winding number sign, rebuilt per call; the reference, robust to imperfect meshes).
+            sign: ``'pseudonormal'`` (default; see :meth:`closest_points`) or ``'winding'`` (the
+                fast winding number sign; the reference, robust to imperfect meshes).
 
         Returns:
             (N,) float64, metres.
@@ -203,13 +138,7 @@ class SynthObject:
             return self.closest_points(points)[0]
         if sign != "winding":
             raise ValueError(f"sign must be 'pseudonormal' or 'winding', got {sign!r}")
-        p = np.asarray(points, dtype=np.float64)
-        if p.ndim != 2 or p.shape[1] != 3 or not np.isfinite(p).all():
-            raise ValueError(f"points must be finite with shape (N, 3), got {p.shape}")
-        c = self._sdf_cache()
-        d2, _, _ = c["tree"].squared_distance(c["v"], c["f"], np.ascontiguousarray(p))
-        w = igl.fast_winding_number(c["v"], c["f"], np.ascontiguousarray(p))
-        return np.sqrt(d2) * np.where(w > 0.5, -1.0, 1.0)
+        return self._sdf_cache().winding_sdf(points)
 
 
 # ---------------------------------------------------------------------------------- families

@@ -17,6 +17,8 @@ from typing import Callable
 import igl
 import numpy as np
 
+from ...geometry.sdf import MeshSDF
+
 __all__ = ["SDFSampleConfig", "SDFSamples", "sdf_samples", "mesh_sdf"]
 
 
@@ -107,12 +109,12 @@ def sdf_samples(rng: np.random.Generator, hand_vertices: np.ndarray, hand_faces:
     to_n = lambda x: (x - off) * scale  # noqa: E731
     Vhn = to_n(Vh)
     meshes = [(Vhn, hand_faces)]
-    dists = [lambda p: mesh_sdf(p, Vhn, hand_faces)]
+    dists = [MeshSDF(Vhn, hand_faces)]  # one distance tree for all the hand's queries
     if obj_vertices is not None:
         Von = to_n(np.asarray(obj_vertices, np.float64))
         meshes.append((Von, obj_faces))
         if obj_sdf is None:
-            dists.append(lambda p: mesh_sdf(p, Von, obj_faces))
+            dists.append(MeshSDF(Von, obj_faces))
         else:
             dists.append(lambda p: np.asarray(obj_sdf(p / scale + off), np.float64) * scale)
     picked, own = [], []
