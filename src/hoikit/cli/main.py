@@ -8,7 +8,7 @@ import sys
 from .. import __version__
 from . import eval as eval_cmd
 from . import data, hand, train
-from . import predict
+from . import predict, sparse_view, sparse_view_fit
 
 __all__ = ["main", "build_parser"]
 
@@ -16,12 +16,20 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: 3D hand-object interaction perception toolkit.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,data,train,eval,predict}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,data,train,eval,predict,fit,render}")
     hand.add_parser(sub)
     data.add_parser(sub)
     train.add_parser(sub)
     eval_cmd.add_parser(sub)
     predict.add_parser(sub)
+    f = sub.add_parser("fit", help="fit hand and object poses to observed views (seed 002)",
+                       description="Pose fitting commands.")
+    fs = f.add_subparsers(dest="fit_cmd", required=True, metavar="{sparse-view}")
+    sparse_view_fit.add_fit_parser(fs)
+    r = sub.add_parser("render", help="render trained neural hand / object models (seed 002)",
+                       description="Rendering commands.")
+    rs = r.add_subparsers(dest="render_cmd", required=True, metavar="{sparse-view}")
+    sparse_view.add_render_parser(rs)
     return p
 
 

@@ -1,0 +1,63 @@
+"""``hoikit fit sparse-view``: seed 002's online pose fitting of a multi-view frame or sequence."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["add_fit_parser", "run"]
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..pipelines.sparse_view.fit import FitConfig
+    from ..pipelines.sparse_view.fit_run import FitRunConfig, run_fit
+
+    fit = FitConfig(iterations=args.iterations, rays_per_step=args.rays, seed=args.seed, sweeps=args.sweeps,
+                    window_repeats=args.window_repeats, window_steps=args.window_steps)
+    if args.no_interaction:
+        fit.w_contact = fit.w_penetration = 0.0
+    cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, model=args.model,
+                       object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
+                       obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
+                       n_fit_views=args.views, contact=not args.no_contact, fit=fit)
+    m = run_fit(args.data, args.out, cfg)
+    print(f"fitted {m['mode']} {m['frames']} on views {m['fit_views']} in {m['seconds']:.1f} s")
+    keys = [k for k in m["after"] if k in m["before"]]
+    w = max(len(k) for k in keys) if keys else 0
+    print(f"  {'metric':<{w}}  {'before':>10}  {'after':>10}")
+    for k in keys:
+        print(f"  {k:<{w}}  {m['before'][k]:10.3f}  {m['after'][k]:10.3f}")
+    out = Path(args.out)
+    print(f"  wrote {out / 'poses.json'}, {out / 'metrics.json'}, {out / 'fit_strip.png'}")
+    return 0
+
+
+def add_fit_parser(sub) -> None:
+    """Add ``sparse-view`` to the ``fit`` command's subparsers ``sub``."""
+    p = sub.add_parser("sparse-view", help="fit hand and object poses to sparse calibrated views (seed 002)",
+                       description="Online stage of seed 002: fit the hand (36 parameters) and object (9) poses of a "
+                                   "multiview frame, or a sequence with --video, to 3 of its views; score pose errors, "
+                                   "held-out-view PSNR/SSIM and contact before and after.")
+    p.add_argument("--data", type=Path, required=True, help="dataset directory (preset multiview, or sequence with --video)")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--video", action="store_true", help="fit a whole sequence (smoothness + stable contact, sliding windows)")
+    p.add_argument("--model", default="analytic",
+                   help="'analytic' (capsule hand + the object's mesh, default) or a sparse_view hand checkpoint")
+    p.add_argument("--object-model", default=None, help="sparse_view object checkpoint (with a hand checkpoint)")
+    p.add_argument("--index", type=int, default=0, help="sample index of the frame (default 0)")
+    p.add_argument("--sequence", type=int, default=None, help="sequence id with --video (default: the first)")
+    p.add_argument("--views", type=int, default=3, help="number of fitting views; the others are held out (default 3)")
+    p.add_argument("--init", choices=("noisy", "detect"), default="noisy",
+                   help="hand initialisation: noisy ground truth (default) or MediaPipe keypoints of the fitting views")
+    p.add_argument("--joint-noise-mm", type=float, default=8.0, help="noisy init: joint noise per coordinate, mm")
+    p.add_argument("--obj-rot-deg", type=float, default=10.0, help="object init: rotation error, degrees")
+    p.add_argument("--obj-trans-mm", type=float, default=10.0, help="object init: translation error, mm")
+    p.add_argument("--iterations", type=int, default=100, help="Adam steps per frame (default 100)")
+    p.add_argument("--rays", type=int, default=512, help="rays per step (default 512)")
+    p.add_argument("--sweeps", type=int, default=5, help="--video: passes over the sequence (default 5)")
+    p.add_argument("--window-repeats", type=int, default=4, help="--video: optimisations per window visit (default 4)")
+    p.add_argument("--window-steps", type=int, default=5, help="--video: Adam steps per window optimisation (default 5)")
+    p.add_argument("--no-interaction", action="store_true", help="drop the contact and penetration losses")
+    p.add_argument("--no-contact", action="store_true", help="skip the contact metrics (marching cubes)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and the ray draws")
+    p.set_defaults(func=run)

@@ -1,0 +1,186 @@
+"""End-to-end online fitting of a dataset frame or sequence (backs ``hoikit fit sparse-view``).
+
+For a frame: split its views into 3 fitting views and held-out views (seed 002 B.1), initialise
+(noisy ground truth, or MediaPipe keypoints with ``init="detect"``), fit (:func:`.fit.fit_frame`),
+and score before and after: pose errors, PSNR / SSIM of the held-out views, contact metrics of
+the scene's meshes. For a sequence (``video=True``): the same per frame, :func:`.video.fit_video`
+over the frames, plus jitter and contact-region stability. Writes ``poses.json``,
+``metrics.json`` and ``fit_strip.png`` (rows: observed, initial render, fitted render of every
+fitting view and of one held-out view).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .analytic import AnalyticHOIScene
+from .fit import FitConfig, fit_frame, object_points_of
+from .fit_eval import (contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors,
+                       scene_meshes)
+from .fit_init import detect_init, noisy_init
+from .scene import HOIScene, render_views
+from .video import fit_video
+from .views import FrameData, load_frame, load_sequence, sequence_ids, split_views
+
+__all__ = ["FitRunConfig", "run_fit", "load_fit_scene", "write_strip"]
+
+
+@dataclass
+class FitRunConfig:
+    """Settings of :func:`run_fit`."""
+
+    index: int = 0
+    """Sample index of the frame (single-frame mode)."""
+    sequence: int | None = None
+    """Sequence id (video mode; default: the first)."""
+    video: bool = False
+    """Fit a sequence with the video losses and sliding windows."""
+    model: str = "analytic"
+    """'analytic' (capsule hand, object from its mesh, observed colours) or a hand checkpoint of
+    the sparse_view pipeline (with ``object_model``)."""
+    object_model: str | None = None
+    """Object checkpoint of the sparse_view pipeline (with a hand checkpoint in ``model``)."""
+    init: str = "noisy"
+    """'noisy' (ground truth + noise) or 'detect' (MediaPipe keypoints of the fitting views)."""
+    joint_noise_mm: float = 8.0
+    obj_rot_deg: float = 10.0
+    obj_trans_mm: float = 10.0
+    seed: int = 0
+    n_fit_views: int = 3
+    contact: bool = True
+    """Compute contact metrics (marching cubes + libigl; slower)."""
+    mesh_resolution: int = 48
+    fit: FitConfig = field(default_factory=FitConfig)
+
+
+def load_fit_scene(cfg: FitRunConfig, frame: FrameData):
+    """The scene to fit with: the analytic fallback or the trained neural fields."""
+    if cfg.model == "analytic":
+        gt = frame.gt
+        return AnalyticHOIScene.for_views(frame.views, None if gt is None else gt.object_vertices_local,
+                                          None if gt is None else gt.object_faces)
+    from .pipeline import load_scene
+
+    if cfg.object_model is None:
+        raise ValueError("a neural hand model needs --object-model (a checkpoint trained on single objects) too")
+    hand, _, eh = load_scene(cfg.model)
+    obj, _, eo = load_scene(cfg.object_model)
+    if eh["content"] != "hand" or eo["content"] != "object":
+        raise ValueError(f"--model must be a hand checkpoint and --object-model an object one, got {eh['content']} and {eo['content']}")
+    return HOIScene(hand=hand.hand, obj=obj.obj)
+
+
+def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int):
+    if cfg.init == "detect":
+        if frame.gt is None:
+            raise ValueError("init 'detect' still needs the object pose; this frame has no ground truth")
+        _, obj = noisy_init(frame.gt, 0.0, cfg.obj_rot_deg, cfg.obj_trans_mm, cfg.seed + k)
+        return detect_init(fitv), obj
+    if cfg.init != "noisy":
+        raise ValueError(f"init must be 'noisy' or 'detect', got {cfg.init!r}")
+    if frame.gt is None:
+        raise ValueError(f"sample {frame.index} has no ground truth for a noisy initialisation")
+    return noisy_init(frame.gt, cfg.joint_noise_mm, cfg.obj_rot_deg, cfg.obj_trans_mm, cfg.seed + k)
+
+
+def _frame_metrics(scene, frame, held, hand, obj, cfg: FitRunConfig) -> dict:
+    m = pose_errors(hand.joints().detach(), obj, frame.gt) if frame.gt is not None else {}
+    if held is not None:
+        nv = novel_view_metrics(scene, held, hand, obj)
+        m.update(heldout_psnr=nv["psnr"], heldout_ssim=nv["ssim"])
+    if cfg.contact:
+        try:
+            h, o = scene_meshes(scene, hand, obj, cfg.mesh_resolution)
+            m.update(contact_metrics(h, o))
+        except ValueError as e:  # e.g. a density hand has no SDF
+            m["contact_error"] = str(e)
+    return m
+
+
+def _mean(ms: list[dict]) -> dict:
+    keys = [k for k, v in ms[0].items() if isinstance(v, (int, float))]
+    return {k: float(np.mean([float(m[k]) for m in ms])) for k in keys}
+
+
+def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
+    """Fit a frame (or a sequence) of a multi-view dataset and write the results to ``out``.
+
+    Returns:
+        the metrics written to ``metrics.json``.
+    """
+    cfg = cfg or FitRunConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.video:
+        seq = cfg.sequence if cfg.sequence is not None else sequence_ids(data)[0]
+        frames = load_sequence(data, seq)
+    else:
+        frames = [load_frame(data, cfg.index)]
+    fit_ids = None
+    splits = []
+    for fr in frames:
+        fitv, held = split_views(fr.views, cfg.n_fit_views, fit_ids)
+        fit_ids = [fr.views.view_ids.index(i) for i in fitv.view_ids]
+        splits.append((fitv, held))
+    scene = load_fit_scene(cfg, frames[0])
+    inits = [_init(cfg, fr, fitv, k) for k, (fr, (fitv, _)) in enumerate(zip(frames, splits))]
+    if cfg.video:
+        res = fit_video(scene, [s[0] for s in splits], inits, cfg.fit)
+        fitted = [(r.hand_pose, r.object_pose) for r in res.frames]
+        seconds = res.seconds
+    else:
+        r = fit_frame(scene, splits[0][0], inits[0][0], inits[0][1], cfg.fit)
+        fitted, seconds, res = [(r.hand_pose, r.object_pose)], r.seconds, r
+    before = [_frame_metrics(scene, fr, held, h, o, cfg) for fr, (_, held), (h, o) in zip(frames, splits, inits)]
+    after = [_frame_metrics(scene, fr, held, h, o, cfg) for fr, (_, held), (h, o) in zip(frames, splits, fitted)]
+    metrics = {"mode": "video" if cfg.video else "frame", "frames": [fr.index for fr in frames],
+               "fit_views": list(splits[0][0].view_ids), "seconds": seconds, "before": _mean(before), "after": _mean(after),
+               "per_frame": [{"before": b, "after": a} for b, a in zip(before, after)]}
+    if cfg.video and len(frames) >= 3:
+        pts = object_points_of(scene)
+        for tag, poses in (("before", inits), ("after", fitted)):
+            J = torch.stack([h.joints().detach() for h, _ in poses])
+            metrics[tag]["hand_jitter_mm"] = jitter_mm(J)
+            metrics[tag].update(contact_stability(scene, [h for h, _ in poses], [o for _, o in poses], pts))
+    run_cfg = asdict(cfg)
+    poses = {"config": run_cfg, "units": {"theta": "36 params of hoikit.hand.kinematics (6D, m, rad)", "L": "m",
+                                          "object": "6D rotation + translation (m), object to world", "joints": "m, world"},
+             "frames": [{"index": fr.index, "sequence_id": fr.sequence_id, "frame_index": fr.frame_index,
+                         "init": {"theta": h0.theta.tolist(), "object": torch.cat([o0.rot6d, o0.T]).tolist()},
+                         "theta": h.theta.tolist(), "L": h.L.tolist(), "object": torch.cat([o.rot6d, o.T]).tolist(),
+                         "joints": h.joints().tolist()}
+                        for fr, (h0, o0), (h, o) in zip(frames, inits, fitted)]}
+    (out / "poses.json").write_text(json.dumps(poses, indent=1))
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_strip(scene, splits[0], inits[0], fitted[0], out / "fit_strip.png")
+    return metrics
+
+
+def write_strip(scene, split, init, fitted, path) -> Path:
+    """PNG: rows observed / initial render / fitted render, columns the fitting views and the
+    first held-out view (marked by a red bar under it)."""
+    from PIL import Image
+
+    fitv, held = split
+    views = [fitv] + ([held.select([0])] if held is not None else [])
+    cols = []
+    for k, v in enumerate(views):
+        H, W = v.image_size
+        r0 = render_views(scene, init[0], init[1], v.K, v.cam_to_world(), H, W).rgb
+        r1 = render_views(scene, fitted[0], fitted[1], v.K, v.cam_to_world(), H, W).rgb
+        for i in range(v.num_views):
+            col = torch.cat([v.rgb[i] * v.mask[i], r0[i], r1[i]], 1)
+            if k == 1:
+                col[0, -2:, :], col[1:, -2:, :] = 1.0, 0.0
+            cols.append(col)
+    img = torch.cat(cols, 2).permute(1, 2, 0).clamp(0, 1).numpy()
+    im = Image.fromarray((img * 255).round().astype(np.uint8))
+    scale = max(1, -(-480 // im.height))
+    im = im.resize((im.width * scale, im.height * scale), Image.NEAREST)
+    im.save(path)
+    return Path(path)

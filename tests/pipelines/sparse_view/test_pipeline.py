@@ -1,0 +1,111 @@
+"""The sparse_view offline stage through the shared trainer: every preset trains 2 steps."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from hoikit.pipelines.sparse_view import (
+    PRESETS, SparseViewConfig, SparseViewPipeline, load_scene, load_views, make_pipeline, render_views,
+)
+from hoikit.train import Trainer, get_pipeline, load_checkpoint
+
+
+@pytest.fixture(scope="module")
+def hand_data(synth_dataset):
+    return synth_dataset("multiview", content="hand")
+
+
+@pytest.fixture(scope="module")
+def object_data(synth_dataset):
+    return synth_dataset("multiview", content="object", num_objects=1)
+
+
+def run(tmp_path, preset, data, steps=None, stop_at=None, resume="", sub="a", **pipe):
+    e = get_pipeline("sparse_view")
+    base = e.preset(preset)
+    cfg = dataclasses.replace(base, out_dir=str(tmp_path / sub), tensorboard=False, progress=False, steps=steps or 2,
+                              eval_every=0, checkpoint_every=0, resume=resume,
+                              batch_size=min(base.batch_size, 32 if preset == "paper" else 64),
+                              pipeline=base.pipeline.replace(**{"train_data": str(data), "eval_views": (1,), "image_size": 0, **pipe}))
+    tr = Trainer(cfg, e.factory, name="sparse_view")
+    return tr, tr.fit(stop_at=stop_at)
+
+
+def test_registry_and_presets():
+    e = get_pipeline("sparse_view")
+    assert list(e.presets) == ["cpu-tiny", "cpu", "paper"] == list(PRESETS)
+    paper = e.preset("paper").pipeline
+    assert (paper.width, paper.depth, paper.colour_width, paper.colour_depth) == (256, 8, 256, 4)
+    assert (paper.n_freq_v, paper.n_freq_r, paper.n_samples, paper.n_importance, paper.up_steps) == (10, 7, 64, 64, 4)
+    assert paper.vgg_start == 90_000 and e.preset("cpu").pipeline.image_size == 96
+    with pytest.raises(ValueError, match="no training data"):
+        make_pipeline(e.preset("cpu-tiny"))
+    with pytest.raises(ValueError, match="content"):
+        SparseViewConfig(content="both")
+
+
+@pytest.mark.parametrize("preset", ["cpu-tiny", "cpu", "paper"])
+def test_two_steps_of_every_preset_on_hands(tmp_path, hand_data, preset):
+    # the bigger presets skip the (slow) held-out renders; cpu-tiny evaluates
+    tr, res = run(tmp_path, preset, hand_data, **({} if preset == "cpu-tiny" else {"eval_views": ()}))
+    assert res.finished and res.step == 2
+    assert {"rgb", "mask", "eikonal", "pose_reg", "vgg", "psnr_batch", "inv_s"} <= set(res.losses)
+    assert all(torch.isfinite(torch.tensor(v)) for v in res.losses.values())
+    assert res.losses["rgb"] > 0 and res.losses["mask"] > 0 and res.losses["eikonal"] >= 0
+    if preset == "cpu-tiny":
+        assert res.metrics.keys() >= {"psnr", "ssim", "psnr_fg"} and 5 < res.metrics["psnr"] < 60
+    else:
+        assert res.metrics == {}
+    p = tr.pipeline
+    assert p.poses.theta.abs().sum() > 0  # A.6: the per-sample pose offsets moved
+    assert p.poses.T.abs().sum() == 0  # object offsets of a hand run stay unused
+
+
+def test_object_model_trains_and_reloads(tmp_path, object_data):
+    tr, res = run(tmp_path, "cpu-tiny", object_data)
+    assert res.finished and tr.pipeline.content == "object" and res.metrics["psnr"] > 5
+    assert tr.pipeline.poses.T.abs().sum() > 0 and tr.pipeline.poses.theta.abs().sum() == 0
+    scene, cfg, extra = load_scene(res.checkpoint)
+    assert extra["content"] == "object" and cfg.width == tr.pipeline.cfg.width
+    p = tr.pipeline
+    p.scene.eval()
+    a = p.render_sample_view(0, 1)
+    hp, op = p.pose_of(0)
+    v = p.views
+    b = render_views(scene, hp, op, v.K[0, 1], v.c2w[0, 1], *v.rgb.shape[-2:], n_samples=p.cfg.n_samples,
+                     n_importance=p.cfg.n_importance, up_steps=p.cfg.up_steps, chunk=p.cfg.eval_chunk)
+    torch.testing.assert_close(b.rgb, a.rgb)
+
+
+def test_resume_is_exact(tmp_path, hand_data):
+    _, full = run(tmp_path, "cpu-tiny", hand_data, sub="a")
+    run(tmp_path, "cpu-tiny", hand_data, sub="b", stop_at=1)
+    _, res = run(tmp_path, "cpu-tiny", hand_data, sub="b", resume="last")
+    sa = load_checkpoint(full.checkpoint)["modules"]
+    sb = load_checkpoint(res.checkpoint)["modules"]
+    for m in sa:
+        for k in sa[m]:
+            assert torch.equal(sa[m][k], sb[m][k]), (m, k)
+
+
+def test_density_baseline_and_vgg_warning(tmp_path, hand_data):
+    with pytest.warns(UserWarning, match="VGG"):
+        tr, res = run(tmp_path, "cpu-tiny", hand_data, density_hand=True, vgg_weight=0.1)
+    assert res.finished and res.losses["eikonal"] == 0 and res.losses["vgg"] == 0
+    assert type(tr.pipeline.scene.hand).__name__ == "DensityHandField"
+
+
+def test_views_and_rays(hand_data):
+    v = load_views(hand_data, samples=(0, 1), eval_views=(2,))
+    assert v.content == "hand" and v.rgb.shape == (2, 3, 3, 64, 64) and v.train_views == (0, 1)
+    assert v.theta.shape == (2, 36) and v.L.shape == (20,) and v.mask.max() == 1
+    p = SparseViewPipeline(SparseViewConfig(eval_views=(2,), samples=(0, 1)), views=v)
+    r = p.rays
+    assert set(r.sample.tolist()) == {0, 1}
+    # every masked pixel's ray is kept (the hand lies inside its box)
+    assert r.mask.sum() == v.mask[:, :2].sum()
+    with pytest.raises(ValueError, match="eval_views"):
+        load_views(hand_data, eval_views=(0, 1, 2))
+    with pytest.raises(ValueError, match="out of range"):
+        load_views(hand_data, samples=(7,))
