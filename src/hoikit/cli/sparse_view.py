@@ -31,7 +31,7 @@ def load_models(paths: list[str]):
     hand = obj = None
     cfg = None
     for p in paths:
-        if not Path(p).is_file():
+        if not str(p).startswith("shipped:") and not Path(p).is_file():
             raise FileNotFoundError(f"no checkpoint at {p}")
         scene, c, extra = load_scene(p)
         cfg = cfg or c
@@ -178,7 +178,8 @@ def add_render_parser(sub) -> None:
     """Add ``sparse-view`` to a ``hoikit render`` command's subparsers."""
     p = sub.add_parser("sparse-view", help="render trained seed 002 hand / object models for a pose",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", action="append", required=True, help="checkpoint of `hoikit train sparse-view` (repeat for hand + object)")
+    p.add_argument("--model", action="append", required=True, help="checkpoint of `hoikit train sparse-view`, or shipped:hand / shipped:object "
+                                                                   "(the models hoikit ships); repeat for hand + object")
     p.add_argument("--pose", required=True, help="pose JSON file or a dataset folder (with --index)")
     p.add_argument("--index", type=int, default=0, help="sample of a dataset --pose (default 0)")
     p.add_argument("--camera", default="turntable:8", help="camera JSON, turntable:N or data (default turntable:8)")

@@ -109,3 +109,32 @@ def test_views_and_rays(hand_data):
         load_views(hand_data, eval_views=(0, 1, 2))
     with pytest.raises(ValueError, match="out of range"):
         load_views(hand_data, samples=(7,))
+
+
+def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset):
+    """The shipped cpu hand model draws its training hand's silhouette (IoU > 0.8 on a held-out view)."""
+    import numpy as np
+
+    from hoikit.cli.sparse_view import read_pose
+    from hoikit.data import HOIDataset
+    from hoikit.pipelines.sparse_view import HOIScene, cam_to_world, load_scene, render_views
+    from hoikit.pipelines.sparse_view.pipeline import SHIPPED
+
+    assert set(SHIPPED) == {"hand", "object"}
+    hand, cfg, extra = load_scene("shipped:hand")
+    _, _, extra_o = load_scene("shipped:object")
+    assert extra["content"] == "hand" and extra_o["content"] == "object" and cfg.image_size == 96
+    with pytest.raises(ValueError, match="no shipped sparse_view model"):
+        load_scene("shipped:mug")
+    # its training data: `hoikit data generate --preset multiview --num 2 --seed 0 --set image_size=96 --set content=hand`
+    # (the hand is sample 0; views 1 and 5 were held out of training)
+    root = synth_dataset("multiview", num=1, image_size=96, content="hand", num_views=8)
+    s = HOIDataset(root)[0]
+    hp, _, _ = read_pose(str(root), 0)
+    v = 5
+    c2w = cam_to_world(torch.as_tensor(s.cam_R[v:v + 1]).double(), torch.as_tensor(s.cam_t[v:v + 1]).double()).float()
+    with torch.no_grad():
+        r = render_views(HOIScene(hand.hand, None), hp, None, torch.as_tensor(s.K[v:v + 1]).float(), c2w, 96, 96)
+    m = r.mask[0, 0].numpy() > 0.5
+    g = s.mask_hand[v] > 0
+    assert (m & g).sum() / (m | g).sum() > 0.8

@@ -40,7 +40,11 @@ from .fields import DensityHandField, HandField, ObjectField
 from .offline_data import RayTable, ViewSet, hand_boxes, load_views
 from .scene import HandPose, HOIScene, ObjectPose, render_views
 
-__all__ = ["SparseViewPipeline", "PoseOffsets", "PhaseSpec", "make_pipeline", "build_scene", "load_scene"]
+__all__ = ["SparseViewPipeline", "PoseOffsets", "PhaseSpec", "make_pipeline", "build_scene", "load_scene", "SHIPPED"]
+
+#: Models that ship with hoikit (``load_scene("shipped:hand")``): ``cpu`` preset, 96x96 views of one
+#: synthetic hand (1200 steps) and one synthetic torus (600 steps); see docs/reproduction.md.
+SHIPPED = {"hand": "hand_cpu.pt", "object": "object_cpu.pt"}
 
 LOG = logging.getLogger("hoikit.sparse_view")
 LOSSES = ("rgb", "mask", "eikonal", "vgg", "pose_reg")
@@ -264,12 +268,22 @@ def make_pipeline(cfg: Any) -> SparseViewPipeline:
 def load_scene(path: str | Path, map_location: str = "cpu") -> tuple[HOIScene, SparseViewConfig, dict]:
     """A trained scene from a trainer checkpoint of this pipeline.
 
+    ``path`` may also be ``shipped:hand`` or ``shipped:object``: the models trained with the ``cpu``
+    preset that ship with hoikit (:data:`SHIPPED`; commands and metrics in docs/reproduction.md).
+
     Returns:
         ``(scene, config, extra)`` where ``extra`` holds ``content`` and, for objects, ``bbox`` /
         ``radius`` (the scene is in eval mode).
     """
     import json
 
+    if str(path).startswith("shipped:"):
+        name = str(path)[len("shipped:"):]
+        if name not in SHIPPED:
+            raise ValueError(f"no shipped sparse_view model {name!r}; there are {sorted(SHIPPED)}")
+        path = Path(__file__).parent / "shipped" / SHIPPED[name]
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no sparse_view checkpoint at {path}")
     ckpt = torch.load(path, map_location=map_location, weights_only=True)  # hoikit.train's format (plain tensors)
     if not isinstance(ckpt, dict) or "modules" not in ckpt or "scene" not in ckpt["modules"]:
         raise ValueError(f"{path} is not a checkpoint of the sparse_view pipeline (no modules['scene'])")
