@@ -33,7 +33,14 @@ demo: $(STAMP)
 	$(VENV)/bin/hoikit data generate --preset paired --num 16 --out $(OUT)/demo/data --seed 7 --no-progress \
 	  --set image_size=128 --set sdf=false --set object_seed=1 --set 'families=["ellipsoid","bowl","torus"]'
 	$(VENV)/bin/hoikit eval da-pose --ckpt shipped --data $(OUT)/demo/data --out $(OUT)/demo --report 8
-	@echo "hoikit demo: open $(OUT)/demo/report.html"
+	@# seed 002: the shipped neural hand model from 8 novel views, and a pose fit on a multi-view HOI frame
+	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hand --seed 0 --no-progress \
+	  --set image_size=96 --set content=hand
+	$(VENV)/bin/hoikit render sparse-view --model shipped:hand --pose $(OUT)/demo/mv_hand --camera turntable:8 --size 96 \
+	  --out $(OUT)/demo/sparse_view_turntable
+	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hoi --seed 3 --no-progress --set image_size=64
+	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/mv_hoi --out $(OUT)/demo/sparse_view_fit --iterations 60
+	@echo "hoikit demo: open $(OUT)/demo/report.html, $(OUT)/demo/sparse_view_turntable/strip.png and $(OUT)/demo/sparse_view_fit/fit_strip.png"
 
 test: $(STAMP)
 	$(VPY) -m pytest -n 2 -q tests
