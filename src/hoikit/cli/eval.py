@@ -52,7 +52,7 @@ def add_parser(sub) -> None:
     from ..metrics.protocols import PROTOCOLS
 
     p = sub.add_parser("eval", help="score predictions with a benchmark protocol", description="Evaluation commands.")
-    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,da-pose}")
+    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,da-pose,rgbd-recon}")
     m = es.add_parser("metrics", help="metrics of predictions vs ground truth (npz files)",
                       description="Score predicted joints / meshes against ground truth with a benchmark's protocol; "
                                   "print a table, write metrics.json and a PCK curve PNG.")
@@ -65,5 +65,7 @@ def add_parser(sub) -> None:
     m.set_defaults(func=_metrics)
 
     from .da_pose import add_eval_parser
+    from .rgbd_recon import add_eval_parser as add_rgbd_recon_eval
 
     add_eval_parser(es)
+    add_rgbd_recon_eval(es)

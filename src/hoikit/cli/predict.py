@@ -313,6 +313,16 @@ add_predictor("da-pose", "seed 000's domain-adapted 3D hand pose and mesh from a
               _configure_da_pose)
 
 
+def _configure_rgbd_recon(p: argparse.ArgumentParser) -> None:
+    from .rgbd_recon import configure_predict
+
+    configure_predict(p)
+
+
+add_predictor("rgbd-recon", "seed 001's hand and object meshes, joints and box from an RGB-D frame (a trained checkpoint)",
+              _configure_rgbd_recon)
+
+
 def add_parser(sub) -> None:
     names = [n for n, _, _ in _PREDICTORS]
     p = sub.add_parser("predict", help="run hoikit on real photos: " + ", ".join(names),

@@ -1,4 +1,5 @@
-"""Pure, batched, differentiable geometry: rotations, rigid transforms, cameras, mesh operations."""
+"""Pure, batched, differentiable geometry: rotations, rigid transforms, cameras, mesh operations, SDF
+queries (:class:`~hoikit.geometry.sdf.MeshSDF`) and SDF meshing (:mod:`~hoikit.geometry.isosurface`)."""
 
 from .camera import crop_intrinsics, intrinsics_from_fov, project, unproject
 from .mesh import (
@@ -11,6 +12,7 @@ from .mesh import (
     self_intersections,
     vertex_normals,
 )
+from .isosurface import IsoSurface, grid_points, marching_cubes_coarse_to_fine, marching_cubes_dense
 from .optim import levenberg_marquardt
 from .rotations import (
     axis_angle_to_matrix,
@@ -33,4 +35,5 @@ __all__ = [
     "edge_face_counts", "face_areas", "face_normals", "is_watertight", "mesh_edges", "sample_surface",
     "self_intersections", "vertex_normals",
     "levenberg_marquardt",
+    "IsoSurface", "grid_points", "marching_cubes_coarse_to_fine", "marching_cubes_dense",
 ]

@@ -1,0 +1,57 @@
+"""Seed 001: RGB-D hand-object reconstruction with adaptive fusion, graph convolutions, mutual attention and SDF decoders.
+
+"Hand-object reconstruction via multi-stage collaborative optimisation" (seed 001): an RGB-D crop
+goes through adaptive feature fusion, 2D/3D sparse node estimation with a physical optimisation
+GCN, sparse-to-dense hand and object meshes with dense mutual attention, and hand / object SDF
+decoders. ``make_pipeline`` and ``PRESETS`` register it with the shared trainer
+(``hoikit.train.registry.discover``) as ``rgbd-recon``.
+"""
+
+from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, prepare_batch, rotate_batch, wrap_object
+from .config import CONFIG_PRESETS, INPUT_MODES, RGBDReconConfig
+from .evaluate import (
+    Reconstruction, ReconMetrics, evaluate_reconstructions, ground_truth_from_sample, metric_table, mesh_sdf,
+    reconstructions_from_output, sample_metrics,
+)
+from .flops import ComplexityReport, count_macs, count_parameters
+from .graphs import MeshHierarchy, hand_hierarchy, normalized_adjacency, object_hierarchy, shrink_wrap
+from .fusion import AdaptiveFusion, FusionOutput, normalize_depth, occlusion_weight, reference_depth, sample_at
+from .losses import (
+    INTERACTION_TERMS, LOSS_WEIGHTS, RGBDLosses, clamped_sdf_l1, contact_loss, dense_losses, edge_length_loss, interpenetration,
+    masked_mean, normal_loss, sparse_losses, surface_losses, total_loss, vertex_l1,
+)
+from .mam import PALM_JOINTS, DenseMeshNet, MeshStages, box_trilinear, kabsch_rotation
+from .model import RGBDReconNet, RGBDReconOutput, SDFValues
+from .pipeline import PhaseSpec, RGBDReconPipeline, compute_losses, make_pipeline, resolve_dataset
+from .pom import NUM_CORNERS, NUM_HAND, NUM_NODES, SparsePose, SparsePoseNet, soft_argmax, sparse_edges
+from .scm import SDFContext, SDFDecoder, SurfaceConstraintModule, hand_point_features, object_point_features
+
+#: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
+PRESETS = {
+    "cpu-tiny": dict(steps=2, batch_size=2, lr=1e-3, optimizer="adam", device="cpu", progress=False,
+                     out_dir="out/rgbd_recon/cpu-tiny", pipeline=CONFIG_PRESETS["cpu-tiny"]()),
+    "cpu": dict(steps=6000, batch_size=8, lr=5e-4, optimizer="adam", schedule="cosine", min_lr_ratio=0.05,
+                grad_clip=10.0, device="cpu", eval_every=1000, checkpoint_every=250, log_every=20,
+                out_dir="out/rgbd_recon/cpu", pipeline=CONFIG_PRESETS["cpu"]()),
+    "paper": dict(steps=200000, batch_size=32, lr=1e-4, optimizer="adam", schedule="step", lr_milestones=(150000,),
+                  lr_gamma=0.5, grad_clip=10.0, device="auto", eval_every=5000, checkpoint_every=5000, log_every=50,
+                  out_dir="out/rgbd_recon/paper", pipeline=CONFIG_PRESETS["paper"]()),
+}
+
+__all__ = [
+    "PRESETS", "make_pipeline", "RGBDReconPipeline", "PhaseSpec", "resolve_dataset", "compute_losses",
+    "RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES",
+    "RGBDReconNet", "RGBDReconOutput", "SDFValues",
+    "AdaptiveFusion", "FusionOutput", "occlusion_weight", "reference_depth", "normalize_depth", "sample_at",
+    "SparsePoseNet", "SparsePose", "sparse_edges", "soft_argmax", "NUM_HAND", "NUM_CORNERS", "NUM_NODES",
+    "DenseMeshNet", "MeshStages", "kabsch_rotation", "box_trilinear", "PALM_JOINTS",
+    "SurfaceConstraintModule", "SDFDecoder", "SDFContext", "hand_point_features", "object_point_features",
+    "RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter", "wrap_object",
+    "FIELDS",
+    "LOSS_WEIGHTS", "INTERACTION_TERMS", "RGBDLosses", "masked_mean", "clamped_sdf_l1", "interpenetration", "contact_loss", "normal_loss",
+    "edge_length_loss", "vertex_l1", "sparse_losses", "dense_losses", "surface_losses", "total_loss",
+    "ComplexityReport", "count_macs", "count_parameters",
+    "MeshHierarchy", "hand_hierarchy", "object_hierarchy", "shrink_wrap", "normalized_adjacency",
+    "Reconstruction", "ReconMetrics", "sample_metrics", "evaluate_reconstructions", "metric_table",
+    "ground_truth_from_sample", "mesh_sdf", "reconstructions_from_output",
+]
