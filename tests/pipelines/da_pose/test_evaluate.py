@@ -234,7 +234,11 @@ def test_run_on_a_folder_matches_the_pipelines_evaluate(paired):
 
 def test_eval_dataset_refuses_unfit_folders(paired, synth_dataset):
     with pytest.raises(ValueError, match="holds 64x64 images but the model takes 128x128"):
-        EvalDataset(str(paired), 128)
+        EvalDataset(str(paired), 128, crop="none")
+    with pytest.raises(ValueError, match="crop must be"):
+        EvalDataset(str(paired), 128, crop="centre")
+    up = EvalDataset(str(paired), 128)  # crop="auto": cropped around the joints and resized
+    assert up[0]["rgb"].shape == (128, 128, 3) and up[0]["K_full"].shape == (3, 3)
     hand = synth_dataset("hand-only")
     ds = EvalDataset(f"hoi={paired},hand={hand}", 64)
     assert len(ds) == 6
