@@ -1,12 +1,14 @@
 """Synthetic data engine throughput: samples per second end to end, and where the time goes.
 
-    .venv/bin/python benchmarks/bm_data.py [--preset paired] [--num 96] [--workers 1 2] [--size 256]
+    .venv/bin/python benchmarks/bm_data.py [--preset paired] [--num 512] [--workers 1 2] [--size 256]
 
 Generates ``--num`` samples of a preset (default ``paired`` at 256x256: HOI + hand-only renders,
 depth, masks, 500 + 500 SDF points per surface + 500 uniform, grasp synthesis included) into a
 temporary store once per worker count, and prints a markdown table: samples/s, grasp acceptance,
 and the per-sample split between grasping, scene set-up, rendering, labels, SDF samples and
-writing (single-process run). The ratio compares each run with one worker.
+writing (single-process run). The ratio compares each run with one worker. Each worker process
+builds a pooled object's SDF grid and distance tree the first time it draws it (64 objects, ~45 ms
+each), so runs much shorter than the default 512 samples measure mostly that warm-up.
 """
 
 from __future__ import annotations
@@ -25,10 +27,10 @@ from hoikit.data.synth.generate import generate
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paired")
-    ap.add_argument("--num", type=int, default=96)
+    ap.add_argument("--num", type=int, default=512)
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--shard-size", type=int, default=16)
+    ap.add_argument("--shard-size", type=int, default=64)
     args = ap.parse_args()
     torch.set_num_threads(1)
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
