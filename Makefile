@@ -40,7 +40,7 @@ demo: $(STAMP)
 	  --out $(OUT)/demo/sparse_view_turntable
 	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hoi --seed 3 --no-progress --set image_size=64
 	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/mv_hoi --out $(OUT)/demo/sparse_view_fit --iterations 60
-	@echo "hoikit demo: open $(OUT)/demo/report.html, $(OUT)/demo/sparse_view_turntable/strip.png and $(OUT)/demo/sparse_view_fit/fit_strip.png"
+	@echo "hoikit demo: open $(OUT)/demo/report.html, $(OUT)/demo/sparse_view_turntable/views.gif and $(OUT)/demo/sparse_view_fit/report.html"
 
 test: $(STAMP)
 	$(VPY) -m pytest -n 2 -q tests

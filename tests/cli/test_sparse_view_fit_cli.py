@@ -39,6 +39,9 @@ def test_fit_frame_writes_poses_metrics_and_strip(synth_dataset, tmp_path, capsy
     img = np.asarray(Image.open(out / "fit_strip.png"))
     assert img.shape[0] >= 480 and img.shape[1] == img.shape[0] // 3 * 3  # 3 rows x 3 columns of square views
     assert img.std() > 10  # something was drawn
+    html = (out / "report.html").read_text()  # the strip embedded and the before / after table
+    assert html.count("data:image/png;base64,") == 1 and "hand_mpjpe_mm" in html
+    assert f"{m['after']['hand_mpjpe_mm']:.4g}"[:4] in html
 
 
 def test_fit_video(synth_dataset, tmp_path, capsys):

@@ -40,6 +40,10 @@ def test_render_turntable_and_dataset_cameras(trained, tmp_path):
     assert args.func(args) == 0
     strip = np.asarray(Image.open(tmp_path / "tt" / "strip.png"))
     assert strip.shape == (16, 32, 3) and (tmp_path / "tt" / "mask_01.png").is_file()
+    gif = Image.open(tmp_path / "tt" / "views.gif")  # the turntable as an animation: one frame per view
+    assert gif.n_frames == 2 and gif.size == (16, 16)
+    gif.seek(1)
+    assert np.abs(np.asarray(gif.convert("RGB")).astype(int) - strip[:, 16:].astype(int)).mean() < 8  # palette quantisation
     args = parse(["sparse-view", "--model", str(ckpt), "--pose", str(data), "--camera", "data", "--samples", "8",
                   "--out", str(tmp_path / "dv")])
     assert args.func(args) == 0

@@ -10,7 +10,8 @@ object model; together they make one scene). ``--pose`` is a JSON file
 joints and object pose). ``--camera`` is a JSON file ``{"K": [[3x3]], "cam_to_world": [[4x4]],
 "size": [H, W]}`` (or a list of such), ``turntable:N`` (N cameras on a circle 0.45 m around the
 scene, 20 degrees up, 256x256 or ``--size``), or, with a dataset ``--pose``, ``data`` (its cameras).
-Writes ``view_XX.png``, ``mask_XX.png`` and ``strip.png`` to ``--out``. :func:`add_render_parser`
+Writes ``view_XX.png``, ``mask_XX.png``, ``strip.png`` and ``views.gif`` (the views as an
+animation: a turntable) to ``--out``. :func:`add_render_parser`
 adds the child to a ``render`` command's subparsers.
 """
 
@@ -170,7 +171,9 @@ def run_render(args: argparse.Namespace) -> int:
         Image.fromarray(to8(rv.mask[v].clamp(0, 1))[..., 0]).save(out / f"mask_{v:02d}.png")
         tiles.append(rgb)
     Image.fromarray(np.concatenate(tiles, 1)).save(out / "strip.png")
-    print(f"rendered {len(tiles)} view(s) of {H}x{W} to {out} (strip.png, view_XX.png, mask_XX.png)")
+    frames = [Image.fromarray(t) for t in tiles]  # the views as an animation (a turntable loops)
+    frames[0].save(out / "views.gif", save_all=True, append_images=frames[1:], duration=250, loop=0)
+    print(f"rendered {len(tiles)} view(s) of {H}x{W} to {out} (strip.png, views.gif, view_XX.png, mask_XX.png)")
     return 0
 
 

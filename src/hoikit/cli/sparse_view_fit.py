@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["add_fit_parser", "run"]
+__all__ = ["add_fit_parser", "run", "write_fit_report"]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,8 +28,25 @@ def run(args: argparse.Namespace) -> int:
     for k in keys:
         print(f"  {k:<{w}}  {m['before'][k]:10.3f}  {m['after'][k]:10.3f}")
     out = Path(args.out)
-    print(f"  wrote {out / 'poses.json'}, {out / 'metrics.json'}, {out / 'fit_strip.png'}")
+    html = write_fit_report(out, m)
+    print(f"  wrote {out / 'poses.json'}, {out / 'metrics.json'}, {out / 'fit_strip.png'}, {html}")
     return 0
+
+
+def write_fit_report(out: Path, metrics: dict) -> Path:
+    """``out/report.html``: the fit strip (observed, initial and fitted renders) and the metrics
+    before / after fitting, one self-contained page (:mod:`hoikit.report.html`)."""
+    from ..report.html import Image, Section, Table, Text, write_report
+
+    keys = [k for k in metrics["after"] if k in metrics["before"]]
+    rows = [[k, metrics["before"][k], metrics["after"][k]] for k in keys]
+    sections = [
+        Section("Fit", [Text(f"{metrics['mode']} {metrics['frames']} fitted on views {metrics['fit_views']} in "
+                             f"{metrics['seconds']:.1f} s; rows: observed views, initial render, fitted render."),
+                        Image(out / "fit_strip.png", "observed / initialisation / fit")]),
+        Section("Metrics", [Table(rows, header=["metric", "before", "after"])]),
+    ]
+    return write_report(out / "report.html", sections, title="hoikit fit sparse-view")
 
 
 def add_fit_parser(sub) -> None:
