@@ -22,12 +22,9 @@ pixels) and ``<stem>_overlay.png`` (skeleton, box and mesh vertices over the ima
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
-import typing
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -181,6 +178,7 @@ def load_net(path, device: str = "cpu"):
     """
     import torch
 
+    from ..pipelines._config import config_from_dict
     from ..pipelines.rgbd_recon.config import RGBDReconConfig
     from ..pipelines.rgbd_recon.model import RGBDReconNet
     from ..train import load_checkpoint
@@ -192,14 +190,7 @@ def load_net(path, device: str = "cpu"):
     if not cls.endswith("RGBDReconConfig"):
         raise ValueError(f"{path} is not an rgbd-recon checkpoint: its pipeline config is {cls or type(pc).__name__!r} "
                          "(train one with `hoikit train rgbd-recon`)")
-    hints = typing.get_type_hints(RGBDReconConfig)
-    names = {f.name for f in dataclasses.fields(RGBDReconConfig)}
-    unknown = sorted(set(pc) - names - {"_class"})
-    if unknown:
-        warnings.warn(f"checkpoint config fields unknown to this hoikit version ignored: {unknown}", stacklevel=2)
-    kw = {k: tuple(v) if typing.get_origin(hints[k]) is tuple and isinstance(v, list) else v
-          for k, v in pc.items() if k in names}
-    net = RGBDReconNet(RGBDReconConfig(**kw))
+    net = RGBDReconNet(config_from_dict(RGBDReconConfig, pc))
     state = (ckpt.get("modules") or {}).get("net")
     if state is None:
         raise ValueError(f"{path} has no 'net' module (modules: {sorted(ckpt.get('modules') or {})})")

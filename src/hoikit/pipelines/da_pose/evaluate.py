@@ -17,8 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import typing
-import warnings
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -29,6 +27,7 @@ from ...geometry.camera import project
 from ...metrics.pose import (
     FINGERTIP_JOINTS, THRESHOLDS_2D_0_30_PX, THRESHOLDS_3D_20_50_MM, auc, pck_curve, per_joint_errors,
 )
+from .._config import config_from_dict
 from .config import DAPoseConfig
 from .model import DAPoseNet
 from .refine import infer
@@ -289,18 +288,7 @@ def config_from_checkpoint(ckpt: Mapping[str, Any]) -> DAPoseConfig:
     if not cls.endswith("DAPoseConfig"):
         raise ValueError(f"the checkpoint is not a da_pose model: its pipeline config is {cls or type(pc).__name__!r}, "
                          "expected DAPoseConfig (train one with `hoikit train da-pose`)")
-    hints = typing.get_type_hints(DAPoseConfig)
-    names = {f.name for f in dataclasses.fields(DAPoseConfig)}
-    unknown = sorted(set(pc) - names - {"_class"})
-    if unknown:
-        warnings.warn(f"checkpoint config fields unknown to this hoikit version ignored: {unknown}", stacklevel=2)
-    kw = {}
-    for k in names & set(pc):
-        val = pc[k]
-        if typing.get_origin(hints[k]) is tuple and isinstance(val, list):
-            val = tuple(val)
-        kw[k] = val
-    return DAPoseConfig(**kw)
+    return config_from_dict(DAPoseConfig, pc)
 
 
 def net_from_checkpoint(ckpt: Mapping[str, Any], device: str | torch.device = "cpu") -> DAPoseNet:
