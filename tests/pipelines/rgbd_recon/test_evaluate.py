@@ -165,7 +165,11 @@ def test_ground_truth_from_synthetic_sample(synth_dataset):
     R = s.cam_R if s.cam_R is not None else np.eye(3)
     t = s.cam_t if s.cam_t is not None else np.zeros(3)
     assert np.allclose(g.joints, s.joints_3d @ np.asarray(R).T + t, atol=1e-6)
-    assert np.allclose(g.center, g.corners.mean(0), atol=1e-5)  # the object origin is its box centre
+    # corners: the tight box in the view-canonical frame (the network's labels), around the centre
+    from hoikit.pipelines.rgbd_recon import canonical_object_box
+
+    np.testing.assert_allclose(g.corners, canonical_object_box(g.object_vertices, g.center, g.joints[0]), atol=1e-12)
+    assert np.linalg.norm(g.corners.mean(0) - g.center) < 0.01
     m = E.sample_metrics(g, g, n_samples=2000)
     assert m["cd_hand_cm2"] == 0.0 and m["cd_object_cm2"] == 0.0
     assert m["penetration_depth_cm"] < 0.3  # the data engine rejects grasps deeper than 2 mm

@@ -7,7 +7,8 @@ decoders. ``make_pipeline`` and ``PRESETS`` register it with the shared trainer
 (``hoikit.train.registry.discover``) as ``rgbd-recon``.
 """
 
-from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, prepare_batch, rotate_batch, wrap_object
+from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, prepare_batch, rotate_batch
+from .canonical import canonical_object_box, canonical_object_labels, object_view_frame
 from .config import CONFIG_PRESETS, INPUT_MODES, RGBDReconConfig
 from .evaluate import (
     Reconstruction, ReconMetrics, evaluate_reconstructions, ground_truth_from_sample, metric_table, mesh_sdf,
@@ -46,8 +47,8 @@ __all__ = [
     "SparsePoseNet", "SparsePose", "sparse_edges", "soft_argmax", "NUM_HAND", "NUM_CORNERS", "NUM_NODES",
     "DenseMeshNet", "MeshStages", "kabsch_rotation", "box_trilinear", "PALM_JOINTS",
     "SurfaceConstraintModule", "SDFDecoder", "SDFContext", "hand_point_features", "object_point_features",
-    "RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter", "wrap_object",
-    "FIELDS",
+    "RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter",
+    "FIELDS", "canonical_object_box", "canonical_object_labels", "object_view_frame",
     "LOSS_WEIGHTS", "INTERACTION_TERMS", "RGBDLosses", "masked_mean", "clamped_sdf_l1", "interpenetration", "contact_loss", "normal_loss",
     "edge_length_loss", "vertex_l1", "sparse_losses", "dense_losses", "surface_losses", "total_loss",
     "ComplexityReport", "count_macs", "count_parameters",

@@ -12,9 +12,9 @@ K                  (3, 3)            intrinsics of the crop
 joints_2d          (21, 2)           hand joints, pixels
 joints_3d          (21, 3)           hand joints
 joint_visible      (21,) bool        not occluded (rendered depth within 30 mm of the joint)
-corners_3d         (8, 3)            object box corners (``box_corners`` order)
+corners_3d         (8, 3)            object box corners in the view-canonical frame (:mod:`.canonical`)
 hand_vertices      (778, 3)          hand mesh (HandModel topology)
-object_vertices    (1000, 3)         object mesh shrink-wrapped onto the shared template (``graphs``)
+object_vertices    (1000, 3)         object mesh shrink-wrapped onto the shared template, same frame
 sdf_points         (N, 3)            SDF sample points
 sdf_hand           (N,)              signed distance to the hand, metres (negative inside)
 sdf_object         (N,)              signed distance to the object, metres
@@ -23,8 +23,10 @@ has_* flags        () bool           has_hand_mesh, has_object_mesh, has_sdf, ha
 
 The data engine stores SDF samples in a normalised frame ``p_n = (x_world - sdf_offset) * sdf_scale``
 with distances in the same units; they are converted back to metres here. Object meshes of the
-data engine do not share a topology, so each is shrink-wrapped onto the 1000-vertex template
-(:func:`.graphs.shrink_wrap`, in the object frame, cached per object).
+data engine do not share a topology, so each is shrink-wrapped onto the 1000-vertex template; the
+wrap and the box are computed in a frame the network can see (:mod:`.canonical`: the store's
+object-frame box is ambiguous for symmetric objects), once per sample and cached (~0.1 s each).
+Samples without an object mesh keep the store's ``object_corners``.
 
 Augmentation (:func:`augment`, seed 001 Sec. 4.3): a random rotation of the crop about the
 principal point (:func:`rotate_batch`), which is exactly a rotation of the camera about its optical
@@ -34,7 +36,6 @@ unchanged; and a colour jitter of the RGB image (:func:`color_jitter`).
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,28 +47,15 @@ from torch import Tensor
 from torch.nn import functional as F
 
 from ...geometry.camera import crop_intrinsics
-from .graphs import shrink_wrap
+from .canonical import canonical_object_labels
 
-__all__ = ["RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter", "FIELDS",
-           "wrap_object"]
+__all__ = ["RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter", "FIELDS"]
 
 #: Store fields the pipeline reads.
 FIELDS = ("rgb", "depth", "K", "cam_R", "cam_t", "joints_2d", "joint_visible", "joints_3d", "hand_vertices",
           "object_R", "object_t", "object_corners", "object_vertices", "object_faces", "object_id",
           "sdf_points", "sdf_hand", "sdf_object", "sdf_offset", "sdf_scale")
 _REQUIRED = ("rgb", "depth", "K", "joints_2d", "joints_3d", "object_corners")
-
-
-def wrap_object(vertices_obj: np.ndarray, faces: np.ndarray, cache: dict | None = None) -> np.ndarray:
-    """The object mesh (object frame) shrink-wrapped onto the template, (1000, 3) float32, cached
-    by its content."""
-    key = hashlib.sha1(np.round(np.asarray(vertices_obj, np.float64), 5).tobytes() + np.asarray(faces).tobytes()).hexdigest()
-    if cache is not None and key in cache:
-        return cache[key]
-    w = shrink_wrap(vertices=np.asarray(vertices_obj, np.float64), faces=np.asarray(faces)).numpy().astype(np.float32)
-    if cache is not None:
-        cache[key] = w
-    return w
 
 
 class RGBDDataset(torch.utils.data.Dataset):
@@ -95,7 +83,7 @@ class RGBDDataset(torch.utils.data.Dataset):
             fields = FIELDS
         self.root = Path(root)
         self.ds = HOIDataset(root, fields=list(fields))
-        self._wrap_cache: dict[str, np.ndarray] = {}
+        self._labels: dict[int, tuple[Tensor, Tensor]] = {}
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -107,8 +95,11 @@ class RGBDDataset(torch.utils.data.Dataset):
         R = np.asarray(s.cam_R if s.cam_R is not None else np.eye(3), np.float64)
         t = np.asarray(s.cam_t if s.cam_t is not None else np.zeros(3), np.float64)
 
+        def cam64(x: np.ndarray) -> np.ndarray:
+            return np.asarray(x, np.float64) @ R.T + t
+
         def cam(x: np.ndarray) -> Tensor:
-            return torch.from_numpy((np.asarray(x, np.float64) @ R.T + t).astype(np.float32))
+            return torch.from_numpy(cam64(x).astype(np.float32))
 
         out: dict[str, Tensor] = {
             "rgb": torch.from_numpy(np.ascontiguousarray(s.rgb)).permute(2, 0, 1).float() / 255.0,
@@ -126,9 +117,11 @@ class RGBDDataset(torch.utils.data.Dataset):
         ok = s.object_vertices is not None and s.object_faces is not None and s.object_R is not None and s.object_t is not None
         out["has_object_mesh"] = torch.tensor(ok)
         if ok:
-            v_obj = (np.asarray(s.object_vertices, np.float64) - s.object_t) @ np.asarray(s.object_R, np.float64)
-            w = wrap_object(v_obj, s.object_faces, self._wrap_cache)
-            out["object_vertices"] = cam(w.astype(np.float64) @ np.asarray(s.object_R, np.float64).T + s.object_t)
+            if i not in self._labels:
+                corners, wrap = canonical_object_labels(cam64(s.object_vertices), s.object_faces,
+                                                        cam64(np.reshape(s.object_t, (1, 3)))[0], cam64(s.joints_3d)[0])
+                self._labels[i] = (torch.from_numpy(corners.astype(np.float32)), torch.from_numpy(wrap.astype(np.float32)))
+            out["corners_3d"], out["object_vertices"] = (x.clone() for x in self._labels[i])
         else:
             out["object_vertices"] = torch.zeros(1000, 3)
         has_sdf = all(getattr(s, k) is not None for k in ("sdf_points", "sdf_hand", "sdf_object", "sdf_offset", "sdf_scale"))

@@ -41,6 +41,7 @@ import torch
 from ...geometry.isosurface import IsoSurface, marching_cubes_coarse_to_fine, marching_cubes_dense
 from ...metrics import contact as C
 from ...metrics import mesh as M
+from .canonical import canonical_object_box
 
 __all__ = [
     "Reconstruction", "ReconMetrics", "TABLE_COLUMNS", "FRAMES", "sample_metrics", "evaluate_reconstructions",
@@ -278,8 +279,10 @@ def ground_truth_from_sample(sample, hand_faces=None) -> Reconstruction:
     """The ground truth of a :class:`hoikit.data.HOISample` in its camera frame.
 
     Uses ``hand_vertices``, ``object_vertices`` / ``object_faces`` (the true object mesh, not a
-    shrink-wrap), ``joints_3d``, ``object_corners``, ``object_t`` (the object centre) and
-    ``cam_R`` / ``cam_t`` (identity when absent).
+    shrink-wrap), ``joints_3d``, ``object_t`` (the object centre) and ``cam_R`` / ``cam_t``
+    (identity when absent). The box corners are the view-canonical box the network is trained on
+    (:func:`.canonical.canonical_object_labels`); without ``object_t``, the store's
+    ``object_corners``.
 
     Args:
         sample: a single-view HOISample.
@@ -299,11 +302,13 @@ def ground_truth_from_sample(sample, hand_faces=None) -> Reconstruction:
         from ...hand import HandModel
 
         hand_faces = HandModel(side=sample.hand_side or "right").faces.numpy()
-    return Reconstruction(
-        cam(sample.hand_vertices), hand_faces, cam(sample.object_vertices), sample.object_faces,
-        cam(sample.joints_3d), None if sample.object_corners is None else cam(sample.object_corners),
-        None if sample.object_t is None else cam(np.reshape(sample.object_t, (1, 3)))[0],
-    )
+    joints = cam(sample.joints_3d)
+    center = None if sample.object_t is None else cam(np.reshape(sample.object_t, (1, 3)))[0]
+    corners = None if sample.object_corners is None else cam(sample.object_corners)
+    if center is not None:
+        corners = canonical_object_box(cam(sample.object_vertices), center, joints[0])
+    return Reconstruction(cam(sample.hand_vertices), hand_faces, cam(sample.object_vertices), sample.object_faces,
+                          joints, corners, center)
 
 
 def sdf_bounds(*point_sets, pad: float = 0.02) -> np.ndarray:
