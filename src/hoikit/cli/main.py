@@ -8,7 +8,7 @@ import sys
 from .. import __version__
 from . import eval as eval_cmd
 from . import data, hand, train
-from . import predict, sparse_view, sparse_view_fit
+from . import predict, report, sparse_view, sparse_view_fit
 
 __all__ = ["main", "build_parser"]
 
@@ -16,7 +16,7 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoikit", description="hoikit: 3D hand-object interaction perception toolkit.")
     p.add_argument("--version", action="version", version=f"hoikit {__version__}")
-    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,data,train,eval,predict,fit,render}")
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="{hand,data,train,eval,predict,fit,render,report}")
     hand.add_parser(sub)
     data.add_parser(sub)
     train.add_parser(sub)
@@ -30,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Rendering commands.")
     rs = r.add_subparsers(dest="render_cmd", required=True, metavar="{sparse-view}")
     sparse_view.add_render_parser(rs)
+    report.add_parser(sub)
     return p
 
 
