@@ -8,11 +8,10 @@ command in ``docs/reproduction.md``; ``export_weights`` makes such a file from a
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
-import torch
+from .. import _weights
 
 __all__ = ["WEIGHTS_FORMAT", "SHIPPED", "export_weights", "read_weights", "resolve_checkpoint"]
 
@@ -29,36 +28,15 @@ def export_weights(checkpoint: str | Path, out: str | Path, meta: dict | None = 
         out: the weights file to write.
         meta: extra JSON-able facts to store (data, seed, metrics).
     """
-    from ...train import load_checkpoint
-
-    ck = load_checkpoint(checkpoint)
-    if "net" not in (ck.get("modules") or {}):
-        raise ValueError(f"{checkpoint} has no 'net' module: not a checkpoint of `hoikit train da-pose`")
-    doc = {"format": WEIGHTS_FORMAT, "config": ck["config"], "step": int(ck["step"]),
-           "modules": {"net": ck["modules"]["net"]}, "meta": dict(meta or {})}
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    torch.save(doc, tmp)
-    os.replace(tmp, out)
-    return out
+    return _weights.export_weights(checkpoint, out, WEIGHTS_FORMAT, ("net",), meta, "hoikit train da-pose")
 
 
 def read_weights(path: str | Path) -> dict[str, Any] | None:
     """The contents of a weights file, or None when ``path`` is another kind of file (e.g. a full
     training checkpoint, which ``hoikit.train.load_checkpoint`` reads)."""
-    try:
-        d = torch.load(Path(path), map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001 - not ours: the caller tries the training-checkpoint reader
-        return None
-    return d if isinstance(d, dict) and d.get("format") == WEIGHTS_FORMAT else None
+    return _weights.read_weights(path, WEIGHTS_FORMAT)
 
 
 def resolve_checkpoint(spec: str | Path) -> Path:
     """``"shipped"`` -> :data:`SHIPPED` (with a clear error when this install lacks it); else the path."""
-    if str(spec) == "shipped":
-        if not SHIPPED.is_file():
-            raise FileNotFoundError(f"the shipped da_pose weights are missing ({SHIPPED}); reinstall hoikit or pass "
-                                    "--ckpt with a checkpoint of `hoikit train da-pose`")
-        return SHIPPED
-    return Path(spec)
+    return _weights.resolve_shipped(spec, SHIPPED, "da-pose")

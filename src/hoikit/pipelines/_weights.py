@@ -1,0 +1,69 @@
+"""Slim weights files: a ``hoikit.train`` checkpoint cut to its config and the modules inference
+needs (no optimiser state), small enough to ship inside the package. Shared by the pipelines'
+``weights`` modules; not a pipeline itself."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import torch
+
+__all__ = ["export_weights", "read_weights", "resolve_shipped"]
+
+
+def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: Sequence[str] = ("net",),
+                   meta: dict | None = None, command: str = "hoikit train") -> Path:
+    """Write the weights file of a training checkpoint (atomically) and return its path.
+
+    Args:
+        checkpoint: a checkpoint of ``hoikit train``.
+        out: the weights file to write.
+        fmt: the format tag stored in the file (what :func:`read_weights` checks).
+        modules: the checkpoint's modules to keep.
+        meta: extra JSON-able facts to store (data, seed, metrics).
+        command: the training command named in the error for a checkpoint lacking a module.
+
+    Raises:
+        ValueError: the checkpoint lacks one of ``modules``.
+    """
+    from ..train import load_checkpoint
+
+    ck = load_checkpoint(checkpoint)
+    have = ck.get("modules") or {}
+    lacking = [m for m in modules if m not in have]
+    if lacking:
+        raise ValueError(f"{checkpoint} has no {lacking} module(s) (it has {sorted(have)}): not a checkpoint of `{command}`")
+    doc = {"format": fmt, "config": ck["config"], "step": int(ck["step"]),
+           "modules": {m: have[m] for m in modules}, "meta": dict(meta or {})}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    torch.save(doc, tmp)
+    os.replace(tmp, out)
+    return out
+
+
+def read_weights(path: str | Path, fmt: str) -> dict[str, Any] | None:
+    """The contents of a weights file of format ``fmt``, or None when ``path`` is another kind of
+    file (e.g. a full training checkpoint, which ``hoikit.train.load_checkpoint`` reads)."""
+    try:
+        d = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001 - not ours: the caller tries the training-checkpoint reader
+        return None
+    return d if isinstance(d, dict) and d.get("format") == fmt else None
+
+
+def resolve_shipped(spec: str | Path, shipped: Path, pipeline: str) -> Path:
+    """``"shipped"`` -> ``shipped`` (with a clear error when this install lacks it); else the path.
+
+    Raises:
+        FileNotFoundError: ``"shipped"`` asked for and the file is missing.
+    """
+    if str(spec) == "shipped":
+        if not shipped.is_file():
+            raise FileNotFoundError(f"the shipped {pipeline} weights are missing ({shipped}); reinstall hoikit or pass "
+                                    f"--ckpt with a checkpoint of `hoikit train {pipeline}`")
+        return shipped
+    return Path(spec)
