@@ -136,17 +136,6 @@ def _recon():
     return Reconstruction(v, f, v + [0.01, 0, 0], f, joints, corners)
 
 
-def test_overlay_draws_at_projected_points():
-    rgb = np.zeros((60, 80, 3), np.uint8)
-    rec = _recon()
-    img = R.draw_overlay(rgb, K, rec)
-    assert img.shape == (60, 80, 3)
-    u, v = (rec.joints[10, :2] / rec.joints[10, 2]) * [100, 110] + [40, 30]
-    assert tuple(img[int(round(v)), int(round(u))]) == (230, 30, 30)  # a joint dot
-    assert img.sum() > 0 and (img[0] == 0).all()  # nothing drawn far from the hand
-    assert len(R.BOX_EDGES) == 12
-
-
 def test_write_outputs_roundtrip(tmp_path):
     rec = _recon()
     files = R.write_outputs(tmp_path, "f", np.zeros((60, 80, 3), np.uint8), K, rec, rec, "obj", {"note": 1})
@@ -219,13 +208,37 @@ def test_predict_end_to_end(tmp_path, data, ckpt):
 
 
 def test_eval_end_to_end(tmp_path, data, ckpt, capsys):
-    args = _parser().parse_args(["rgbd-recon", "--ckpt", str(ckpt), "--data", str(data), "--out", str(tmp_path),
-                                 "--limit", "2", "--resolution", "16", "--samples", "500"])
+    from hoikit.pipelines.rgbd_recon.weights import export_weights
+
+    w = export_weights(ckpt, tmp_path / "w.pt", meta={"note": "test"})  # the slim file evaluates the same
+    args = _parser().parse_args(["rgbd-recon", "--ckpt", str(w), "--data", str(data), "--out", str(tmp_path),
+                                 "--limit", "2", "--resolution", "16", "--samples", "500", "--report", "1"])
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "metrics.json").read_text())
     gcn = doc["metrics"]["gcn"]
     assert gcn["samples"] == 2 and gcn["table"]["CDh"] > 0 and np.isfinite(gcn["table"]["Eh"])
     assert "sdf" in doc["metrics"] and "| gcn meshes |" in capsys.readouterr().out
+    page = (tmp_path / "report.html").read_text()
+    assert "Sample 0" in page and "Sample 1" not in page and "ground truth" in page and page.count("<h2>") == 2
+    assert (tmp_path / "contact.png").is_file()
+    with pytest.raises(ValueError, match="--report"):
+        bad = _parser().parse_args(["rgbd-recon", "--ckpt", str(w), "--data", str(data), "--report", "-1"])
+        bad.func(bad)
+
+
+def test_weights_file_is_slim_and_loads_the_same_network(tmp_path, ckpt):
+    from hoikit.pipelines.rgbd_recon.weights import SHIPPED, export_weights, read_weights, resolve_checkpoint
+
+    w = export_weights(ckpt, tmp_path / "w.pt", meta={"seed": 0})
+    assert read_weights(w)["meta"] == {"seed": 0} and read_weights(ckpt) is None
+    assert w.stat().st_size < 0.6 * ckpt.stat().st_size  # no optimiser state
+    (a, sa), (b, sb) = R.load_net(ckpt), R.load_net(w)
+    assert sa == sb == 2
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert ka == kb and torch.equal(va, vb)
+    assert resolve_checkpoint(tmp_path / "x.pt") == tmp_path / "x.pt"
+    if SHIPPED.is_file():
+        assert resolve_checkpoint("shipped") == SHIPPED
 
 
 def test_load_net_rejects_other_checkpoints(tmp_path, ckpt):

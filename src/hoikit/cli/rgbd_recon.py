@@ -30,10 +30,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["configure_predict", "run_predict", "add_eval_parser", "load_rgb", "load_depth", "check_inputs",
-           "prepare_inputs", "load_net", "draw_overlay", "write_outputs", "BOX_EDGES"]
-
-#: The 12 edges of the 8-corner box (``box_corners`` order: corner 4i + 2j + k is (x_i, y_j, z_k)).
-BOX_EDGES = tuple((a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1)
+           "prepare_inputs", "load_net", "write_outputs"]
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -170,7 +167,7 @@ def prepare_inputs(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, image_size
 # ----------------------------------------------------------------------------- model
 def load_net(path, device: str = "cpu"):
     """``(net, step)``: the :class:`~hoikit.pipelines.rgbd_recon.RGBDReconNet` of a ``hoikit train
-    rgbd-recon`` checkpoint, in eval mode.
+    rgbd-recon`` checkpoint or weights file (``"shipped"``: the shipped model), in eval mode.
 
     Raises:
         FileNotFoundError: no such file.
@@ -181,9 +178,11 @@ def load_net(path, device: str = "cpu"):
     from ..pipelines._config import config_from_dict
     from ..pipelines.rgbd_recon.config import RGBDReconConfig
     from ..pipelines.rgbd_recon.model import RGBDReconNet
+    from ..pipelines.rgbd_recon.weights import read_weights, resolve_checkpoint
     from ..train import load_checkpoint
 
-    ckpt = load_checkpoint(path)
+    path = resolve_checkpoint(path)
+    ckpt = read_weights(path) or load_checkpoint(path)
     cfg = json.loads(ckpt["config"]) if isinstance(ckpt["config"], str) else ckpt["config"]
     pc = cfg.get("pipeline") if isinstance(cfg, dict) else None
     cls = pc.get("_class", "") if isinstance(pc, dict) else ""
@@ -203,43 +202,11 @@ def load_net(path, device: str = "cpu"):
 
 
 # ----------------------------------------------------------------------------- outputs
-def _project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
-    p = np.asarray(points, dtype=np.float64)
-    z = np.where(np.abs(p[:, 2:3]) < 1e-9, 1e-9, p[:, 2:3])
-    return (p / z) @ K.T[:, :2] if len(p) else np.zeros((0, 2))
-
-
-def draw_overlay(rgb: np.ndarray, K: np.ndarray, rec, zoom: int = 1) -> np.ndarray:
-    """The image with the hand mesh vertices (orange), object vertices (blue), the box (cyan) and
-    the skeleton (white bones, red joints) of a :class:`Reconstruction` projected through K."""
-    from PIL import Image, ImageDraw
-
-    from ..hand.joints import KEYPOINT_PARENTS
-
-    im = Image.fromarray(rgb).resize((rgb.shape[1] * zoom, rgb.shape[0] * zoom), Image.NEAREST)
-    dr = ImageDraw.Draw(im)
-    px = lambda pts: [tuple(map(float, (q + 0.5) * zoom - 0.5)) for q in _project(pts, K)]  # noqa: E731
-    for pts, col in ((rec.object_vertices, (60, 140, 255)), (rec.hand_vertices, (255, 150, 40))):
-        for u, v in px(pts[:: max(1, len(pts) // 800)]):
-            dr.point((u, v), fill=col)
-    if rec.corners is not None:
-        c = px(rec.corners)
-        for a, b in BOX_EDGES:
-            dr.line([c[a], c[b]], fill=(0, 230, 230), width=max(1, zoom))
-    j = px(rec.joints)
-    for i, p in enumerate(KEYPOINT_PARENTS):
-        if p >= 0:
-            dr.line([j[p], j[i]], fill=(255, 255, 255), width=max(1, zoom))
-    r = max(1.5, zoom)
-    for u, v in j:
-        dr.ellipse([u - r, v - r, u + r, v + r], fill=(230, 30, 30))
-    return np.asarray(im)
-
-
 def write_outputs(out: Path, stem: str, rgb: np.ndarray, K: np.ndarray, gcn, sdf=None, mesh_format: str = "ply",
                   extra: dict | None = None) -> dict[str, str]:
     """Write meshes, ``<stem>_pred.json`` and ``<stem>_overlay.png``; returns name -> path."""
     from ..hand.joints import KEYPOINT_NAMES
+    from ..pipelines.rgbd_recon.report import BOX_EDGES, _project, draw_overlay
     from .hand import export_mesh
     from .predict import _write_json, _write_png
 
@@ -323,7 +290,8 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--depth-scale", type=float, default=None,
                    help="metres per depth unit (default 0.001 for PNG and integer .npy, 1 for float .npy)")
     p.add_argument("--nan-as-missing", action="store_true", help="treat NaN/inf depth as no measurement instead of failing")
-    p.add_argument("--ckpt", type=Path, required=True, help="checkpoint of `hoikit train rgbd-recon`")
+    p.add_argument("--ckpt", type=Path, default=Path("shipped"),
+                   help="checkpoint of `hoikit train rgbd-recon` or exported weights (default: the shipped cpu model)")
     p.add_argument("--out", type=Path, default=Path("out/predict_rgbd_recon"), help="output folder")
     p.add_argument("--mesh-format", choices=("ply", "obj"), default="ply", help="mesh file format (default ply)")
     p.add_argument("--resolution", type=int, default=128, help="marching-cubes grid points per axis (default 128)")
@@ -354,8 +322,10 @@ def _eval(args: argparse.Namespace) -> int:
     ds = HOIDataset(args.data)
     n = len(ds) if args.limit is None else min(args.limit, len(ds))
     print(f"hoikit eval rgbd-recon: {n} samples of {args.data}, checkpoint step {step}, meshes {','.join(meshers)}", flush=True)
+    if args.report < 0:
+        raise ValueError(f"--report must be >= 0 examples, got {args.report}")
     preds = {m: [] for m in meshers}
-    gts, t_net, t_mesh = [], 0.0, 0.0
+    gts, inputs, t_net, t_mesh = [], [], 0.0, 0.0
     dev = next(net.parameters()).device
     for i in range(n):
         s = ds[i]
@@ -371,6 +341,8 @@ def _eval(args: argparse.Namespace) -> int:
             preds[m] += reconstructions_from_output(net, out, m, resolution=args.resolution)
             t_mesh += (time.perf_counter() - t0) if m == "sdf" else 0.0
         gts.append(ground_truth_from_sample(s))
+        if i < args.report:
+            inputs.append((rgb, depth, K))
         if sys.stderr.isatty():
             print(f"\r  {i + 1}/{n}", end="" if i + 1 < n else "\n", file=sys.stderr, flush=True)
     results = {m: evaluate_reconstructions(preds[m], gts, frame=args.frame, n_samples=args.samples) for m in meshers}
@@ -385,7 +357,31 @@ def _eval(args: argparse.Namespace) -> int:
            "metrics": {m: {"table": r.table(), **r.to_dict()} for m, r in results.items()}}
     _write_json(out / "metrics.json", json.loads(json.dumps(doc, default=float)))
     print(f"  wrote {out / 'metrics.json'}")
+    if inputs:
+        _write_report(out, inputs, preds, gts, results, args, step, n, t_net / n)
     return 0
+
+
+def _write_report(out: Path, inputs, preds, gts, results, args, step: int, n: int, t_net: float) -> None:
+    from ..pipelines.rgbd_recon.evaluate import TABLE_COLUMNS, evaluate_reconstructions
+    from ..pipelines.rgbd_recon.report import ReportExample, rgbd_recon_report
+
+    def sample_row(r, i):
+        ps = r.per_sample
+        row = {name: float(ps[a][i]) if a in ps else None for name, a in TABLE_COLUMNS}
+        row["Cr"] = 100.0 * float(ps["in_contact"][i]) if "in_contact" in ps else None
+        return row
+
+    examples = [ReportExample(rgb, depth, K, {m: preds[m][i] for m in preds}, gts[i],
+                              {m: sample_row(results[m], i) for m in results}, title=f"Sample {i}")
+                for i, (rgb, depth, K) in enumerate(inputs)]
+    gt_self = evaluate_reconstructions(gts, gts, frame=args.frame, n_samples=min(args.samples, 2000))
+    rows = {f"{m} meshes": r for m, r in results.items()} | {"ground truth": gt_self}
+    note = (f"{n} samples of {args.data}; checkpoint {args.ckpt} (step {step}); frame {args.frame}; marching cubes "
+            f"{args.resolution}^3; network {t_net * 1000:.0f} ms per frame on {args.device}. The ground-truth row scores "
+            "the true meshes against themselves: its Cr / Pd / Iv are the data's own contact and penetration.")
+    path = rgbd_recon_report(out / "report.html", examples, rows, subtitle=f"{n} samples, checkpoint step {step}", note=note)
+    print(f"  wrote {path}")
 
 
 def add_eval_parser(sub) -> None:
@@ -393,8 +389,9 @@ def add_eval_parser(sub) -> None:
     p = sub.add_parser("rgbd-recon", help="evaluate an rgbd-recon checkpoint on a dataset folder (seed 001, Tables 2-4)",
                        description="Run seed 001's model on every sample of a labelled RGB-D folder (hoikit data generate "
                                    "--preset rgbd) and score its GCN and SDF meshes: CDh, Fh@1, Fh@5, CDo, Fo@5, Fo@10, "
-                                   "Eh, Eo, Cr, Pd, Iv. Prints a table and writes metrics.json.")
-    p.add_argument("--ckpt", type=Path, required=True, help="checkpoint of `hoikit train rgbd-recon`")
+                                   "Eh, Eo, Cr, Pd, Iv. Prints a table and writes metrics.json (and report.html with --report N).")
+    p.add_argument("--ckpt", type=Path, default=Path("shipped"),
+                   help="checkpoint of `hoikit train rgbd-recon` or exported weights (default: the shipped cpu model)")
     p.add_argument("--data", type=Path, required=True, help="dataset folder with rgb, depth, K and 3D labels")
     p.add_argument("--out", type=Path, default=Path("out/eval_rgbd_recon"), help="output folder")
     p.add_argument("--mesher", default="gcn,sdf", help="which meshes to score: gcn, sdf or gcn,sdf (default both)")
@@ -404,4 +401,6 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--samples", type=int, default=30000, help="surface samples per mesh for CD / F-score (default 30000)")
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default cpu)")
+    p.add_argument("--report", type=int, default=0, metavar="N",
+                   help="also write report.html showing the first N samples (meshes in 3D, contact maps; default 0: none)")
     p.set_defaults(func=_eval)
