@@ -1,6 +1,7 @@
 """``hoikit render sparse-view`` (hoikit.cli.sparse_view) on a 2-step cpu-tiny model."""
 
 import argparse
+import base64
 import dataclasses
 import json
 
@@ -44,6 +45,8 @@ def test_render_turntable_and_dataset_cameras(trained, tmp_path):
     assert gif.n_frames == 2 and gif.size == (16, 16)
     gif.seek(1)
     assert np.abs(np.asarray(gif.convert("RGB")).astype(int) - strip[:, 16:].astype(int)).mean() < 8  # palette quantisation
+    page = (tmp_path / "tt" / "report.html").read_text()  # the page embeds the animation itself
+    assert base64.b64encode((tmp_path / "tt" / "views.gif").read_bytes()).decode() in page and "turntable:2" in page
     args = parse(["sparse-view", "--model", str(ckpt), "--pose", str(data), "--camera", "data", "--samples", "8",
                   "--out", str(tmp_path / "dv")])
     assert args.func(args) == 0

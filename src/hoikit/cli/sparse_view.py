@@ -10,7 +10,7 @@ object model; together they make one scene). ``--pose`` is a JSON file
 joints and object pose). ``--camera`` is a JSON file ``{"K": [[3x3]], "cam_to_world": [[4x4]],
 "size": [H, W]}`` (or a list of such), ``turntable:N`` (N cameras on a circle 0.45 m around the
 scene, 20 degrees up, 256x256 or ``--size``), or, with a dataset ``--pose``, ``data`` (its cameras).
-Writes ``view_XX.png``, ``mask_XX.png``, ``strip.png`` and ``views.gif`` (the views as an
+Writes ``view_XX.png``, ``mask_XX.png``, ``strip.png``, ``report.html`` and ``views.gif`` (the views as an
 animation: a turntable) to ``--out``. :func:`add_render_parser`
 adds the child to a ``render`` command's subparsers.
 """
@@ -173,8 +173,24 @@ def run_render(args: argparse.Namespace) -> int:
     Image.fromarray(np.concatenate(tiles, 1)).save(out / "strip.png")
     frames = [Image.fromarray(t) for t in tiles]  # the views as an animation (a turntable loops)
     frames[0].save(out / "views.gif", save_all=True, append_images=frames[1:], duration=250, loop=0)
-    print(f"rendered {len(tiles)} view(s) of {H}x{W} to {out} (strip.png, views.gif, view_XX.png, mask_XX.png)")
+    write_render_report(out, args.model, args.camera, H, W)
+    print(f"rendered {len(tiles)} view(s) of {H}x{W} to {out} (strip.png, views.gif, view_XX.png, mask_XX.png, report.html)")
     return 0
+
+
+def write_render_report(out: Path, models: list[str], camera: str, H: int, W: int) -> Path:
+    """``out/report.html``: the animated ``views.gif`` (shown at 3x, pixels kept sharp) and
+    ``strip.png`` of a render, one self-contained page (:mod:`hoikit.report.html`)."""
+    import base64
+
+    from ..report.html import Image, Section, Text, write_report
+
+    gif = base64.b64encode((out / "views.gif").read_bytes()).decode("ascii")
+    anim = (f'<figure><img class="px" width="{3 * W}" src="data:image/gif;base64,{gif}" alt="views">'
+            f"<figcaption>the views as an animation ({camera})</figcaption></figure>")
+    sections = [Section("Novel views", [Text(f"models {', '.join(models)}; cameras {camera}; {H}x{W} per view."),
+                                        Text(anim, raw=True), Image(out / "strip.png", "every view")])]
+    return write_report(out / "report.html", sections, title="hoikit render sparse-view (seed 002)")
 
 
 def add_render_parser(sub) -> None:
