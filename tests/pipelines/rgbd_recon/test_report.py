@@ -37,9 +37,11 @@ def test_contact_colors_mark_contact_and_penetration():
     d = np.array([-0.02, -0.005, 0.0, 0.5 * CONTACT_MM * 1e-3, 0.01, 0.2])
     c = contact_colors(d)
     assert c.shape == (6, 3) and (c >= 0).all() and (c <= 1).all()
-    np.testing.assert_allclose(c[2], (0.2, 0.75, 0.3)) and np.testing.assert_allclose(c[3], (0.2, 0.75, 0.3))
+    np.testing.assert_allclose(c[2], (0.2, 0.75, 0.3))
+    np.testing.assert_allclose(c[3], (0.2, 0.75, 0.3))
     assert c[0, 0] > 0.4 and c[0, 1] == 0 and c[1, 0] > c[0, 0]  # red inside, darker deeper
-    np.testing.assert_allclose(c[5], (0.75, 0.75, 0.75))  # far: grey
+    np.testing.assert_allclose(c[4], (0.91, 0.72, 0.63))  # away from the object: skin
+    np.testing.assert_allclose(c[5], c[4])
 
 
 def test_depth_image_near_is_bright_and_missing_is_black():

@@ -84,12 +84,10 @@ def contact_colors(sdf_to_object: np.ndarray, contact_mm: float = CONTACT_MM) ->
     """Per-vertex colours of a hand by its signed distance to the object, (V,) metres -> (V, 3) in [0, 1].
 
     Inside the object (penetration): red, darker the deeper (full at 1 cm); within ``contact_mm``
-    of the surface: green; farther: skin, fading to grey by 3 cm.
+    of the surface: green; farther: skin.
     """
     d = np.asarray(sdf_to_object, np.float64)
-    skin, grey = np.array([0.91, 0.72, 0.63]), np.array([0.75, 0.75, 0.75])
-    far = np.clip((d - contact_mm * 1e-3) / 0.03, 0, 1)[:, None]
-    col = skin * (1 - far) + grey * far
+    col = np.tile([0.91, 0.72, 0.63], (len(d), 1))
     col[np.abs(d) <= contact_mm * 1e-3] = (0.2, 0.75, 0.3)
     deep = np.clip(-d / 0.01, 0, 1)
     inside = d < -contact_mm * 1e-3
