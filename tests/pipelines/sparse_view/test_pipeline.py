@@ -76,6 +76,17 @@ def test_object_model_trains_and_reloads(tmp_path, object_data):
     b = render_views(scene, hp, op, v.K[0, 1], v.c2w[0, 1], *v.rgb.shape[-2:], n_samples=p.cfg.n_samples,
                      n_importance=p.cfg.n_importance, up_steps=p.cfg.up_steps, chunk=p.cfg.eval_chunk)
     torch.testing.assert_close(b.rgb, a.rgb)
+    # a checkpoint written by a newer hoikit (a config field this version lacks) loads, with a warning
+    import json
+
+    ck = torch.load(res.checkpoint, weights_only=True)
+    cfg_d = json.loads(ck["config"])
+    cfg_d["pipeline"]["a_future_field"] = 1
+    ck["config"] = json.dumps(cfg_d)
+    torch.save(ck, tmp_path / "future.pt")
+    with pytest.warns(UserWarning, match="a_future_field"):
+        _, cfg2, _ = load_scene(tmp_path / "future.pt")
+    assert cfg2 == cfg
 
 
 def test_resume_is_exact(tmp_path, hand_data):

@@ -35,6 +35,7 @@ from torch import Tensor, nn
 from ...geometry.rotations import rotation_6d_to_matrix
 from ...metrics.image import psnr, ssim
 from ...render.volume import camera_rays
+from .._config import config_from_dict
 from .config import SparseViewConfig
 from .fields import DensityHandField, HandField, ObjectField
 from .offline_data import RayTable, ViewSet, hand_boxes, load_views
@@ -287,12 +288,7 @@ def load_scene(path: str | Path, map_location: str = "cpu") -> tuple[HOIScene, S
     ckpt = torch.load(path, map_location=map_location, weights_only=True)  # hoikit.train's format (plain tensors)
     if not isinstance(ckpt, dict) or "modules" not in ckpt or "scene" not in ckpt["modules"]:
         raise ValueError(f"{path} is not a checkpoint of the sparse_view pipeline (no modules['scene'])")
-    cfg_d = json.loads(ckpt["config"]).get("pipeline") or {}
-    known = {k: v for k, v in cfg_d.items() if k in SparseViewConfig.__dataclass_fields__}
-    for k, v in known.items():
-        if isinstance(v, list):
-            known[k] = tuple(v)
-    cfg = SparseViewConfig(**known)
+    cfg = config_from_dict(SparseViewConfig, json.loads(ckpt["config"]).get("pipeline") or {})
     state = ckpt["modules"]["scene"]
     content = "hand" if any(k.startswith("hand.") for k in state) else "object"
     bbox = state.get("obj.bbox")
