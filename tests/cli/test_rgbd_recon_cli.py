@@ -217,6 +217,7 @@ def test_eval_end_to_end(tmp_path, data, ckpt, capsys):
     doc = json.loads((tmp_path / "metrics.json").read_text())
     gcn = doc["metrics"]["gcn"]
     assert gcn["samples"] == 2 and gcn["table"]["CDh"] > 0 and np.isfinite(gcn["table"]["Eh"])
+    assert np.mean(gcn["per_sample"]["hand_joint_error_cm"]) == pytest.approx(gcn["table"]["Eh"])  # per sample, for subsets
     assert "sdf" in doc["metrics"] and "| gcn meshes |" in capsys.readouterr().out
     page = (tmp_path / "report.html").read_text()
     assert "Sample 0" in page and "Sample 1" not in page and "ground truth" in page and page.count("<h2>") == 2

@@ -354,7 +354,9 @@ def _eval(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "samples": n, "frame": args.frame,
            "resolution": args.resolution, "seconds_network_per_frame": t_net / n, "seconds_meshing_per_frame": t_mesh / n,
-           "metrics": {m: {"table": r.table(), **r.to_dict()} for m, r in results.items()}}
+           "metrics": {m: {"table": r.table(), **r.to_dict(),
+                           "per_sample": {k: [None if not np.isfinite(x) else float(x) for x in v] for k, v in r.per_sample.items()}}
+                       for m, r in results.items()}}
     _write_json(out / "metrics.json", json.loads(json.dumps(doc, default=float)))
     print(f"  wrote {out / 'metrics.json'}")
     if inputs:
