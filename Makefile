@@ -32,7 +32,12 @@ demo: $(STAMP)
 	$(VENV)/bin/hoikit hand demo --out $(OUT)/hand_demo
 	$(VENV)/bin/hoikit data generate --preset paired --num 16 --out $(OUT)/demo/data --seed 7 --no-progress \
 	  --set image_size=128 --set sdf=false --set object_seed=1 --set 'families=["ellipsoid","bowl","torus"]'
-	$(VENV)/bin/hoikit eval da-pose --ckpt shipped --data $(OUT)/demo/data --out $(OUT)/demo --report 8
+	$(VENV)/bin/hoikit eval da-pose --ckpt shipped --data $(OUT)/demo/data --out $(OUT)/demo/da_pose --report 8
+	@# seed 001: the shipped RGB-D model on held-out RGB-D frames (unseen objects): meshes, contact maps, metrics
+	$(VENV)/bin/hoikit data generate --preset rgbd --num 4 --out $(OUT)/demo/rgbd --seed 11 --no-progress \
+	  --set image_size=128 --set object_seed=1
+	$(VENV)/bin/hoikit eval rgbd-recon --ckpt shipped --data $(OUT)/demo/rgbd --out $(OUT)/demo/rgbd_recon --report 4 \
+	  --samples 10000 --resolution 96
 	@# seed 002: the shipped neural hand model from 8 novel views, and a pose fit on a multi-view HOI frame
 	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hand --seed 0 --no-progress \
 	  --set image_size=96 --set content=hand
@@ -40,7 +45,10 @@ demo: $(STAMP)
 	  --out $(OUT)/demo/sparse_view_turntable
 	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hoi --seed 3 --no-progress --set image_size=64
 	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/mv_hoi --out $(OUT)/demo/sparse_view_fit --iterations 60
-	@echo "hoikit demo: open $(OUT)/demo/report.html, $(OUT)/demo/sparse_view_turntable/views.gif and $(OUT)/demo/sparse_view_fit/report.html"
+	$(VENV)/bin/hoikit report combine --out $(OUT)/demo/report.html --title "hoikit demo" \
+	  --subtitle "the three pipelines' shipped models on held-out synthetic data" \
+	  $(OUT)/demo/da_pose $(OUT)/demo/rgbd_recon $(OUT)/demo/sparse_view_turntable $(OUT)/demo/sparse_view_fit
+	@echo "hoikit demo: open $(OUT)/demo/report.html (every pipeline on one page)"
 
 test: $(STAMP)
 	$(VPY) -m pytest -n 2 -q tests
