@@ -89,6 +89,21 @@ def test_soft_mask_switches_the_rgb_stream_off():
         assert (not torch.allclose(a.fused, b.fused)) == depends
 
 
+@pytest.mark.parametrize("mask_grad", [False, True])
+def test_occlusion_predictor_learns_from_its_labels_only_unless_asked(mask_grad):
+    """occlusion_mask_grad=False: a loss on the fused features sends no gradient into the occlusion
+    predictor (the soft mask uses a detached estimate), while its own logits still carry one."""
+    net = RGBDReconNet(RGBDReconConfig(occlusion_mask_grad=mask_grad))
+    rgb, depth, K = _inputs()
+    out = net.fusion(rgb, depth, K)
+    head = list(net.fusion.occlusion.parameters())
+    g = torch.autograd.grad(out.fused.square().sum(), head, allow_unused=True, retain_graph=True)
+    moved = any(x is not None and x.abs().sum() > 0 for x in g)
+    assert moved == mask_grad
+    g2 = torch.autograd.grad(out.occlusion_logits.sum(), head, allow_unused=True)
+    assert all(x is not None for x in g2) and g2[-1].abs().sum() > 0  # the BCE still trains it
+
+
 def test_reference_and_normalized_depth():
     d = torch.zeros(1, 1, 8, 8)
     d[0, 0, 2:6, 2:6] = torch.arange(16.0).view(4, 4) * 0.01 + 0.4  # the central half

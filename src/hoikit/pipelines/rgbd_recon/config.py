@@ -62,6 +62,13 @@ class RGBDReconConfig:
     tends to 0 with more than five occluded joints and to 1 otherwise."""
     occlusion_sharpness: float = 3.0
     """Steepness of that soft mask, per joint."""
+    occlusion_mask_grad: bool = False
+    """Let the reconstruction losses reach the occlusion predictor through the soft mask (True), or
+    train the predictor on its visibility labels only (False: Eq. 3's mask is a function of the
+    supervised estimate, detached). With True the mask becomes a free gate: the 1000-step runs
+    (the shipped model among them) said "visible" for every joint and kept RGB on (weight 0.92)
+    although 76 % of the held-out frames have more than five occluded joints. Measured over 300
+    steps (docs/reproduction.md, seed 001): BCE 0.644 (False) vs 0.655 (True), accuracy 0.668 vs 0.656."""
 
     # ------------------------------------------------------------------ 2D pose and POM (Sec. 3.1.2)
     pom_channels: int = 32

@@ -178,7 +178,9 @@ class AdaptiveFusion(nn.Module):
                 geo = self.depth_attention(geo)
         if self.occlusion is not None:
             occ = self.occlusion(geo)
-            w = occlusion_weight(torch.sigmoid(occ), cfg.occlusion_threshold, cfg.occlusion_sharpness)  # Eq. 3
+            p = torch.sigmoid(occ)
+            w = occlusion_weight(p if cfg.occlusion_mask_grad else p.detach(), cfg.occlusion_threshold,
+                                 cfg.occlusion_sharpness)  # Eq. 3
         if tex is not None:
             parts.append(tex * w[:, None, None, None] if w is not None else tex)
         if geo is not None:
