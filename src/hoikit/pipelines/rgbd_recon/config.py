@@ -62,13 +62,14 @@ class RGBDReconConfig:
     tends to 0 with more than five occluded joints and to 1 otherwise."""
     occlusion_sharpness: float = 3.0
     """Steepness of that soft mask, per joint."""
-    occlusion_mask_grad: bool = False
-    """Let the reconstruction losses reach the occlusion predictor through the soft mask (True), or
-    train the predictor on its visibility labels only (False: Eq. 3's mask is a function of the
-    supervised estimate, detached). With True the mask becomes a free gate: the 1000-step runs
-    (the shipped model among them) said "visible" for every joint and kept RGB on (weight 0.92)
-    although 76 % of the held-out frames have more than five occluded joints. Measured over 300
-    steps (docs/reproduction.md, seed 001): BCE 0.644 (False) vs 0.655 (True), accuracy 0.668 vs 0.656."""
+    occlusion_mask_grad: bool = True
+    """Let the reconstruction losses reach the occlusion predictor through Eq. 3's soft mask (True,
+    the default and how the shipped model was trained), or train the predictor on its visibility
+    labels only (False: the mask uses the detached estimate). With True the predictor learns
+    little (held-out accuracy 0.62, it says "visible" almost everywhere) and the mask keeps RGB on
+    (weight 0.92). With False it learns more (0.69) and, since 76 % of the held-out frames have
+    more than five occluded joints, switches RGB off (weight 0.05), and the meshes get worse
+    (1000 steps, 50 paired samples: CDh +2.8 cm², CDo +9.4 cm², Eh +0.30 cm; docs/reproduction.md)."""
 
     # ------------------------------------------------------------------ 2D pose and POM (Sec. 3.1.2)
     pom_channels: int = 32
