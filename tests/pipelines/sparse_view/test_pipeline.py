@@ -6,8 +6,9 @@ import pytest
 import torch
 
 from hoikit.pipelines.sparse_view import (
-    PRESETS, SparseViewConfig, SparseViewPipeline, load_scene, load_views, make_pipeline, render_views,
+    PRESETS, RayTable, SparseViewConfig, SparseViewPipeline, load_scene, load_views, make_pipeline, render_views,
 )
+from hoikit.render.volume import camera_rays, ray_aabb
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
 
@@ -120,6 +121,47 @@ def test_views_and_rays(hand_data):
         load_views(hand_data, eval_views=(0, 1, 2))
     with pytest.raises(ValueError, match="out of range"):
         load_views(hand_data, samples=(7,))
+
+
+@pytest.fixture(scope="module")
+def hoi_sequence(synth_dataset):
+    """A hand-object sequence with the object-free twin of every view (3 views, 4 frames)."""
+    return synth_dataset("sequence", num=4, paired=True)
+
+
+def test_models_from_a_hand_object_store(tmp_path, hoi_sequence, synth_dataset):
+    import numpy as np
+
+    from hoikit.data import HOIDataset
+
+    rec = HOIDataset(hoi_sequence)[1]
+    # the hand: the object-free twin when the store has one
+    v = load_views(hoi_sequence, samples=(1,), eval_views=(2,), content="hand")
+    assert v.source == "hand_only" and v.ignore is None
+    assert torch.equal(v.rgb[0], torch.as_tensor(np.asarray(rec.rgb_hand_only)).permute(0, 3, 1, 2).float() / 255)
+    assert torch.equal(v.mask[0, :, 0], torch.as_tensor(np.asarray(rec.mask_hand_full)).float())
+    # the HOI views instead: the object's pixels carry no evidence about the hand and are ignored
+    h = load_views(hoi_sequence, samples=(1,), eval_views=(2,), content="hand", hand_images="hoi")
+    assert h.source == "hoi" and torch.equal(h.mask[0, :, 0], torch.as_tensor(np.asarray(rec.mask_hand)).float())
+    assert torch.equal(h.ignore[0, :, 0], torch.as_tensor(np.asarray(rec.mask_object)).float()) and h.ignore.sum() > 0
+    # the object: the hand's pixels are ignored, and no training ray starts on one
+    o = load_views(hoi_sequence, samples=(0, 1, 2), eval_views=(2,), content="object")
+    assert o.source == "hoi" and o.obj_T.shape == (3, 3)
+    po = SparseViewPipeline(SparseViewConfig(content="object", samples=(0, 1, 2), eval_views=(2,)), views=o)
+    H, W = o.rgb.shape[-2:]
+    plain = RayTable(dataclasses.replace(o, ignore=None), po._boxes())
+    dropped = sum(int((o.ignore[s, vw, 0].reshape(-1) > 0)[ray_aabb(*camera_rays(o.K[s, vw], o.c2w[s, vw], H, W), po._boxes()[s])[2]].sum())
+                  for s in range(3) for vw in o.train_views)
+    assert dropped > 0 and len(po.rays) == len(plain) - dropped
+    assert po.rays.mask.sum() == o.mask[:, list(o.train_views)].sum()  # every visible object pixel still trains
+    # a 2-step training of each model on the store
+    for content in ("hand", "object"):
+        _, res = run(tmp_path, "cpu-tiny", hoi_sequence, sub=content, content=content, samples=(0, 1), eval_views=(2,))
+        assert res.finished and 5 < res.metrics["psnr"] < 60
+    with pytest.raises(ValueError, match="object-free twin"):
+        load_views(synth_dataset("sequence", num=4), content="hand", hand_images="hand_only")
+    with pytest.raises(ValueError, match="hand_images"):
+        load_views(hoi_sequence, hand_images="twin")
 
 
 def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset):

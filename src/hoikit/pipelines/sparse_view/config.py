@@ -30,6 +30,9 @@ class SparseViewConfig:
     """Views of every sample held out for evaluation (novel views); the others train."""
     image_size: int = 0
     """Resize views to this side, pixels (0: as stored)."""
+    hand_images: str = "auto"
+    """A hand model from a hand-object store: ``hand_only`` (the object-free twin of a ``paired`` store),
+    ``hoi`` (the HOI views, object pixels ignored) or ``auto`` (the twin when there is one)."""
 
     # ------------------------------------------------------------------ hand / object networks (A.2)
     width: int = 32

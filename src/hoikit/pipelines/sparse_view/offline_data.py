@@ -6,6 +6,12 @@ hand's 3D joints (-> ``theta, L`` by :func:`hoikit.hand.kinematics.joints_to_par
 object's pose (``object_R, object_t``: object -> world) and vertices. :func:`load_views` reads the
 chosen samples; :class:`RayTable` flattens the training views into rays that meet the field's
 box (the others carry no signal: they render the background exactly).
+
+Models can also be built from hand-object stores (``sequence`` / ``multiview`` with a hand and an
+object). A hand model then trains on the object-free twin of every view (``rgb_hand_only`` and
+``mask_hand_full`` of a ``--set paired=true`` store), or, without one, on the HOI views with the
+object's pixels ignored; an object model trains on the HOI views with the hand's pixels ignored
+(a pixel where the other instance is visible says nothing about whether this one lies behind it).
 """
 
 from __future__ import annotations
@@ -51,6 +57,11 @@ class ViewSet:
             its frame; obj_radius: its bounding radius about the frame origin.
         train_views, eval_views: view indices.
         sample_ids: the store indices of the samples.
+        ignore: (S, V, 1, H, W) pixels that carry no evidence about the content (the other
+            instance of a hand-object view is visible there), or None; training skips their rays
+            and evaluation leaves them out.
+        source: which images were read: "content" (a single-hand / single-object store),
+            "hand_only" (the object-free twin of a paired store) or "hoi" (HOI views, with ``ignore``).
     """
 
     content: str
@@ -68,10 +79,12 @@ class ViewSet:
     train_views: tuple[int, ...]
     eval_views: tuple[int, ...]
     sample_ids: tuple[int, ...]
+    ignore: Tensor | None = None
+    source: str = "content"
 
 
 def load_views(root: str | Path, samples: tuple[int, ...] = (0,), eval_views: tuple[int, ...] = (), content: str = "auto",
-               image_size: int = 0) -> ViewSet:
+               image_size: int = 0, hand_images: str = "auto") -> ViewSet:
     """Read multi-view samples of a hand or an object from a store.
 
     Args:
@@ -80,14 +93,28 @@ def load_views(root: str | Path, samples: tuple[int, ...] = (0,), eval_views: tu
         eval_views: views held out of training.
         content: "hand", "object" or "auto" (the object when the store has no hand joints).
         image_size: resize to this side (0: keep).
+        hand_images: for a hand model from a hand-object store: "hand_only" (the object-free twin,
+            ``rgb_hand_only`` / ``mask_hand_full``), "hoi" (the HOI views, object pixels ignored) or
+            "auto" (the twin when the store has it).
 
     Raises:
-        ValueError: a single-view store, a sample out of range, a missing field.
+        ValueError: a single-view store, a sample out of range, a missing field, ``hand_only``
+            asked of a store without the twin.
     """
+    if hand_images not in ("auto", "hand_only", "hoi"):
+        raise ValueError(f"hand_images must be 'auto', 'hand_only' or 'hoi', got {hand_images!r}")
     ds = HOIDataset(root)
     have = ds.manifest.get("fields") or []
     if content == "auto":
         content = "hand" if "joints_3d" in have else "object"
+    mixed = "mask_hand" in have and "mask_object" in have  # a hand-object store
+    twin = "rgb_hand_only" in have and "mask_hand_full" in have
+    if content == "hand" and hand_images == "hand_only" and not twin:
+        raise ValueError(f"{root} has no object-free twin (rgb_hand_only, mask_hand_full); generate it with "
+                         f"--set paired=true or use hand_images='hoi'")
+    source = "content"
+    if mixed:
+        source = "hand_only" if content == "hand" and twin and hand_images != "hoi" else "hoi"
     need = ["rgb", "K", "cam_R", "cam_t"] + (["joints_3d", "mask_hand"] if content == "hand" else
                                              ["object_R", "object_t", "object_vertices", "mask_object"])
     missing = [f for f in need if have and f not in have]
@@ -104,15 +131,22 @@ def load_views(root: str | Path, samples: tuple[int, ...] = (0,), eval_views: tu
     bad = [v for v in eval_views if not 0 <= v < V]
     if bad or len(set(eval_views)) >= V:
         raise ValueError(f"eval_views {eval_views} must be distinct views in [0, {V}) leaving some to train on")
-    rgb = torch.stack([torch.as_tensor(np.asarray(r.rgb)) for r in recs]).permute(0, 1, 4, 2, 3).float() / 255.0
-    mname = "mask_hand" if content == "hand" else "mask_object"
+    rname = "rgb_hand_only" if source == "hand_only" else "rgb"
+    rgb = torch.stack([torch.as_tensor(np.asarray(getattr(r, rname))) for r in recs]).permute(0, 1, 4, 2, 3).float() / 255.0
+    mname = "mask_hand_full" if source == "hand_only" else "mask_hand" if content == "hand" else "mask_object"
     mask = torch.stack([torch.as_tensor(np.asarray(getattr(r, mname))) for r in recs]).float()[:, :, None]
+    ignore = None
+    if source == "hoi":
+        other = "mask_object" if content == "hand" else "mask_hand"
+        ignore = torch.stack([torch.as_tensor(np.asarray(getattr(r, other))) for r in recs]).float()[:, :, None]
     K = torch.stack([torch.as_tensor(np.asarray(r.K)) for r in recs]).float()
     c2w = torch.stack([cam_to_world(torch.as_tensor(np.asarray(r.cam_R)).float(), torch.as_tensor(np.asarray(r.cam_t)).float()) for r in recs])
     if image_size and (H0, W0) != (image_size, image_size):
         S = len(recs)
         rgb = Fn.interpolate(rgb.flatten(0, 1), size=(image_size, image_size), mode="area").view(S, V, 3, image_size, image_size)
         mask = (Fn.interpolate(mask.flatten(0, 1), size=(image_size, image_size), mode="area") > 0.5).float().view(S, V, 1, image_size, image_size)
+        if ignore is not None:  # any covered part ignores the pixel
+            ignore = (Fn.interpolate(ignore.flatten(0, 1), size=(image_size, image_size), mode="area") > 0).float().view(S, V, 1, image_size, image_size)
         box = torch.tensor([[0.0, 0.0, W0, H0]]).expand(S * V, 4)
         K = crop_intrinsics(K.flatten(0, 1), box, (image_size, image_size)).view(S, V, 3, 3)
     theta = L = joints = rot6d = T = bbox = None
@@ -136,14 +170,15 @@ def load_views(root: str | Path, samples: tuple[int, ...] = (0,), eval_views: tu
         bbox = torch.stack([vo.min(0).values, vo.max(0).values])
         radius = float(vo.norm(dim=-1).max())
     return ViewSet(content, rgb, mask, K, c2w, theta, L, joints, rot6d, T, bbox, radius,
-                   tuple(v for v in range(V) if v not in eval_views), tuple(eval_views), idx)
+                   tuple(v for v in range(V) if v not in eval_views), tuple(eval_views), idx, ignore, source)
 
 
 class RayTable(torch.utils.data.Dataset):
     """Training rays of a :class:`ViewSet`'s training views whose ray meets the field's box.
 
     Items are ray indices; :meth:`gather` turns a list of them into a batch dict with ``o, d
-    (B, 3)``, ``rgb (B, 3)``, ``mask (B,)`` and ``sample (B,)`` (position in the ViewSet).
+    (B, 3)``, ``rgb (B, 3)``, ``mask (B,)`` and ``sample (B,)`` (position in the ViewSet). Rays
+    of the ViewSet's ``ignore`` pixels are left out.
 
     Args:
         views: the data.
@@ -158,6 +193,8 @@ class RayTable(torch.utils.data.Dataset):
             for v in views.train_views if view_ids is None else view_ids:
                 o, d = camera_rays(views.K[s, v], views.c2w[s, v], H, W)
                 hit = ray_aabb(o, d, boxes[s])[2]
+                if views.ignore is not None:
+                    hit = hit & (views.ignore[s, v].reshape(-1) == 0)
                 o_l.append(o[hit])
                 d_l.append(d[hit])
                 c_l.append(views.rgb[s, v].permute(1, 2, 0).reshape(-1, 3)[hit])

@@ -17,7 +17,8 @@ baseline) trained on the multi-view images of one hand, or a neural object
 
 Evaluation renders the held-out views and reports PSNR / SSIM (:mod:`hoikit.metrics.image`) on
 the full view against the masked image (``psnr``, ``ssim``) and PSNR over the foreground pixels
-only (``psnr_fg``).
+only (``psnr_fg``); pixels the ViewSet ignores (the other instance of a hand-object view) are
+blacked out in both.
 """
 
 from __future__ import annotations
@@ -102,7 +103,8 @@ class SparseViewPipeline:
         if views is None:
             if not self.cfg.train_data:
                 raise ValueError("no training data: set pipeline.train_data to a multiview store folder")
-            views = load_views(self.cfg.train_data, self.cfg.samples, self.cfg.eval_views, self.cfg.content, self.cfg.image_size)
+            views = load_views(self.cfg.train_data, self.cfg.samples, self.cfg.eval_views, self.cfg.content, self.cfg.image_size,
+                               self.cfg.hand_images)
         self.views = views
         self.content = views.content
         self.scene = build_scene(self.cfg, self.content, views.obj_bbox, views.obj_radius)
@@ -251,12 +253,16 @@ class SparseViewPipeline:
         for items in loader:
             for s, view in items:
                 r = self.render_sample_view(int(s), int(view))
-                gt = (self.views.rgb[s, view] * self.views.mask[s, view])[None].to(r.rgb.device)
-                m = self.views.mask[s, view][None].to(r.rgb.device)
-                vals["psnr"].append(psnr(r.rgb, gt).item())
-                vals["ssim"].append(ssim(r.rgb, gt).item())
+                pred = r.rgb
+                gt = (self.views.rgb[s, view] * self.views.mask[s, view])[None].to(pred.device)
+                m = self.views.mask[s, view][None].to(pred.device)
+                if self.views.ignore is not None:  # the other instance's pixels: no evidence, not scored
+                    keep = 1.0 - self.views.ignore[s, view][None].to(pred.device)
+                    gt, pred = gt * keep, pred * keep
+                vals["psnr"].append(psnr(pred, gt).item())
+                vals["ssim"].append(ssim(pred, gt).item())
                 if m.sum() > 0:
-                    vals["psnr_fg"].append(psnr(r.rgb, gt, m).item())
+                    vals["psnr_fg"].append(psnr(pred, gt, m).item())
         return {k: sum(x) / len(x) for k, x in vals.items() if x}
 
 
