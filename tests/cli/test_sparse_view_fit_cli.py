@@ -63,3 +63,54 @@ def test_errors(synth_dataset, tmp_path):
              str(tmp_path / "hand.pt"), "--iterations", "1"])
     with pytest.raises(ValueError, match="no sequences"):
         run(["fit", "sparse-view", "--data", str(synth_dataset("multiview")), "--out", str(tmp_path), "--video"])
+
+
+def test_mesh_silhouette_baseline(synth_dataset, tmp_path, capsys):
+    data = synth_dataset("multiview")
+    a, b = tmp_path / "scene", tmp_path / "mesh"
+    common = ["--data", str(data), "--views", "2", "--iterations", "20", "--no-contact"]
+    assert run(["fit", "sparse-view", "--out", str(a), "--rays", "32", *common]) == 0
+    assert run(["fit", "sparse-view", "--out", str(b), "--method", "mesh-silhouette", *common]) == 0
+    ma, mb = (json.loads((d / "metrics.json").read_text()) for d in (a, b))
+    assert mb["method"] == "mesh-silhouette" and mb["fit_views"] == ma["fit_views"]
+    # both start from the same initialisation; the baseline moves the object towards its masks
+    assert mb["before"]["hand_mpjpe_mm"] == pytest.approx(ma["before"]["hand_mpjpe_mm"], rel=1e-6)
+    assert mb["before"]["object_rotation_deg"] == pytest.approx(10.0, abs=1e-3)
+    assert mb["after"]["object_vertex_mm"] < mb["before"]["object_vertex_mm"]
+    assert "heldout_psnr" not in mb["after"]  # no colour: nothing to compare with the held-out views
+    fr = json.loads((b / "poses.json").read_text())["frames"][0]
+    assert len(fr["pose"]) == 48 and np.array(fr["joints"]).shape == (21, 3)
+    # with contact metrics: the two meshes' penetration and intersection
+    c = tmp_path / "mesh_contact"
+    assert run(["fit", "sparse-view", "--data", str(data), "--out", str(c), "--views", "2", "--iterations", "2",
+                "--method", "mesh-silhouette"]) == 0
+    mc = json.loads((c / "metrics.json").read_text())
+    assert {"in_contact", "penetration_depth_cm", "intersection_volume_cm3"} <= set(mc["after"])
+    with pytest.raises(ValueError, match="single frames"):
+        run(["fit", "sparse-view", "--data", str(synth_dataset("sequence")), "--out", str(tmp_path / "v"), "--video",
+             "--method", "mesh-silhouette"])
+
+
+def test_fit_with_trained_neural_models(synth_dataset, tmp_path):
+    """The online stage with neural hand and object models trained (2 steps) on a hand-object sequence."""
+    import dataclasses
+
+    from hoikit.train import Trainer, get_pipeline
+
+    data = synth_dataset("sequence", num=4, paired=True)
+    e = get_pipeline("sparse_view")
+    ckpts = {}
+    for content in ("hand", "object"):
+        base = e.preset("cpu-tiny")
+        cfg = dataclasses.replace(base, out_dir=str(tmp_path / content), progress=False, tensorboard=False, eval_every=0,
+                                  pipeline=base.pipeline.replace(train_data=str(data), content=content, samples=(0, 2), eval_views=(1,)))
+        ckpts[content] = Trainer(cfg, e.factory, name="sparse_view").fit().checkpoint
+    out = tmp_path / "fit"
+    assert run(["fit", "sparse-view", "--data", str(data), "--out", str(out), "--index", "1", "--model", str(ckpts["hand"]),
+                "--object-model", str(ckpts["object"]), "--views", "2", "--iterations", "3", "--rays", "32", "--no-contact"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert np.isfinite([m["after"]["hand_mpjpe_mm"], m["after"]["heldout_psnr"]]).all()
+    assert m["after"]["object_rotation_deg"] != m["before"]["object_rotation_deg"]
+    with pytest.raises(ValueError, match="hand checkpoint"):  # the two checkpoints swapped
+        run(["fit", "sparse-view", "--data", str(data), "--out", str(out), "--model", str(ckpts["object"]),
+             "--object-model", str(ckpts["hand"]), "--iterations", "1"])

@@ -16,7 +16,7 @@ def run(args: argparse.Namespace) -> int:
                     window_repeats=args.window_repeats, window_steps=args.window_steps)
     if args.no_interaction:
         fit.w_contact = fit.w_penetration = 0.0
-    cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, model=args.model,
+    cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, model=args.model, method=args.method,
                        object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
                        n_fit_views=args.views, contact=not args.no_contact, fit=fit)
@@ -28,6 +28,9 @@ def run(args: argparse.Namespace) -> int:
     for k in keys:
         print(f"  {k:<{w}}  {m['before'][k]:10.3f}  {m['after'][k]:10.3f}")
     out = Path(args.out)
+    if args.method != "scene":
+        print(f"  wrote {out / 'poses.json'}, {out / 'metrics.json'}")
+        return 0
     html = write_fit_report(out, m)
     print(f"  wrote {out / 'poses.json'}, {out / 'metrics.json'}, {out / 'fit_strip.png'}, {html}")
     return 0
@@ -60,6 +63,9 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--video", action="store_true", help="fit a whole sequence (smoothness + stable contact, sliding windows)")
     p.add_argument("--model", default="analytic",
                    help="'analytic' (capsule hand + the object's mesh, default) or a sparse_view hand checkpoint")
+    p.add_argument("--method", choices=("scene", "mesh-silhouette"), default="scene",
+                   help="'scene': fit the hand / object fields (default); 'mesh-silhouette': seed 002's parametric "
+                        "baseline (the HandModel mesh and the object's mesh against the fitting views' masks)")
     p.add_argument("--object-model", default=None, help="sparse_view object checkpoint (with a hand checkpoint)")
     p.add_argument("--index", type=int, default=0, help="sample index of the frame (default 0)")
     p.add_argument("--sequence", type=int, default=None, help="sequence id with --video (default: the first)")

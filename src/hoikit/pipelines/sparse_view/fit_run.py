@@ -4,7 +4,10 @@ For a frame: split its views into 3 fitting views and held-out views (seed 002 B
 (noisy ground truth, or MediaPipe keypoints with ``init="detect"``), fit (:func:`.fit.fit_frame`),
 and score before and after: pose errors, PSNR / SSIM of the held-out views, contact metrics of
 the scene's meshes. For a sequence (``video=True``): the same per frame, :func:`.video.fit_video`
-over the frames, plus jitter and contact-region stability. Writes ``poses.json``,
+over the frames, plus jitter and contact-region stability. ``method="mesh-silhouette"`` fits seed
+002's parametric baseline instead (:func:`.baselines.fit_mesh_silhouette`: the HandModel mesh and
+the object's ground-truth mesh against the masks of the fitting views): pose errors and the
+contact metrics of those two meshes; it renders no colour, so it has no held-out PSNR. Writes ``poses.json``,
 ``metrics.json`` and ``fit_strip.png`` (rows: observed, initial render, fitted render of every
 fitting view and of one held-out view).
 """
@@ -45,6 +48,9 @@ class FitRunConfig:
     the sparse_view pipeline (with ``object_model``)."""
     object_model: str | None = None
     """Object checkpoint of the sparse_view pipeline (with a hand checkpoint in ``model``)."""
+    method: str = "scene"
+    """'scene' (seed 002's fitting with the neural or analytic fields) or 'mesh-silhouette' (its
+    parametric-model baseline, single frames)."""
     init: str = "noisy"
     """'noisy' (ground truth + noise) or 'detect' (MediaPipe keypoints of the fitting views)."""
     joint_noise_mm: float = 8.0
@@ -114,8 +120,14 @@ def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
         the metrics written to ``metrics.json``.
     """
     cfg = cfg or FitRunConfig()
+    if cfg.method not in ("scene", "mesh-silhouette"):
+        raise ValueError(f"method must be 'scene' or 'mesh-silhouette', got {cfg.method!r}")
+    if cfg.method == "mesh-silhouette" and cfg.video:
+        raise ValueError("the mesh-silhouette baseline fits single frames; drop --video")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if cfg.method == "mesh-silhouette":
+        return _run_mesh_baseline(data, out, cfg)
     if cfg.video:
         seq = cfg.sequence if cfg.sequence is not None else sequence_ids(data)[0]
         frames = load_sequence(data, seq)
@@ -159,6 +171,46 @@ def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     write_strip(scene, splits[0], inits[0], fitted[0], out / "fit_strip.png")
     return metrics
+
+
+def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
+    """:func:`run_fit` with seed 002's parametric baseline (module docstring)."""
+    from ...hand import HandModel
+    from .baselines import MeshFitConfig, fit_mesh_silhouette, hand_model_from_joints
+
+    frame = load_frame(data, cfg.index)
+    if frame.gt is None:
+        raise ValueError(f"sample {frame.index} has no ground truth: the mesh baseline needs the object's mesh")
+    fitv, _ = split_views(frame.views, cfg.n_fit_views)
+    h0, o0 = _init(cfg, frame, fitv, 0)
+    gt = frame.gt
+    model = HandModel(side=gt.hand_side, dtype=fitv.K.dtype)
+    mcfg = MeshFitConfig(iterations=cfg.fit.iterations)
+    r = fit_mesh_silhouette(fitv, h0.joints().detach(), o0, gt.object_vertices_local, gt.object_faces, mcfg, model=model,
+                            side=gt.hand_side)
+    faces = model.faces.numpy()
+
+    def metrics(joints, opose, hand_vertices) -> dict:
+        m = pose_errors(joints, opose, gt)
+        if cfg.contact:
+            ov = (gt.object_vertices_local @ opose.R.T + opose.T).detach().numpy()
+            m.update(contact_metrics((hand_vertices.detach().numpy(), faces), (ov, gt.object_faces.numpy())))
+        return m
+
+    p0 = hand_model_from_joints(model, h0.joints().detach(), mcfg.init_steps)  # the mesh the fit starts from
+    with torch.no_grad():
+        v0 = model(p0["pose"], p0["shape"], p0["trans"]).vertices[0]
+    before = metrics(h0.joints().detach(), o0, v0)
+    after = metrics(r.joints, r.object_pose, r.vertices)
+    metrics_d = {"mode": "frame", "method": cfg.method, "frames": [frame.index], "fit_views": list(fitv.view_ids),
+                 "seconds": r.seconds, "before": before, "after": after, "per_frame": [{"before": before, "after": after}]}
+    poses = {"config": asdict(cfg), "units": {"pose": "48 axis-angle (rad)", "shape": "10", "trans": "m",
+                                              "object": "6D rotation + translation (m), object to world", "joints": "m, world"},
+             "frames": [{"index": frame.index, "pose": r.pose.tolist(), "shape": r.shape.tolist(), "trans": r.trans.tolist(),
+                         "object": torch.cat([r.object_pose.rot6d, r.object_pose.T]).tolist(), "joints": r.joints.tolist()}]}
+    (out / "poses.json").write_text(json.dumps(poses, indent=1))
+    (out / "metrics.json").write_text(json.dumps(metrics_d, indent=2))
+    return metrics_d
 
 
 def write_strip(scene, split, init, fitted, path) -> Path:
