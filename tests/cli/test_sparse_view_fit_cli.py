@@ -55,6 +55,15 @@ def test_fit_video(synth_dataset, tmp_path, capsys):
         assert {"hand_jitter_mm", "contact_iou", "contact_drift_mm", "hand_mpjpe_mm"} <= set(m[tag])
     assert len(json.loads((out / "poses.json").read_text())["frames"]) == 4
     assert "penetration_depth_cm" not in m["after"]
+    # the ablation of A.7: the same windows without the smoothness and stable-contact terms
+    off = tmp_path / "video_off"
+    assert run(["fit", "sparse-view", "--data", str(data), "--out", str(off), "--video", "--sequence", "1", "--rays", "32",
+                "--sweeps", "1", "--window-repeats", "1", "--window-steps", "2", "--no-contact", "--no-video-losses"]) == 0
+    fit_off = json.loads((off / "poses.json").read_text())["config"]["fit"]
+    assert fit_off["w_smooth"] == fit_off["w_stable"] == 0.0
+    assert json.loads((out / "poses.json").read_text())["config"]["fit"]["w_smooth"] > 0
+    m_off = json.loads((off / "metrics.json").read_text())
+    assert m_off["before"] == m["before"] and m_off["after"]["hand_jitter_mm"] != m["after"]["hand_jitter_mm"]
 
 
 def test_errors(synth_dataset, tmp_path):

@@ -16,6 +16,8 @@ def run(args: argparse.Namespace) -> int:
                     window_repeats=args.window_repeats, window_steps=args.window_steps)
     if args.no_interaction:
         fit.w_contact = fit.w_penetration = 0.0
+    if args.no_video_losses:  # the same sliding windows, without seed 002 A.7's two video terms
+        fit.w_smooth = fit.w_stable = 0.0
     cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, model=args.model, method=args.method,
                        object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
@@ -81,6 +83,8 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--window-repeats", type=int, default=4, help="--video: optimisations per window visit (default 4)")
     p.add_argument("--window-steps", type=int, default=5, help="--video: Adam steps per window optimisation (default 5)")
     p.add_argument("--no-interaction", action="store_true", help="drop the contact and penetration losses")
+    p.add_argument("--no-video-losses", action="store_true",
+                   help="--video: drop the smoothness and stable-contact losses (the same windows; the ablation of A.7)")
     p.add_argument("--no-contact", action="store_true", help="skip the contact metrics (marching cubes)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the ray draws")
     p.set_defaults(func=run)
