@@ -71,3 +71,20 @@ def test_self_intersections_on_crossing_and_separate_triangles():
 def test_bad_shapes():
     with pytest.raises(ValueError, match=r"\(F, 3\)"):
         face_normals(torch.zeros(4, 3), torch.zeros(4, 4, dtype=torch.int64))
+
+
+def test_decimate_keeps_a_closed_sphere_on_its_surface():
+    from hoikit.geometry.mesh import decimate, is_watertight
+
+    s = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    assert len(s.faces) == 20480
+    v, f = decimate(s.vertices, s.faces, 2000)
+    assert 1500 < len(f) <= 2000 and is_watertight(f)
+    assert np.abs(np.linalg.norm(v, axis=1) - 0.05).max() < 5e-4  # within 0.5 mm of the 5 cm sphere
+    small = trimesh.creation.icosphere(subdivisions=1)
+    v2, f2 = decimate(torch.as_tensor(small.vertices), torch.as_tensor(small.faces), 2000)  # within budget: unchanged
+    assert np.array_equal(v2, small.vertices) and np.array_equal(f2, small.faces)
+    with pytest.raises(ValueError, match="max_faces"):
+        decimate(s.vertices, s.faces, 2)
+    with pytest.raises(ValueError, match=r"\(V, 3\)"):
+        decimate(s.vertices[:, :2], s.faces, 100)

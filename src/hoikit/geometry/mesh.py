@@ -1,4 +1,4 @@
-"""Triangle-mesh operations: normals, areas, edges, area-weighted sampling, topology checks.
+"""Triangle-mesh operations: normals, areas, edges, area-weighted sampling, topology checks, decimation.
 
 Vertices are ``(B, V, 3)`` (or ``(V, 3)``) float tensors, faces ``(F, 3)`` int64 with
 counter-clockwise winding seen from outside (outward normals).
@@ -19,6 +19,7 @@ __all__ = [
     "edge_face_counts",
     "is_watertight",
     "self_intersections",
+    "decimate",
 ]
 
 
@@ -189,3 +190,33 @@ def self_intersections(vertices: np.ndarray | Tensor, faces: np.ndarray | Tensor
         if m.any():
             hits.append(np.stack([e_[m], f_[m]], 1))
     return np.concatenate(hits) if hits else np.zeros((0, 2), np.int64)
+
+
+def decimate(vertices: np.ndarray | Tensor, faces: np.ndarray | Tensor, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh simplified to at most ``max_faces`` faces by quadric edge collapse (Garland and
+    Heckbert 1997, through ``fast_simplification``), e.g. a marching-cubes mesh for display.
+
+    Args:
+        vertices: (V, 3); faces: (F, 3).
+        max_faces: face budget (>= 4); a mesh within it is returned unchanged (as numpy).
+
+    Returns:
+        ``(vertices (V', 3) float64, faces (F', 3) int64)`` with ``F' <= max_faces``.
+    """
+    v = np.asarray(vertices.detach().cpu() if isinstance(vertices, Tensor) else vertices, dtype=np.float64)
+    f = np.asarray(faces.cpu() if isinstance(faces, Tensor) else faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"decimate needs vertices (V, 3) and faces (F, 3), got {v.shape} and {f.shape}")
+    if max_faces < 4:
+        raise ValueError(f"max_faces must be >= 4, got {max_faces}")
+    if len(f) <= max_faces:
+        return v, f
+    import fast_simplification
+
+    target = max_faces
+    for _ in range(20):  # the collapse stops near, not at, the requested reduction
+        vd, fd = fast_simplification.simplify(v, f, target_reduction=1.0 - target / len(f))
+        if len(fd) <= max_faces:
+            return np.asarray(vd, np.float64), np.asarray(fd, np.int64)
+        target = max(1, int(target * 0.9))
+    raise RuntimeError(f"could not simplify a mesh of {len(f)} faces to {max_faces} (got {len(fd)})")

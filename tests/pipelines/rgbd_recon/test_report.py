@@ -65,3 +65,36 @@ def test_report_has_every_example_meshes_and_metrics(tmp_path):
     assert page.count("Plotly.newPlot") == 2  # predicted and true meshes
     assert "vertexcolor" in page  # the contact map
     assert (tmp_path / "r" / "contact.png").is_file()
+
+
+def test_dense_meshes_are_drawn_decimated(tmp_path):
+    import json
+
+    import trimesh
+
+    from hoikit.pipelines.rgbd_recon.report import DISPLAY_FACES
+
+    s = trimesh.creation.icosphere(subdivisions=5, radius=0.03)  # 20,480 faces, like a marching-cubes hand
+    v = s.vertices + [0, 0, 0.5]
+    rec = Reconstruction(v, s.faces, v + [0.05, 0, 0], s.faces, np.tile([0.0, 0, 0.5], (21, 1)), np.zeros((8, 3)))
+    ex = ReportExample(np.zeros((60, 80, 3), np.uint8), np.full((60, 80), 0.5), K, {"sdf": rec}, rec, title="dense")
+    res = {"sdf meshes": evaluate_reconstructions([rec], [rec], n_samples=200)}
+    path = rgbd_recon_report(tmp_path / "report.html", [ex], res)
+    parts = json.loads(path.with_name("report.parts.json").read_text())
+    meshes = []
+
+    def walk(x):
+        if isinstance(x, dict):
+            if "faces" in x and "vertices" in x:
+                meshes.append(x)
+            for y in x.values():
+                walk(y)
+        elif isinstance(x, list):
+            for y in x:
+                walk(y)
+
+    walk(parts)
+    assert len(meshes) == 4  # hand and object, predicted and true
+    assert all(len(m["faces"]) <= DISPLAY_FACES for m in meshes)
+    assert all(len(m["vertex_colors"]) == len(m["vertices"]) for m in meshes if m.get("vertex_colors"))
+    assert path.with_name("report.parts.json").stat().st_size < 600_000  # 4 x 20,480 faces would be ~2.7 MB

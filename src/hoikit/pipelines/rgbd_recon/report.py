@@ -115,20 +115,27 @@ class ReportExample:
     title: str = ""
 
 
+#: Faces a mesh is drawn with in the report's 3D views (marching-cubes meshes are decimated to it:
+#: at 128^3 they hold tens of thousands of faces, and the page carries every one as JSON).
+DISPLAY_FACES = 3000
+
+
 def _mesh_view(rec: Reconstruction, caption: str):
+    from ...geometry.mesh import decimate
     from ...metrics.contact import signed_distance
     from ...report.html import Mesh3D
 
     obj = None
     if len(rec.object_vertices) and len(rec.object_faces):
-        obj = Mesh3D(rec.object_vertices, rec.object_faces, color="#8fb3e6", opacity=0.75)
+        obj = Mesh3D(*decimate(rec.object_vertices, rec.object_faces, DISPLAY_FACES), color="#8fb3e6", opacity=0.75)
     if not (len(rec.hand_vertices) and len(rec.hand_faces)):
         return obj if obj is not None else None
+    hv, hf = decimate(rec.hand_vertices, rec.hand_faces, DISPLAY_FACES)
     colors = None
-    if obj is not None:
-        sd = signed_distance(rec.hand_vertices, rec.object_vertices, rec.object_faces, allow_open=True)
+    if obj is not None:  # the drawn hand's distances to the full-resolution object
+        sd = signed_distance(hv, rec.object_vertices, rec.object_faces, allow_open=True)
         colors = contact_colors(sd)
-    return Mesh3D(rec.hand_vertices, rec.hand_faces, caption, points=rec.joints, vertex_colors=colors,
+    return Mesh3D(hv, hf, caption, points=rec.joints, vertex_colors=colors,
                   edges=[(p, j) for j, p in enumerate(KEYPOINT_PARENTS) if p >= 0], height=360,
                   extra=[obj] if obj is not None else [])
 
