@@ -166,7 +166,6 @@ def test_models_from_a_hand_object_store(tmp_path, hoi_sequence, synth_dataset):
 
 def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset):
     """The shipped cpu hand model draws its training hand's silhouette (IoU > 0.8 on a held-out view)."""
-    import numpy as np
 
     from hoikit.cli.sparse_view import read_pose
     from hoikit.data import HOIDataset

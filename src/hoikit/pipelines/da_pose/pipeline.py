@@ -16,13 +16,13 @@ unweighted terms of L_d.
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
 from typing import Any, Iterator
 
 import torch
 from torch import nn
 
 from ...metrics.pose import THRESHOLDS_3D_20_50_MM, auc, pck_curve, per_joint_errors
+from .._phases import PhaseSpec
 from .batch import HAND, HOI, collate, prepare_batch
 from .config import DAPoseConfig
 from .losses import discriminator_losses, generator_losses
@@ -33,17 +33,6 @@ from .synthetic import RandomHOIDataset
 __all__ = ["DAPosePipeline", "PhaseSpec", "make_pipeline", "resolve_dataset"]
 
 GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1")
-
-
-@dataclass(frozen=True)
-class PhaseSpec:
-    """A phase of the schedule, with the fields of ``hoikit.train.Phase`` (pipelines do not import
-    the trainer; it reads these attributes)."""
-
-    name: str
-    steps: int | None = None
-    optimizers: tuple[str, ...] | None = None
-    losses: tuple[str, ...] | None = None
 
 
 DataSpec = Any  # a Dataset, a zero-argument callable returning one, or a string (see resolve_dataset)

@@ -16,29 +16,19 @@ mesh metrics of Tables 2-4 on the SDF meshes come from :mod:`.evaluate` with a m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import torch
 
 from ...geometry.camera import project
 from ...metrics.mesh import box_corner_error_cm, joint_error_cm, object_center_error_cm
+from .._phases import PhaseSpec
 from .batch import RGBDDataset, augment, collate, prepare_batch
 from .config import RGBDReconConfig
 from .losses import INTERACTION_TERMS, LOSS_WEIGHTS, dense_losses, sparse_losses, surface_losses, total_loss
 from .model import RGBDReconNet
 
 __all__ = ["RGBDReconPipeline", "PhaseSpec", "make_pipeline", "resolve_dataset", "compute_losses"]
-
-
-@dataclass(frozen=True)
-class PhaseSpec:
-    """A phase with the fields of ``hoikit.train.Phase`` (pipelines do not import the trainer)."""
-
-    name: str
-    steps: int | None = None
-    optimizers: tuple[str, ...] | None = None
-    losses: tuple[str, ...] | None = None
 
 
 def resolve_dataset(spec: Any):

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +36,7 @@ from ...geometry.rotations import rotation_6d_to_matrix
 from ...metrics.image import psnr, ssim
 from ...render.volume import camera_rays
 from .._config import config_from_dict
+from .._phases import PhaseSpec
 from .config import SparseViewConfig
 from .fields import DensityHandField, HandField, ObjectField
 from .offline_data import RayTable, ViewSet, hand_boxes, load_views
@@ -50,16 +50,6 @@ SHIPPED = {"hand": "hand_cpu.pt", "object": "object_cpu.pt"}
 
 LOG = logging.getLogger("hoikit.sparse_view")
 LOSSES = ("rgb", "mask", "eikonal", "vgg", "pose_reg")
-
-
-@dataclass(frozen=True)
-class PhaseSpec:
-    """Structural twin of ``hoikit.train.Phase`` (pipelines do not import the trainer)."""
-
-    name: str
-    steps: int | None = None
-    optimizers: tuple[str, ...] | None = None
-    losses: tuple[str, ...] | None = None
 
 
 class PoseOffsets(nn.Module):
