@@ -172,7 +172,7 @@ def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset)
     from hoikit.pipelines.sparse_view import HOIScene, cam_to_world, load_scene, render_views
     from hoikit.pipelines.sparse_view.pipeline import SHIPPED
 
-    assert set(SHIPPED) == {"hand", "object"}
+    assert set(SHIPPED) == {"hand", "object", "seq0-hand", "seq0-object"}
     hand, cfg, extra = load_scene("shipped:hand")
     _, _, extra_o = load_scene("shipped:object")
     assert extra["content"] == "hand" and extra_o["content"] == "object" and cfg.image_size == 96
@@ -190,3 +190,48 @@ def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset)
     m = r.mask[0, 0].numpy() > 0.5
     g = s.mask_hand[v] > 0
     assert (m & g).sum() / (m | g).sum() > 0.8
+
+
+@pytest.fixture(scope="module")
+def seq0(tmp_path_factory):
+    """The shipped seq0 models' data: ``hoikit data generate --preset sequence --num 16 --seed 0
+    --set paired=true --set image_size=144`` (their training frames are the even ones)."""
+    from hoikit.data.synth.generate import generate
+
+    out = tmp_path_factory.mktemp("seq0")
+    generate(out, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=144)
+    return out
+
+
+def test_shipped_sequence_models_fit_an_unseen_frame(seq0):
+    """Seed 002's online stage with the shipped neural models: on frame 3 (not trained on) they draw
+    the hand where it is, and fitting them from a noisy start recovers the object pose."""
+    from hoikit.data import HOIDataset
+    from hoikit.hand.kinematics import joints_to_params
+    from hoikit.pipelines.sparse_view import (
+        FitConfig, HandPose, HOIScene, fit_frame, load_frame, noisy_init, pose_errors, split_views,
+    )
+    from hoikit.pipelines.sparse_view.fit_init import bone_lengths
+
+    hand, _, eh = load_scene("shipped:seq0-hand")
+    obj, _, eo = load_scene("shipped:seq0-object")
+    assert eh["content"] == "hand" and eo["content"] == "object"
+    scene = HOIScene(hand=hand.hand, obj=obj.obj)
+    frame = load_frame(seq0, 3)
+    fitv, held = split_views(frame.views, 3)
+    gt = frame.gt
+    # the hand at its true pose, seen from a held-out view: the silhouette of the object-free twin
+    theta, _ = joints_to_params(gt.joints[None].double())
+    hp = HandPose(theta[0].float(), bone_lengths(gt.joints).float())
+    v = held.view_ids[0]
+    with torch.no_grad():
+        r = render_views(HOIScene(hand.hand, None), hp, None, held.K[:1], held.cam_to_world()[:1], *held.image_size)
+    m = r.mask[0, 0] > 0.5
+    g = torch.as_tensor(HOIDataset(seq0)[3].mask_hand_full[v]) > 0
+    assert (m & g).sum() / (m | g).sum() > 0.7
+    # fitting from 8 mm joint noise, 10 degrees and 10 mm of object error
+    h0, o0 = noisy_init(gt, 8.0, 10.0, 10.0, seed=0)
+    res = fit_frame(scene, fitv, h0, o0, FitConfig(iterations=15, rays_per_step=256))
+    before, after = pose_errors(h0.joints(), o0, gt), pose_errors(res.joints, res.object_pose, gt)
+    assert before["object_vertex_mm"] > 12 and after["object_vertex_mm"] < 0.6 * before["object_vertex_mm"]
+    assert after["hand_mpjpe_mm"] < before["hand_mpjpe_mm"]

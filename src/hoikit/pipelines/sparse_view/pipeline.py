@@ -44,9 +44,15 @@ from .scene import HandPose, HOIScene, ObjectPose, render_views
 
 __all__ = ["SparseViewPipeline", "PoseOffsets", "PhaseSpec", "make_pipeline", "build_scene", "load_scene", "SHIPPED"]
 
-#: Models that ship with hoikit (``load_scene("shipped:hand")``): ``cpu`` preset, 96x96 views of one
-#: synthetic hand (1200 steps) and one synthetic torus (600 steps); see docs/reproduction.md.
-SHIPPED = {"hand": "hand_cpu.pt", "object": "object_cpu.pt"}
+#: Models that ship with hoikit (``load_scene("shipped:hand")``), all ``cpu`` preset; commands and
+#: metrics in docs/reproduction.md:
+#:
+#: - ``hand`` / ``object``: 96x96 views of one synthetic hand (1200 steps) and one torus (600 steps);
+#: - ``seq0-hand`` / ``seq0-object``: the hand (1200 steps, on the object-free twin views) and the mug
+#:   (3000 steps, hand pixels ignored) of ``hoikit data generate --preset sequence --num 16 --seed 0
+#:   --set paired=true --set image_size=144``, trained on its even frames: the models the online
+#:   stage fits to the odd frames.
+SHIPPED = {"hand": "hand_cpu.pt", "object": "object_cpu.pt", "seq0-hand": "seq0_hand_cpu.pt", "seq0-object": "seq0_object_cpu.pt"}
 
 LOG = logging.getLogger("hoikit.sparse_view")
 LOSSES = ("rgb", "mask", "eikonal", "vgg", "pose_reg")
@@ -265,8 +271,8 @@ def make_pipeline(cfg: Any) -> SparseViewPipeline:
 def load_scene(path: str | Path, map_location: str = "cpu") -> tuple[HOIScene, SparseViewConfig, dict]:
     """A trained scene from a trainer checkpoint of this pipeline.
 
-    ``path`` may also be ``shipped:hand`` or ``shipped:object``: the models trained with the ``cpu``
-    preset that ship with hoikit (:data:`SHIPPED`; commands and metrics in docs/reproduction.md).
+    ``path`` may also be ``shipped:NAME`` for a model that ships with hoikit (:data:`SHIPPED`:
+    ``hand``, ``object``, ``seq0-hand``, ``seq0-object``; commands and metrics in docs/reproduction.md).
 
     Returns:
         ``(scene, config, extra)`` where ``extra`` holds ``content`` and, for objects, ``bbox`` /
