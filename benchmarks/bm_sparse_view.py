@@ -1,6 +1,7 @@
 """Volume rendering speed of seed 002's scenes: empty-space skipping vs uniform dense sampling.
 
     .venv/bin/python benchmarks/bm_sparse_view.py [--threads 1] [--size 256] [--repeats 3] [--neural-rays 2048]
+        [--fit-iterations 5]
 
 Scene: a hand grasping-distance from a ball, 256x256, camera 0.45 m away. The accuracy part uses
 analytic SDF fields (a capsule skeleton around the 20 bones of
@@ -18,6 +19,12 @@ of skip's (or better). A neural row times the same scene with seed 002's network
 preset's HandField and ObjectField, untrained: geometric initialisation), skip vs dense 64 + 64,
 on ``--neural-rays`` random rays scaled to a full view. With CUDA, the skip and dense 64 + 64
 analytic rows are timed on the GPU too.
+
+Fitting speed (``--fit-iterations``; 0 skips it): steps per second of the online stage
+(:func:`hoikit.pipelines.sparse_view.fit_frame`, 512 rays per step over 3 views, interaction loss
+on) on frame 3 of the seq0 sequence (``--preset sequence --num 16 --seed 0 --set paired=true --set
+image_size=144``, generated into a temporary folder), with the shipped neural models
+(``shipped:seq0-hand`` + ``shipped:seq0-object``) and with the analytic fallback scene.
 """
 
 from __future__ import annotations
@@ -160,6 +167,34 @@ def neural_rows(size, n_rays, device):
     return out
 
 
+def fit_rows(iterations: int, rays: int = 512) -> dict[str, float]:
+    """Steps per second of :func:`fit_frame` with the neural and the analytic scene (module docstring)."""
+    import tempfile
+
+    from hoikit.data.synth.generate import generate
+    from hoikit.pipelines.sparse_view import (AnalyticHOIScene, FitConfig, HOIScene, fit_frame, load_frame, load_scene,
+                                              noisy_init, split_views)
+    from hoikit.pipelines.sparse_view.fit import object_points_of
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(tmp, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=144)
+        frame = load_frame(tmp, 3)
+    fitv, _ = split_views(frame.views, 3)
+    h0, o0 = noisy_init(frame.gt, 8.0, 10.0, 10.0, seed=0)
+    hand, _, _ = load_scene("shipped:seq0-hand")
+    obj, _, _ = load_scene("shipped:seq0-object")
+    scenes = {"neural (shipped seq0 models)": HOIScene(hand=hand.hand, obj=obj.obj),
+              "analytic fallback": AnalyticHOIScene.for_views(frame.views, frame.gt.object_vertices_local, frame.gt.object_faces)}
+    out = {}
+    for name, scene in scenes.items():
+        object_points_of(scene)  # the one-off marching cubes of the neural object, outside the timing
+        fit_frame(scene, fitv, h0, o0, FitConfig(iterations=1, rays_per_step=rays))  # warm-up
+        t0 = time.perf_counter()
+        fit_frame(scene, fitv, h0, o0, FitConfig(iterations=iterations, rays_per_step=rays))
+        out[name] = iterations / (time.perf_counter() - t0)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--threads", type=int, default=1)
@@ -167,10 +202,19 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dense", type=int, nargs="+", default=[16, 32, 64, 128, 256], help="N of the dense N + N rows")
     ap.add_argument("--neural-rays", type=int, default=2048, help="rays of the neural row (0: skip the row)")
+    ap.add_argument("--fit-iterations", type=int, default=5, help="timed fitting steps per scene (0: skip)")
+    ap.add_argument("--no-render", action="store_true", help="only the fitting speed")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    for dev in devices:
+    if args.fit_iterations:
+        fr = fit_rows(args.fit_iterations)
+        print(f"\n## online fitting, seq0 frame 3 (144x144, 3 views, 512 rays per step), CPU, {args.threads} thread(s)\n")
+        print("| scene | steps / s | s / step |")
+        print("|---|---:|---:|")
+        for k, v in fr.items():
+            print(f"| {k} | {v:.2f} | {1 / v:.2f} |")
+    for dev in ([] if args.no_render else devices):
         name = torch.cuda.get_device_name() if dev == "cuda" else f"CPU, {args.threads} thread(s)"
         rows, t_ref = analytic_rows(args.size, args.repeats, dev, args.dense)
         print(f"\n## analytic hand + ball, {args.size}x{args.size}, {name}, torch {torch.__version__} (reference: {t_ref:.1f} s)\n")

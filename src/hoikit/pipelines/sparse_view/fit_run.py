@@ -4,12 +4,14 @@ For a frame: split its views into 3 fitting views and held-out views (seed 002 B
 (noisy ground truth, or MediaPipe keypoints with ``init="detect"``), fit (:func:`.fit.fit_frame`),
 and score before and after: pose errors, PSNR / SSIM of the held-out views, contact metrics of
 the scene's meshes. For a sequence (``video=True``): the same per frame, :func:`.video.fit_video`
-over the frames, plus jitter and contact-region stability. ``method="mesh-silhouette"`` fits seed
-002's parametric baseline instead (:func:`.baselines.fit_mesh_silhouette`: the HandModel mesh and
-the object's ground-truth mesh against the masks of the fitting views): pose errors and the
-contact metrics of those two meshes; it renders no colour, so it has no held-out PSNR. Writes ``poses.json``,
+over the frames, plus jitter and contact-region stability. Writes ``poses.json``,
 ``metrics.json`` and ``fit_strip.png`` (rows: observed, initial render, fitted render of every
 fitting view and of one held-out view).
+
+``method="mesh-silhouette"`` fits seed 002's parametric baseline instead
+(:func:`.baselines.fit_mesh_silhouette`: the HandModel mesh and the object's ground-truth mesh
+against the masks of the fitting views) and scores the pose errors and the contact metrics of
+those two meshes. It renders no colour, so it has no held-out PSNR and writes no strip.
 """
 
 from __future__ import annotations
