@@ -187,3 +187,38 @@ def test_bad_config_is_named(tmp_path):
         generate(tmp_path / "x", 2, preset="hoi", families=("teapot",))
     with pytest.raises(ValueError, match="unknown data config fields \\['colour'\\]"):
         generate(tmp_path / "x", 2, preset="hoi", colour="red")
+
+
+def _cross_view_colour_gap(s, v0: int, v1: int) -> float:
+    """Mean colour difference of the object's surface points seen from both views (by depth
+    reprojection: view v0's object pixels, lifted to the world and projected into view v1)."""
+    K0, K1 = np.asarray(s.K[v0], np.float64), np.asarray(s.K[v1], np.float64)
+    R0, t0, R1, t1 = (np.asarray(x, np.float64) for x in (s.cam_R[v0], s.cam_t[v0], s.cam_R[v1], s.cam_t[v1]))
+    d0, d1 = np.asarray(s.depth[v0], np.float64), np.asarray(s.depth[v1], np.float64)
+    ys, xs = np.nonzero(np.asarray(s.mask_object[v0]) > 0)
+    z = d0[ys, xs]
+    pc = np.stack([(xs - K0[0, 2]) / K0[0, 0] * z, (ys - K0[1, 2]) / K0[1, 1] * z, z], 1)
+    pw = (pc - t0) @ R0  # camera 0 -> world
+    q = pw @ R1.T + t1
+    u = np.round(q[:, 0] / q[:, 2] * K1[0, 0] + K1[0, 2]).astype(int)
+    w = np.round(q[:, 1] / q[:, 2] * K1[1, 1] + K1[1, 2]).astype(int)
+    H, W = d1.shape
+    ok = (u >= 0) & (u < W) & (w >= 0) & (w < H)
+    ok[ok] &= np.abs(d1[w[ok], u[ok]] - q[ok, 2]) < 0.002  # visible in view v1 too
+    assert ok.sum() > 50
+    c0 = np.asarray(s.rgb[v0], np.float64)[ys[ok], xs[ok]] / 255
+    c1 = np.asarray(s.rgb[v1], np.float64)[w[ok], u[ok]] / 255
+    return float(np.median(np.abs(c0 - c1).mean(1)))  # the median: texture edges do not reproject to the pixel
+
+
+def test_world_lights_give_every_view_the_same_shading(tmp_path):
+    """With ``world_lights`` a surface point has one colour from every camera of a rig; with the
+    legacy camera-frame lights its shading turns with the camera."""
+    gaps = {}
+    for world in (False, True):
+        out = tmp_path / str(world)
+        generate(out, 1, preset="multiview", seed=2, progress=False, content="object", num_objects=1, num_views=8,
+                 image_size=96, world_lights=world, families=("box",))
+        s = HOIDataset(out)[0]
+        gaps[world] = np.mean([_cross_view_colour_gap(s, 0, 1), _cross_view_colour_gap(s, 1, 2)])
+    assert gaps[True] < 0.005 and gaps[False] > 0.02, gaps

@@ -69,6 +69,12 @@ class DataConfig:
     """Cameras per sample: 1 = a hand-centred crop camera; > 1 = a calibrated ring rig."""
     rig_radius: float = 0.55
     """Distance of the rig's cameras from the scene centre, metres."""
+    world_lights: bool = False
+    """Rigs (``num_views > 1``): keep the lights fixed in the world (drawn in view 0's camera frame,
+    turned into every other camera's), so a surface point has the same shading from every view,
+    as in a real capture. False (the default, and the data the shipped ``sparse_view`` models were
+    trained on) lights every view from the same camera-frame directions: the shading turns with the
+    camera, which no view-independent colour model can fit."""
     sequence_length: int = 0
     """Frames per sequence (0: independent samples); sample i is frame i % T of sequence i // T."""
     num_objects: int = 64
@@ -394,12 +400,17 @@ class SynthSampleMaker:
             Rv, tv = Rs[v], ts[v]
             cam = [MeshInstance(m.vertices @ Rv.T + tv, m.faces, m.colors, m.instance_id, m.uv, m.texture) for m in meshes]
             bg = self._bg.sample(scene_rng, (S, S)) if self._bg else procedural_background(scene_rng, (S, S))
-            r = self.gl.render(cam, Ks[v], lights)
+            if c.world_lights and c.num_views > 1:  # view 0's light directions, fixed in the world
+                lights_v = replace(lights, directions=tuple(tuple(float(x) for x in Rv @ Rs[0].T @ np.asarray(d))
+                                                            for d in lights.directions))
+            else:
+                lights_v = lights
+            r = self.gl.render(cam, Ks[v], lights_v)
             fg = r.mask > 0
             rgb = np.where(fg[..., None], r.rgb, bg)
             view = {"rgb": rgb, "depth_clean": r.depth, "mask": r.mask, "bg": bg}
             if hand_mesh is not None and ov is not None:
-                rh = self.gl.render(cam[:1], Ks[v], lights, rgb=c.paired)
+                rh = self.gl.render(cam[:1], Ks[v], lights_v, rgb=c.paired)
                 view["hand_full"] = rh
             views.append(view)
         self._stat("render_s", time.perf_counter() - t1)
