@@ -195,11 +195,12 @@ def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset)
 @pytest.fixture(scope="module")
 def seq0(tmp_path_factory):
     """The shipped seq0 models' data: ``hoikit data generate --preset sequence --num 16 --seed 0
-    --set paired=true --set image_size=144`` (their training frames are the even ones)."""
+    --set paired=true --set image_size=144 --set world_lights=false`` (their training frames are
+    the even ones)."""
     from hoikit.data.synth.generate import generate
 
     out = tmp_path_factory.mktemp("seq0")
-    generate(out, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=144)
+    generate(out, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=144, world_lights=False)
     return out
 
 

@@ -69,12 +69,12 @@ class DataConfig:
     """Cameras per sample: 1 = a hand-centred crop camera; > 1 = a calibrated ring rig."""
     rig_radius: float = 0.55
     """Distance of the rig's cameras from the scene centre, metres."""
-    world_lights: bool = False
+    world_lights: bool = True
     """Rigs (``num_views > 1``): keep the lights fixed in the world (drawn in view 0's camera frame,
     turned into every other camera's), so a surface point has the same shading from every view,
-    as in a real capture. False (the default, and the data the shipped ``sparse_view`` models were
-    trained on) lights every view from the same camera-frame directions: the shading turns with the
-    camera, which no view-independent colour model can fit."""
+    as in a real capture. False lights every view from the same camera-frame directions, so the
+    shading turns with the camera and no view-independent colour model can fit it (the data of
+    hoikit before 2026-12-14 and of the shipped ``seq0`` sparse_view models; docs/reproduction.md)."""
     sequence_length: int = 0
     """Frames per sequence (0: independent samples); sample i is frame i % T of sequence i // T."""
     num_objects: int = 64
