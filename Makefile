@@ -38,13 +38,16 @@ demo: $(STAMP)
 	  --set image_size=128 --set object_seed=1
 	$(VENV)/bin/hoikit eval rgbd-recon --ckpt shipped --data $(OUT)/demo/rgbd --out $(OUT)/demo/rgbd_recon --report 4 \
 	  --samples 10000 --resolution 96
-	@# seed 002: the shipped neural hand model from 8 novel views, and a pose fit on a multi-view HOI frame
+	@# seed 002: the shipped neural hand model from 8 novel views, and the shipped seq0 hand and mug
+	@# models fitted to a frame they were not trained on (3 views fitted, 5 held out)
 	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hand --seed 0 --no-progress \
 	  --set image_size=96 --set content=hand
 	$(VENV)/bin/hoikit render sparse-view --model shipped:hand --pose $(OUT)/demo/mv_hand --camera turntable:8 --size 96 \
 	  --out $(OUT)/demo/sparse_view_turntable
-	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hoi --seed 3 --no-progress --set image_size=64
-	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/mv_hoi --out $(OUT)/demo/sparse_view_fit --iterations 60
+	$(VENV)/bin/hoikit data generate --preset sequence --num 16 --out $(OUT)/demo/seq0 --seed 0 --no-progress \
+	  --set paired=true --set image_size=144 --set world_lights=false
+	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/seq0 --index 3 --model shipped:seq0-hand \
+	  --object-model shipped:seq0-object --out $(OUT)/demo/sparse_view_fit --iterations 40
 	$(VENV)/bin/hoikit report combine --out $(OUT)/demo/report.html --title "hoikit demo" \
 	  --subtitle "the three pipelines' shipped models on held-out synthetic data" \
 	  $(OUT)/demo/da_pose $(OUT)/demo/rgbd_recon $(OUT)/demo/sparse_view_turntable $(OUT)/demo/sparse_view_fit
