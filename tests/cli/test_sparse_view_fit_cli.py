@@ -66,6 +66,26 @@ def test_fit_video(synth_dataset, tmp_path, capsys):
     assert m_off["before"] == m["before"] and m_off["after"]["hand_jitter_mm"] != m["after"]["hand_jitter_mm"]
 
 
+def test_fit_video_clip(synth_dataset, tmp_path):
+    """--frames START:STOP fits a clip: frame positions in the sequence's order, as a Python slice."""
+    data = synth_dataset("sequence")
+    out = tmp_path / "clip"
+    assert run(["fit", "sparse-view", "--data", str(data), "--out", str(out), "--video", "--sequence", "1", "--frames", "1:3",
+                "--rays", "16", "--sweeps", "1", "--window-repeats", "1", "--window-steps", "1", "--no-contact",
+                "--no-novel-views"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["frames"] == [5, 6] and len(m["per_frame"]) == 2
+    assert "heldout_psnr" not in m["after"] and "hand_jitter_mm" not in m["after"]  # < 3 frames: no acceleration
+    assert json.loads((out / "poses.json").read_text())["config"]["frames"] == [1, 3]
+    for bad in ("2:2", "0:9", "3:1"):
+        with pytest.raises(ValueError, match="start:stop"):
+            run(["fit", "sparse-view", "--data", str(data), "--out", str(tmp_path / "b"), "--video", "--frames", bad])
+    with pytest.raises(SystemExit, match="START:STOP"):
+        run(["fit", "sparse-view", "--data", str(data), "--out", str(tmp_path / "b"), "--video", "--frames", "0-3"])
+    with pytest.raises(ValueError, match="needs --video"):
+        run(["fit", "sparse-view", "--data", str(data), "--out", str(tmp_path / "b"), "--frames", "0:2"])
+
+
 def test_errors(synth_dataset, tmp_path):
     with pytest.raises(ValueError, match="object-model"):
         run(["fit", "sparse-view", "--data", str(synth_dataset("multiview")), "--out", str(tmp_path), "--model",

@@ -18,10 +18,18 @@ def run(args: argparse.Namespace) -> int:
         fit.w_contact = fit.w_penetration = 0.0
     if args.no_video_losses:  # the same sliding windows, without seed 002 A.7's two video terms
         fit.w_smooth = fit.w_stable = 0.0
-    cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, model=args.model, method=args.method,
+    frames = None
+    if args.frames is not None:
+        try:
+            frames = tuple(int(x) for x in args.frames.split(":"))
+            if len(frames) != 2:
+                raise ValueError
+        except ValueError:
+            raise SystemExit(f"--frames takes START:STOP (e.g. 0:8), got {args.frames!r}") from None
+    cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, frames=frames, model=args.model, method=args.method,
                        object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
-                       n_fit_views=args.views, contact=not args.no_contact, fit=fit)
+                       n_fit_views=args.views, contact=not args.no_contact, novel_views=not args.no_novel_views, fit=fit)
     m = run_fit(args.data, args.out, cfg)
     print(f"fitted {m['mode']} {m['frames']} on views {m['fit_views']} in {m['seconds']:.1f} s")
     keys = [k for k in m["after"] if k in m["before"]]
@@ -71,6 +79,8 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--object-model", default=None, help="sparse_view object checkpoint (with a hand checkpoint)")
     p.add_argument("--index", type=int, default=0, help="sample index of the frame (default 0)")
     p.add_argument("--sequence", type=int, default=None, help="sequence id with --video (default: the first)")
+    p.add_argument("--frames", default=None,
+                   help="--video: fit only the clip START:STOP of the sequence (frame positions, a Python slice; default all)")
     p.add_argument("--views", type=int, default=3, help="number of fitting views; the others are held out (default 3)")
     p.add_argument("--init", choices=("noisy", "detect"), default="noisy",
                    help="hand initialisation: noisy ground truth (default) or MediaPipe keypoints of the fitting views")
@@ -86,5 +96,7 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--no-video-losses", action="store_true",
                    help="--video: drop the smoothness and stable-contact losses (the same windows; the ablation of A.7)")
     p.add_argument("--no-contact", action="store_true", help="skip the contact metrics (marching cubes)")
+    p.add_argument("--no-novel-views", action="store_true",
+                   help="skip rendering the held-out views (no held-out PSNR / SSIM; much faster with neural models)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the ray draws")
     p.set_defaults(func=run)

@@ -45,6 +45,9 @@ class FitRunConfig:
     """Sequence id (video mode; default: the first)."""
     video: bool = False
     """Fit a sequence with the video losses and sliding windows."""
+    frames: tuple[int, int] | None = None
+    """Video mode: fit only frames ``[start, stop)`` of the sequence (positions in frame order, as a
+    Python slice; default: all). A shorter clip keeps a CPU fit of the neural models in minutes."""
     model: str = "analytic"
     """'analytic' (capsule hand, object from its mesh, observed colours) or a hand checkpoint of
     the sparse_view pipeline (with ``object_model``)."""
@@ -62,6 +65,9 @@ class FitRunConfig:
     n_fit_views: int = 3
     contact: bool = True
     """Compute contact metrics (marching cubes + libigl; slower)."""
+    novel_views: bool = True
+    """Render the held-out views for PSNR / SSIM before and after (with neural models the slowest
+    part of a video fit: every frame's held-out views, twice)."""
     mesh_resolution: int = 48
     fit: FitConfig = field(default_factory=FitConfig)
 
@@ -98,7 +104,7 @@ def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int):
 
 def _frame_metrics(scene, frame, held, hand, obj, cfg: FitRunConfig) -> dict:
     m = pose_errors(hand.joints().detach(), obj, frame.gt) if frame.gt is not None else {}
-    if held is not None:
+    if held is not None and cfg.novel_views:
         nv = novel_view_metrics(scene, held, hand, obj)
         m.update(heldout_psnr=nv["psnr"], heldout_ssim=nv["ssim"])
     if cfg.contact:
@@ -133,7 +139,15 @@ def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
     if cfg.video:
         seq = cfg.sequence if cfg.sequence is not None else sequence_ids(data)[0]
         frames = load_sequence(data, seq)
+        if cfg.frames is not None:
+            a, b = (int(x) for x in cfg.frames)
+            if not 0 <= a < b <= len(frames) or b - a < 2:
+                raise ValueError(f"frames must be start:stop with 0 <= start < stop <= {len(frames)} (the sequence's "
+                                 f"length) and at least 2 frames, got {a}:{b}")
+            frames = frames[a:b]
     else:
+        if cfg.frames is not None:
+            raise ValueError("frames selects a clip of a sequence; it needs --video")
         frames = [load_frame(data, cfg.index)]
     fit_ids = None
     splits = []
