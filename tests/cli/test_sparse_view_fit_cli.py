@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from hoikit.cli.sparse_view_fit import add_fit_parser
@@ -55,6 +56,14 @@ def test_fit_video(synth_dataset, tmp_path, capsys):
         assert {"hand_jitter_mm", "contact_iou", "contact_drift_mm", "hand_mpjpe_mm"} <= set(m[tag])
     assert len(json.loads((out / "poses.json").read_text())["frames"]) == 4
     assert "penetration_depth_cm" not in m["after"]
+    # the reference values of the true motion: its joint jitter from the labels themselves
+    from hoikit.pipelines.sparse_view import load_sequence
+    from hoikit.pipelines.sparse_view.fit_eval import jitter_mm
+
+    J = torch.stack([fr.gt.joints for fr in load_sequence(data, 1)])
+    assert m["ground_truth"]["hand_jitter_mm"] == pytest.approx(jitter_mm(J), rel=1e-9) and m["ground_truth"]["hand_jitter_mm"] > 0
+    assert {"contact_iou", "contact_drift_mm", "contact_frames"} <= set(m["ground_truth"])
+    assert "ground truth: hand_jitter_mm" in capsys.readouterr().out
     # the ablation of A.7: the same windows without the smoothness and stable-contact terms
     off = tmp_path / "video_off"
     assert run(["fit", "sparse-view", "--data", str(data), "--out", str(off), "--video", "--sequence", "1", "--rays", "32",

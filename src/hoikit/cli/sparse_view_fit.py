@@ -37,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  {'metric':<{w}}  {'before':>10}  {'after':>10}")
     for k in keys:
         print(f"  {k:<{w}}  {m['before'][k]:10.3f}  {m['after'][k]:10.3f}")
+    if "ground_truth" in m:
+        print("  ground truth: " + ", ".join(f"{k} {v:.3f}" for k, v in m["ground_truth"].items()))
     out = Path(args.out)
     if args.method != "scene":
         print(f"  wrote {out / 'poses.json'}, {out / 'metrics.json'}")

@@ -175,6 +175,12 @@ def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
             J = torch.stack([h.joints().detach() for h, _ in poses])
             metrics[tag]["hand_jitter_mm"] = jitter_mm(J)
             metrics[tag].update(contact_stability(scene, [h for h, _ in poses], [o for _, o in poses], pts))
+        if all(fr.gt is not None for fr in frames):
+            # the same two measures on the true motion: what "smooth" and "stable" mean for this clip
+            # (the hand at its true pose is the scene's hand fitted to the true joints, without noise)
+            true = [noisy_init(fr.gt, 0.0, 0.0, 0.0) for fr in frames]
+            metrics["ground_truth"] = {"hand_jitter_mm": jitter_mm(torch.stack([fr.gt.joints for fr in frames])),
+                                       **contact_stability(scene, [h for h, _ in true], [o for _, o in true], pts)}
     run_cfg = asdict(cfg)
     poses = {"config": run_cfg, "units": {"theta": "36 params of hoikit.hand.kinematics (6D, m, rad)", "L": "m",
                                           "object": "6D rotation + translation (m), object to world", "joints": "m, world"},
