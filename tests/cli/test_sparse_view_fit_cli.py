@@ -63,7 +63,11 @@ def test_fit_video(synth_dataset, tmp_path, capsys):
     J = torch.stack([fr.gt.joints for fr in load_sequence(data, 1)])
     assert m["ground_truth"]["hand_jitter_mm"] == pytest.approx(jitter_mm(J), rel=1e-9) and m["ground_truth"]["hand_jitter_mm"] > 0
     assert {"contact_iou", "contact_drift_mm", "contact_frames"} <= set(m["ground_truth"])
-    assert "ground truth: hand_jitter_mm" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    assert "ground truth: hand_jitter_mm" in cap.out
+    # progress on stderr: the window steps (1 sweep x 1 window x 1 repeat x 2 steps), then the scoring
+    assert "fit [####################] 2/2" in cap.err and "rays/s | ETA" in cap.err
+    assert "fit: scoring 4 frame(s) before and after (held-out views)" in cap.err
     # the ablation of A.7: the same windows without the smoothness and stable-contact terms
     off = tmp_path / "video_off"
     assert run(["fit", "sparse-view", "--data", str(data), "--out", str(off), "--video", "--sequence", "1", "--rays", "32",

@@ -116,11 +116,14 @@ class ProgressBar:
         enabled: draw at all.
         min_interval_s: seconds between redraws on a terminal.
         smoothing: weight of the newest value in the running (exponential) averages.
+        label: the line's first word (``"train"``; ``"fit"`` for the online fitting).
+        unit: what ``samples_per_s`` counts (``"samples"``; ``"rays"`` for the fitting).
     """
 
     def __init__(self, total: int, start: int = 0, stream: TextIO | None = None, enabled: bool = True,
-                 min_interval_s: float = 0.2, smoothing: float = 0.1):
+                 min_interval_s: float = 0.2, smoothing: float = 0.1, label: str = "train", unit: str = "samples"):
         self.total, self.start, self.enabled = total, start, enabled
+        self.label, self.unit = label, unit
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.min_interval_s, self.alpha = min_interval_s, smoothing
@@ -156,7 +159,7 @@ class ProgressBar:
         losses = " ".join(f"{k}={v:.4g}" for k, v in self.running.items())
         eta = format_duration((self.total - step) * self.step_s)
         ph = f" {phase}" if phase else ""
-        return (f"train [{bar}] {step}/{self.total}{ph} {losses} | {self.samples_per_s:.0f} samples/s | ETA {eta}")
+        return (f"{self.label} [{bar}] {step}/{self.total}{ph} {losses} | {self.samples_per_s:.0f} {self.unit}/s | ETA {eta}")
 
     def _draw(self, step: int, phase: str) -> None:
         text = self.line(step, phase)

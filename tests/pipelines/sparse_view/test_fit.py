@@ -51,6 +51,11 @@ def test_fit_frame_is_deterministic(truth):
     assert not torch.equal(a.theta, c.theta)
     z = fit_frame(sc, obs, h0, o0, FitConfig(iterations=0))
     assert torch.equal(z.theta, h0.theta) and z.history == []
+    # the progress callback sees every step, and watching does not change the result
+    calls = []
+    d = fit_frame(sc, obs, h0, o0, cfg, on_step=lambda done, total, terms: calls.append((done, total, terms["total"])))
+    assert torch.equal(d.theta, a.theta) and [c[:2] for c in calls] == [(k, 4) for k in range(1, 5)]
+    assert [c[2] for c in calls] == [h["total"] for h in d.history]
 
 
 def test_interaction_loss_pushes_the_hand_out(truth):
@@ -79,7 +84,10 @@ def test_fit_video_smoothness_reduces_jitter():
     frames = [H.observe(sc, h, o, K, R, t, S) for h, o in gts]
     inits = [noisy_init((h.joints(), o.R, o.T), 5.0, 6.0, 6.0, seed=10 + k) for k, (h, o) in enumerate(gts)]
     base = dict(rays_per_step=96, sweeps=2, window_repeats=1, window_steps=3, interaction_points=128)
-    per_frame = fit_video(sc, frames, inits, FitConfig(w_smooth=0.0, w_stable=0.0, **base))
+    calls = []
+    per_frame = fit_video(sc, frames, inits, FitConfig(w_smooth=0.0, w_stable=0.0, **base),
+                          on_step=lambda done, total, terms: calls.append((done, total)))
+    assert calls == [(k, 12) for k in range(1, 13)]  # 2 sweeps x 2 windows x 1 repeat x 3 steps
     video = fit_video(sc, frames, inits, FitConfig(**base))
     gt_jitter = jitter_mm(torch.stack([h.joints() for h, _ in gts]))
     j_frame, j_video = jitter_mm(per_frame.joints), jitter_mm(video.joints)

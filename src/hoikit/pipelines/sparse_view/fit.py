@@ -23,7 +23,7 @@ import math
 import time
 import weakref
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -36,8 +36,12 @@ from .fit_losses import interaction_loss, pose_loss, render_loss, sample_near_su
 from .scene import HandPose, ObjectPose
 from .views import ObservedViews, sample_rays
 
-__all__ = ["FitScene", "FitConfig", "FitResult", "FrameParams", "fit_frame", "frame_objective", "object_points_of",
-           "fallback_object_points"]
+__all__ = ["FitScene", "FitConfig", "FitResult", "FrameParams", "fit_frame", "frame_objective", "StepCallback",
+           "object_points_of", "fallback_object_points"]
+
+#: ``on_step(steps_done, total_steps, terms)``: called after every optimisation step of
+#: :func:`fit_frame` and :func:`.video.fit_video` (``terms``: that step's loss terms as floats).
+StepCallback = Callable[[int, int, dict], None]
 
 
 @runtime_checkable
@@ -316,7 +320,7 @@ def make_result(params: FrameParams, init_hand: HandPose, init_object: ObjectPos
 
 
 def fit_frame(scene: FitScene, views: ObservedViews, init_hand: HandPose, init_object: ObjectPose,
-              cfg: FitConfig | None = None) -> FitResult:
+              cfg: FitConfig | None = None, on_step: StepCallback | None = None) -> FitResult:
     """Fit one frame's hand and object poses to its observed views (seed 002 A.6, online stage).
 
     Args:
@@ -325,6 +329,8 @@ def fit_frame(scene: FitScene, views: ObservedViews, init_hand: HandPose, init_o
         init_hand: initial :class:`HandPose` (theta (36,), L (20,) kept fixed).
         init_object: initial :class:`ObjectPose` (rot6d (6,), T (3,)).
         cfg: :class:`FitConfig`.
+        on_step: called after every step as ``on_step(steps_done, total_steps, terms)`` (a
+            progress bar; ``terms`` are the step's loss terms as floats).
 
     Returns:
         :class:`FitResult`.
@@ -351,4 +357,6 @@ def fit_frame(scene: FitScene, views: ObservedViews, init_hand: HandPose, init_o
         total.backward()
         opt.step()
         history.append(terms)
+        if on_step is not None:
+            on_step(it + 1, cfg.iterations, terms)
     return make_result(params, init_hand, init_object, history, t0)

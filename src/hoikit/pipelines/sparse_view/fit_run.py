@@ -17,6 +17,8 @@ those two meshes. It renders no colour, so it has no held-out PSNR and writes no
 from __future__ import annotations
 
 import json
+import sys
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -116,13 +118,37 @@ def _frame_metrics(scene, frame, held, hand, obj, cfg: FitRunConfig) -> dict:
     return m
 
 
+class _Progress:
+    """A :data:`.fit.StepCallback` drawing ``hoikit.train``'s progress bar (made on the first step,
+    when the total is known): running losses, rays per second, ETA."""
+
+    def __init__(self, rays_per_step: int):
+        self.rays, self.bar, self.last = rays_per_step, None, time.perf_counter()
+
+    def __call__(self, done: int, total: int, terms: dict) -> None:
+        from ...train.logs import ProgressBar
+
+        if self.bar is None:
+            self.bar = ProgressBar(total, label="fit", unit="rays")
+        now = time.perf_counter()
+        dt, self.last = now - self.last, now
+        self.bar.update(done, {k: terms[k] for k in ("total", "color", "mask") if k in terms}, dt, self.rays / max(dt, 1e-9))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _mean(ms: list[dict]) -> dict:
     keys = [k for k, v in ms[0].items() if isinstance(v, (int, float))]
     return {k: float(np.mean([float(m[k]) for m in ms])) for k in keys}
 
 
-def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
+def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) -> dict:
     """Fit a frame (or a sequence) of a multi-view dataset and write the results to ``out``.
+
+    ``progress`` draws a progress bar of the optimisation on stderr and says when the (slower, with
+    neural models) scoring of the frames starts.
 
     Returns:
         the metrics written to ``metrics.json``.
@@ -157,13 +183,19 @@ def run_fit(data, out, cfg: FitRunConfig | None = None) -> dict:
         splits.append((fitv, held))
     scene = load_fit_scene(cfg, frames[0])
     inits = [_init(cfg, fr, fitv, k) for k, (fr, (fitv, _)) in enumerate(zip(frames, splits))]
+    on_step = _Progress(cfg.fit.rays_per_step * (min(cfg.fit.window, len(frames)) if cfg.video else 1)) if progress else None
     if cfg.video:
-        res = fit_video(scene, [s[0] for s in splits], inits, cfg.fit)
+        res = fit_video(scene, [s[0] for s in splits], inits, cfg.fit, on_step=on_step)
         fitted = [(r.hand_pose, r.object_pose) for r in res.frames]
         seconds = res.seconds
     else:
-        r = fit_frame(scene, splits[0][0], inits[0][0], inits[0][1], cfg.fit)
+        r = fit_frame(scene, splits[0][0], inits[0][0], inits[0][1], cfg.fit, on_step=on_step)
         fitted, seconds, res = [(r.hand_pose, r.object_pose)], r.seconds, r
+    if on_step is not None:
+        on_step.close()
+        what = [n for n, on in (("held-out views", cfg.novel_views), ("contact", cfg.contact)) if on]
+        print(f"fit: scoring {len(frames)} frame(s) before and after" + (f" ({', '.join(what)})" if what else ""),
+              file=sys.stderr, flush=True)
     before = [_frame_metrics(scene, fr, held, h, o, cfg) for fr, (_, held), (h, o) in zip(frames, splits, inits)]
     after = [_frame_metrics(scene, fr, held, h, o, cfg) for fr, (_, held), (h, o) in zip(frames, splits, fitted)]
     metrics = {"mode": "video" if cfg.video else "frame", "frames": [fr.index for fr in frames],

@@ -30,8 +30,8 @@ import torch
 from torch import Tensor
 
 from ...hand.kinematics import forward_kinematics
-from .fit import (FitConfig, FitResult, FitScene, FrameParams, _object_world, fit_frame, frame_objective, make_result,
-                  object_points_of)
+from .fit import (FitConfig, FitResult, FitScene, FrameParams, StepCallback, _object_world, fit_frame, frame_objective,
+                  make_result, object_points_of)
 from .fit_losses import smoothness_loss, stable_contact_loss
 from .scene import HandPose, ObjectPose
 from .views import ObservedViews
@@ -71,7 +71,7 @@ def window_starts(T: int, window: int, stride: int) -> list[int]:
 
 
 def fit_video(scene: FitScene, frames: Sequence[ObservedViews], inits: Sequence[tuple[HandPose, ObjectPose]],
-              cfg: FitConfig | None = None) -> VideoFitResult:
+              cfg: FitConfig | None = None, on_step: StepCallback | None = None) -> VideoFitResult:
     """Fit the hand and object poses of a sequence of frames jointly (seed 002 A.7).
 
     Args:
@@ -79,6 +79,8 @@ def fit_video(scene: FitScene, frames: Sequence[ObservedViews], inits: Sequence[
         frames: T frames' fitting views.
         inits: T ``(HandPose, ObjectPose)`` initialisations (the pose loss's anchors).
         cfg: :class:`.fit.FitConfig` (its video fields).
+        on_step: :data:`.fit.StepCallback`, after every window step (``video_init_iterations``'
+            per-frame steps are not counted).
 
     Returns:
         :class:`VideoFitResult`.
@@ -126,6 +128,8 @@ def fit_video(scene: FitScene, frames: Sequence[ObservedViews], inits: Sequence[
                     loss.backward()
                     opt.step()
                     history.append({"sweep": sweep, "start": s, **terms})
+                    if on_step is not None:
+                        on_step(visit, total_visits, terms)
     results = [make_result(params[i], inits[i][0], inits[i][1], starts_hp[i][2], t0) for i in range(T)]
     return VideoFitResult(frames=results, theta=torch.stack([r.theta for r in results]),
                           object=torch.stack([r.object for r in results]), joints=torch.stack([r.joints for r in results]),
