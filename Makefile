@@ -45,7 +45,7 @@ demo: $(STAMP)
 	$(VENV)/bin/hoikit render sparse-view --model shipped:hand --pose $(OUT)/demo/mv_hand --camera turntable:8 --size 96 \
 	  --out $(OUT)/demo/sparse_view_turntable
 	$(VENV)/bin/hoikit data generate --preset sequence --num 16 --out $(OUT)/demo/seq0 --seed 0 --no-progress \
-	  --set paired=true --set image_size=144 --set world_lights=false
+	  --set paired=true --set image_size=192
 	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/seq0 --index 3 --model shipped:seq0-hand \
 	  --object-model shipped:seq0-object --out $(OUT)/demo/sparse_view_fit --iterations 40
 	$(VENV)/bin/hoikit report combine --out $(OUT)/demo/report.html --title "hoikit demo" \

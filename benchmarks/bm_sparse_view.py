@@ -23,7 +23,7 @@ analytic rows are timed on the GPU too.
 Fitting speed (``--fit-iterations``; 0 skips it): steps per second of the online stage
 (:func:`hoikit.pipelines.sparse_view.fit_frame`, 512 rays per step over 3 views, interaction loss
 on) on frame 3 of the seq0 sequence (``--preset sequence --num 16 --seed 0 --set paired=true --set
-image_size=144 --set world_lights=false``, generated into a temporary folder), with the shipped neural models
+image_size=192``, generated into a temporary folder), with the shipped neural models
 (``shipped:seq0-hand`` + ``shipped:seq0-object``) and with the analytic fallback scene.
 """
 
@@ -177,7 +177,7 @@ def fit_rows(iterations: int, rays: int = 512) -> dict[str, float]:
     from hoikit.pipelines.sparse_view.fit import object_points_of
 
     with tempfile.TemporaryDirectory() as tmp:
-        generate(tmp, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=144, world_lights=False)
+        generate(tmp, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=192)
         frame = load_frame(tmp, 3)
     fitv, _ = split_views(frame.views, 3)
     h0, o0 = noisy_init(frame.gt, 8.0, 10.0, 10.0, seed=0)
@@ -209,7 +209,7 @@ def main() -> None:
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     if args.fit_iterations:
         fr = fit_rows(args.fit_iterations)
-        print(f"\n## online fitting, seq0 frame 3 (144x144, 3 views, 512 rays per step), CPU, {args.threads} thread(s)\n")
+        print(f"\n## online fitting, seq0 frame 3 (192x192, 3 views, 512 rays per step), CPU, {args.threads} thread(s)\n")
         print("| scene | steps / s | s / step |")
         print("|---|---:|---:|")
         for k, v in fr.items():

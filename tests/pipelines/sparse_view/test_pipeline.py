@@ -195,12 +195,11 @@ def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset)
 @pytest.fixture(scope="module")
 def seq0(tmp_path_factory):
     """The shipped seq0 models' data: ``hoikit data generate --preset sequence --num 16 --seed 0
-    --set paired=true --set image_size=144 --set world_lights=false`` (their training frames are
-    the even ones)."""
+    --set paired=true --set image_size=192`` (their training frames are the even ones)."""
     from hoikit.data.synth.generate import generate
 
     out = tmp_path_factory.mktemp("seq0")
-    generate(out, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=144, world_lights=False)
+    generate(out, 16, preset="sequence", seed=0, progress=False, paired=True, image_size=192)
     return out
 
 
@@ -224,11 +223,16 @@ def test_shipped_sequence_models_fit_an_unseen_frame(seq0):
     # the hand at its true pose, seen from a held-out view: the silhouette of the object-free twin
     theta, _ = joints_to_params(gt.joints[None].double())
     hp = HandPose(theta[0].float(), bone_lengths(gt.joints).float())
+    # (at half resolution to keep the test short: K scaled about pixel centres, the mask 2x2-pooled)
     v = held.view_ids[0]
+    K = held.K[:1].clone()
+    K[:, :2, :2] /= 2
+    K[:, :2, 2] = (K[:, :2, 2] + 0.5) / 2 - 0.5
+    H, W = (s // 2 for s in held.image_size)
     with torch.no_grad():
-        r = render_views(HOIScene(hand.hand, None), hp, None, held.K[:1], held.cam_to_world()[:1], *held.image_size)
+        r = render_views(HOIScene(hand.hand, None), hp, None, K, held.cam_to_world()[:1], H, W)
     m = r.mask[0, 0] > 0.5
-    g = torch.as_tensor(HOIDataset(seq0)[3].mask_hand_full[v]) > 0
+    g = torch.nn.functional.avg_pool2d(torch.as_tensor(HOIDataset(seq0)[3].mask_hand_full[v] > 0).float()[None], 2)[0] > 0.5
     assert (m & g).sum() / (m | g).sum() > 0.7
     # fitting from 8 mm joint noise, 10 degrees and 10 mm of object error
     h0, o0 = noisy_init(gt, 8.0, 10.0, 10.0, seed=0)

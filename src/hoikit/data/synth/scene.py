@@ -74,7 +74,7 @@ class DataConfig:
     turned into every other camera's), so a surface point has the same shading from every view,
     as in a real capture. False lights every view from the same camera-frame directions, so the
     shading turns with the camera and no view-independent colour model can fit it (the data of
-    hoikit before 2026-12-14 and of the shipped ``seq0`` sparse_view models; docs/reproduction.md)."""
+    hoikit before 2026-12-14; docs/reproduction.md)."""
     sequence_length: int = 0
     """Frames per sequence (0: independent samples); sample i is frame i % T of sequence i // T."""
     num_objects: int = 64

@@ -51,9 +51,8 @@ __all__ = ["SparseViewPipeline", "PoseOffsets", "PhaseSpec", "make_pipeline", "b
 #:   lit from world-fixed lights;
 #: - ``seq0-hand`` / ``seq0-object``: the hand (1200 steps, on the object-free twin views) and the mug
 #:   (3000 steps, hand pixels ignored) of ``hoikit data generate --preset sequence --num 16 --seed 0
-#:   --set paired=true --set image_size=144 --set world_lights=false``, trained on its even frames:
-#:   the models the online stage fits to the odd frames (camera-frame lights: retrain them on
-#:   world-lit views next).
+#:   --set paired=true --set image_size=192``, trained on its even frames: the models the online
+#:   stage fits to the odd frames.
 SHIPPED = {"hand": "hand_cpu.pt", "object": "object_cpu.pt", "seq0-hand": "seq0_hand_cpu.pt", "seq0-object": "seq0_object_cpu.pt"}
 
 LOG = logging.getLogger("hoikit.sparse_view")
