@@ -33,6 +33,10 @@ def test_fit_frame_writes_poses_metrics_and_strip(synth_dataset, tmp_path, capsy
         assert {"hand_mpjpe_mm", "object_rotation_deg", "object_translation_mm", "heldout_psnr", "heldout_ssim",
                 "penetration_depth_cm", "intersection_volume_cm3"} <= set(m[tag])
     assert m["before"]["object_rotation_deg"] == pytest.approx(10.0, abs=1e-3)
+    # the reference: the scene's fields at the true pose (an initialisation without noise)
+    assert {"in_contact", "penetration_depth_cm", "intersection_volume_cm3"} == set(m["ground_truth"])
+    assert m["ground_truth"]["intersection_volume_cm3"] != m["before"]["intersection_volume_cm3"]
+    assert "ground truth: in_contact" in text
     p = json.loads((out / "poses.json").read_text())
     fr = p["frames"][0]
     assert len(fr["theta"]) == 36 and len(fr["object"]) == 9 and np.array(fr["joints"]).shape == (21, 3)

@@ -207,12 +207,21 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
             J = torch.stack([h.joints().detach() for h, _ in poses])
             metrics[tag]["hand_jitter_mm"] = jitter_mm(J)
             metrics[tag].update(contact_stability(scene, [h for h, _ in poses], [o for _, o in poses], pts))
-        if all(fr.gt is not None for fr in frames):
-            # the same two measures on the true motion: what "smooth" and "stable" mean for this clip
-            # (the hand at its true pose is the scene's hand fitted to the true joints, without noise)
-            true = [noisy_init(fr.gt, 0.0, 0.0, 0.0) for fr in frames]
-            metrics["ground_truth"] = {"hand_jitter_mm": jitter_mm(torch.stack([fr.gt.joints for fr in frames])),
-                                       **contact_stability(scene, [h for h, _ in true], [o for _, o in true], pts)}
+    if all(fr.gt is not None for fr in frames):
+        # reference values: the scene's own fields at the true poses (the hand at its true pose is the
+        # scene's hand fitted to the true joints, without noise). With learned fields they show what
+        # the interaction loss asks of the truth: fields that overlap there push the fit away from it.
+        true = [noisy_init(fr.gt, 0.0, 0.0, 0.0) for fr in frames]
+        gt_m: dict = {}
+        if cfg.contact:
+            cm = _mean([_frame_metrics(scene, fr, None, h, o, cfg) for fr, (h, o) in zip(frames, true)])
+            gt_m.update({k: v for k, v in cm.items() if k in ("in_contact", "penetration_depth_cm", "intersection_volume_cm3")})
+        if cfg.video and len(frames) >= 3:
+            # the two video measures on the true motion: what "smooth" and "stable" mean for this clip
+            gt_m["hand_jitter_mm"] = jitter_mm(torch.stack([fr.gt.joints for fr in frames]))
+            gt_m.update(contact_stability(scene, [h for h, _ in true], [o for _, o in true], object_points_of(scene)))
+        if gt_m:
+            metrics["ground_truth"] = gt_m
     run_cfg = asdict(cfg)
     poses = {"config": run_cfg, "units": {"theta": "36 params of hoikit.hand.kinematics (6D, m, rad)", "L": "m",
                                           "object": "6D rotation + translation (m), object to world", "joints": "m, world"},
