@@ -201,8 +201,8 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
     metrics = {"mode": "video" if cfg.video else "frame", "frames": [fr.index for fr in frames],
                "fit_views": list(splits[0][0].view_ids), "seconds": seconds, "before": _mean(before), "after": _mean(after),
                "per_frame": [{"before": b, "after": a} for b, a in zip(before, after)]}
-    if cfg.video and len(frames) >= 3:
-        pts = object_points_of(scene)
+    pts = object_points_of(scene) if cfg.video and len(frames) >= 3 else None
+    if pts is not None:
         for tag, poses in (("before", inits), ("after", fitted)):
             J = torch.stack([h.joints().detach() for h, _ in poses])
             metrics[tag]["hand_jitter_mm"] = jitter_mm(J)
@@ -216,10 +216,10 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
         if cfg.contact:
             cm = _mean([_frame_metrics(scene, fr, None, h, o, cfg) for fr, (h, o) in zip(frames, true)])
             gt_m.update({k: v for k, v in cm.items() if k in ("in_contact", "penetration_depth_cm", "intersection_volume_cm3")})
-        if cfg.video and len(frames) >= 3:
+        if pts is not None:
             # the two video measures on the true motion: what "smooth" and "stable" mean for this clip
             gt_m["hand_jitter_mm"] = jitter_mm(torch.stack([fr.gt.joints for fr in frames]))
-            gt_m.update(contact_stability(scene, [h for h, _ in true], [o for _, o in true], object_points_of(scene)))
+            gt_m.update(contact_stability(scene, [h for h, _ in true], [o for _, o in true], pts))
         if gt_m:
             metrics["ground_truth"] = gt_m
     run_cfg = asdict(cfg)
