@@ -87,3 +87,21 @@ def test_training_on_a_converted_real_dataset(tmp_path, folders):
     cfg = dataclasses.replace(preset, out_dir=str(tmp_path / "run"), tensorboard=False, pipeline=pc)
     res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
     assert res.finished and res.step == 2 and all(np.isfinite(v) for v in res.losses.values())
+
+
+def test_two_balanced_steps_on_generated_data(tmp_path, folders):
+    """balanced_batches: a batch of 2 items is 2 hand-only and 2 HOI / paired samples; a missing
+    weak domain is named."""
+    from hoikit.pipelines.da_pose.data import BalancedDomains, balanced_dataset
+
+    spec = ",".join(f"{k}={v}" for k, v in folders.items())
+    ds = balanced_dataset(spec, 64)
+    assert isinstance(ds, BalancedDomains) and len(ds) == 6  # lcm(3 hand, 6 hoi + paired)
+    assert [s["domain"] for s in ds[5]] == [0, 2] and ds[5][0]["has_pose"]
+    with pytest.raises(ValueError, match="need a hand-only folder and an HOI or paired folder"):
+        balanced_dataset(f"hand={folders['hand']}", 64)
+    preset = get_pipeline("da_pose").preset("cpu-tiny")
+    pc = preset.pipeline.replace(train_data=spec, balanced_batches=True, refine_steps=2)
+    cfg = dataclasses.replace(preset, batch_size=2, out_dir=str(tmp_path), tensorboard=False, pipeline=pc)
+    res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
+    assert res.finished and res.step == 2 and all(np.isfinite(v) for v in res.losses.values())

@@ -65,3 +65,47 @@ def test_resolve_dataset_and_collate_conversions(tiny_data):
     assert b["rgb_hand_only"][0].abs().sum() == 0
     pb = prepare_batch(b, 64)
     assert pb.pose.tolist() == [True, False] and pb.pose3d.tolist() == [False, False]
+
+
+def test_balanced_domains_pair_every_labelled_sample_with_a_weak_one():
+    from hoikit.pipelines.da_pose.data import BalancedDomains
+
+    lab, weak = list(range(4)), list(range(100, 106))
+    ds = BalancedDomains(lab, weak)
+    assert len(ds) == 12  # lcm(4, 6): each labelled sample 3 times, each weak one twice
+    items = [ds[i] for i in range(len(ds))]
+    assert sorted(a for a, _ in items) == sorted(lab * 3) and sorted(w for _, w in items) == sorted(weak * 2)
+    assert len({tuple(p) for p in items}) == 12  # no pair repeats
+    assert ds[-1] == ds[11]
+    with pytest.raises(IndexError):
+        ds[12]
+    odd = BalancedDomains(list(range(11)), list(range(100, 113)))  # lcm 143 > 8 * 13: the longer set's length
+    assert len(odd) == 13 and odd[12] == [1, 112]
+    with pytest.raises(ValueError, match="balanced batches need labelled and weak"):
+        BalancedDomains([], weak)
+    # collate flattens the pairs: a batch of 2 items is 4 samples, labelled then weak per item
+    cfg = DAPoseConfig()
+    bd = resolve_dataset("random:4", cfg, balanced=True)
+    assert isinstance(bd, BalancedDomains) and len(bd) == 4
+    b = prepare_batch(collate([bd[0], bd[1]]), 64)
+    assert b.domain.tolist()[0::2] == [0, 0] and all(d in (1, 2) for d in b.domain.tolist()[1::2])
+    assert b.pose.tolist() == [True, False, True, False]
+
+
+def test_warm_up_step_drops_unlabelled_samples_without_changing_the_losses(tiny_batch):
+    """In the warm-up only labelled samples carry L_Heat / L_Pos: the step on a mixed batch equals,
+    to float rounding, the step on its labelled samples alone (group norm is per sample)."""
+    from types import SimpleNamespace
+
+    torch.manual_seed(0)
+    p = DAPosePipeline(DAPoseConfig())
+    ctx = SimpleNamespace(step=1, epoch=0, phase="pretrain", optimizer="generator", losses=("heat", "pos"))
+    seen, forward = [], p.net.forward
+    p.net.forward = lambda rgb, *a, **k: seen.append(rgb.shape[0]) or forward(rgb, *a, **k)
+    mixed = p.training_step(tiny_batch, ctx)
+    keep = tiny_batch["domain"] == 0
+    assert seen == [int(keep.sum())] == [2]  # the 4 HOI / paired samples never ran
+    only = p.training_step({k: v[keep] for k, v in tiny_batch.items()}, ctx)
+    for k in ("heat", "pos", "mpjpe_mm"):
+        assert torch.allclose(mixed[k], only[k], rtol=1e-5, atol=1e-6), k
+    assert mixed["heat"] > 0 and mixed["pos"] > 0

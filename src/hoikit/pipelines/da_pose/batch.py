@@ -29,6 +29,7 @@ Supervision per domain (seed 000 Table 2, Sec. 3.4):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -77,6 +78,10 @@ class DABatch:
     @property
     def size(self) -> int:
         return int(self.rgb.shape[0])
+
+    def select(self, keep: Tensor) -> "DABatch":
+        """The samples where ``keep (B,)`` bool is True, every field indexed alike."""
+        return DABatch(**{f.name: getattr(self, f.name)[keep] for f in dataclasses.fields(self)})
 
 
 def _shape_check(name: str, t: Tensor, shape: tuple) -> None:
@@ -208,13 +213,15 @@ def collate(samples: Sequence[Any]) -> dict[str, Tensor]:
     """Stack samples (see :func:`to_sample`) into a batch dict. Tensor keys that only some samples
     have are zero-filled for the others (their ``has_pose`` / domain say what is usable; a missing
     ``joints_3d`` also clears that sample's ``has_joints_3d``); non-tensor entries are dropped.
+    An item that is a list or tuple of samples (a :class:`~hoikit.pipelines.da_pose.data.BalancedDomains`
+    pair) contributes each of them, in order.
 
     Raises:
         ValueError: no samples, or one key with different shapes across samples.
     """
     if not samples:
         raise ValueError("collate got no samples")
-    ss = [to_sample(s) for s in samples]
+    ss = [to_sample(s) for item in samples for s in (item if isinstance(item, (list, tuple)) else (item,))]
     keys = [k for k in dict.fromkeys(k for s in ss for k in s)
             if all(isinstance(s[k], Tensor) for s in ss if k in s)]
     out: dict[str, Tensor] = {}

@@ -142,6 +142,12 @@ class DAPoseConfig:
     """Evaluate with the refinement (the metrics without it are reported as well)."""
 
     # ------------------------------------------------------------------ data
+    balanced_batches: bool = False
+    """Pair every hand-only (labelled) training sample with one HOI or paired (weakly labelled) sample:
+    a training item is the pair, so a batch of B items holds B labelled and B weak samples and the
+    labelled stream is the one a hand-only estimator trained with batch B sees (the warm-up drops
+    the weak half). False: the domains are concatenated and shuffled together, so a batch's share
+    of labelled samples is D_Hand's share of the data. See :class:`~hoikit.pipelines.da_pose.data.BalancedDomains`."""
     train_data: str = "random:16"
     """Training set: a dataset folder read with hoikit.data.HOIDataset, or random:N for N synthetic
     samples rendered on the fly (smoke runs and tests)."""

@@ -14,6 +14,7 @@ e.g. made by ``hoikit data generate --preset hand-only|hoi|paired``:
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +22,7 @@ import torch
 
 from .batch import HAND, HOI, PAIRED
 
-__all__ = ["DomainDataset", "parse_data_spec", "mixed_dataset", "DOMAIN_FIELDS"]
+__all__ = ["DomainDataset", "BalancedDomains", "parse_data_spec", "mixed_dataset", "balanced_dataset", "DOMAIN_FIELDS"]
 
 _BASE = ("rgb", "K", "mask_hand", "joints_2d", "joints_3d")
 #: The fields each domain loads.
@@ -126,3 +127,59 @@ def mixed_dataset(spec: str, image_size: int) -> torch.utils.data.Dataset:
     """The concatenation of the spec's domain datasets (the training loop shuffles across them)."""
     parts = [DomainDataset(path, dom, image_size) for dom, path in parse_data_spec(spec)]
     return parts[0] if len(parts) == 1 else torch.utils.data.ConcatDataset(parts)
+
+
+class BalancedDomains(torch.utils.data.Dataset):
+    """Training items that pair a labelled sample with a weakly labelled one: item ``i`` is
+    ``[labelled[i % L], weak[i % W]]``, which :func:`~hoikit.pipelines.da_pose.batch.collate` flattens.
+
+    With ``len = lcm(L, W)`` every labelled sample appears ``len / L`` times and every weak one
+    ``len / W`` times per epoch, and (Chinese remainder theorem) no two items repeat a pair, so a
+    labelled sample meets a different weak partner each time; the trainer's shuffle of the items
+    decides which pairs share a batch. When ``lcm(L, W)`` exceeds ``max_repeat * max(L, W)`` (sizes
+    with few common factors) the length is ``max(L, W)`` and the shorter set's first samples
+    appear once more per epoch than the rest.
+
+    Args:
+        labelled: the samples that carry pose labels (seed 000's D_Hand).
+        weak: the samples without (D_HOI and D_Paired).
+        max_repeat: the cap on ``lcm(L, W) / max(L, W)``.
+
+    Raises:
+        ValueError: an empty set.
+    """
+
+    def __init__(self, labelled: torch.utils.data.Dataset, weak: torch.utils.data.Dataset, max_repeat: int = 8):
+        self.labelled, self.weak = labelled, weak
+        L, W = len(labelled), len(weak)
+        if not L or not W:
+            raise ValueError(f"balanced batches need labelled and weak samples, got {L} labelled and {W} weak; "
+                             "give a hand= folder and a hoi= or paired= folder, or set pipeline.balanced_batches=false")
+        lcm = L * W // math.gcd(L, W)
+        self._len = lcm if lcm <= max_repeat * max(L, W) else max(L, W)
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __getitem__(self, i: int) -> list[Any]:
+        if not -self._len <= i < self._len:
+            raise IndexError(f"item {i} of a {self._len}-item BalancedDomains")
+        i %= self._len
+        return [self.labelled[i % len(self.labelled)], self.weak[i % len(self.weak)]]
+
+
+def balanced_dataset(spec: str, image_size: int) -> BalancedDomains:
+    """The spec's ``hand`` folders as the labelled stream and its ``hoi`` / ``paired`` folders as the
+    weak stream of a :class:`BalancedDomains` (a bare folder goes by its preset).
+
+    Raises:
+        ValueError: no hand-only folder, or no HOI / paired folder, in the spec.
+    """
+    parts = [DomainDataset(path, dom, image_size) for dom, path in parse_data_spec(spec)]
+    lab = [p for p in parts if p.domain == "hand"]
+    weak = [p for p in parts if p.domain != "hand"]
+    if not lab or not weak:
+        raise ValueError(f"balanced batches need a hand-only folder and an HOI or paired folder; {spec!r} has "
+                         f"{[p.domain for p in parts]}. Add the missing domain or set pipeline.balanced_batches=false")
+    cat = lambda ds: ds[0] if len(ds) == 1 else torch.utils.data.ConcatDataset(ds)  # noqa: E731
+    return BalancedDomains(cat(lab), cat(weak))

@@ -4,7 +4,8 @@ Modules ``net`` (g_FPE, g_HME, g_Tex, g_NR, g_GAN), ``d1`` and ``d2``; optimiser
 (``net``) and ``discriminator`` (``d1``, ``d2``). Phases (Sec. 3.4):
 
 1. ``pretrain`` (``cfg.pretrain_steps``): the generator on L_Heat + L_Pos of x only (g_FPE and
-   g_HME; the paper's first 30 epochs).
+   g_HME; the paper's first 30 epochs). Samples without pose labels supervise nothing here and are
+   dropped before the forward pass.
 2. ``joint``: every step the generator on L_Heat + L_Pos + L_Img, then the discriminators on
    L_d (Eq. 5). The discriminator step reuses the x'' of the generator's pass of the same step
    (detached), as CycleGAN-style training does, instead of a second full forward.
@@ -38,7 +39,7 @@ GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1")
 DataSpec = Any  # a Dataset, a zero-argument callable returning one, or a string (see resolve_dataset)
 
 
-def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0):
+def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0, balanced: bool = False):
     """The dataset a spec names.
 
     Args:
@@ -48,6 +49,9 @@ def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0):
             folders by domain, ``"hand=DIR,hoi=DIR,paired=DIR"`` (:mod:`.data`).
         cfg: the pipeline config.
         seed_offset: added to ``data_seed`` for random data (the evaluation set uses 1).
+        balanced: for string specs, a :class:`~hoikit.pipelines.da_pose.data.BalancedDomains` of
+            the labelled (hand-only) and weak (HOI, paired) samples instead of their concatenation
+            (``random:N``: N hand-only and N HOI / paired samples).
 
     Returns:
         The dataset, or None for ``""``.
@@ -68,10 +72,16 @@ def resolve_dataset(spec: DataSpec, cfg: DAPoseConfig, seed_offset: int = 0):
             n = int(spec.split(":", 1)[1])
         except ValueError:
             raise ValueError(f"random data is 'random:N' with an integer N, got {spec!r}") from None
-        return RandomHOIDataset(n, cfg.image_size, seed=cfg.data_seed + seed_offset)
-    from .data import mixed_dataset
+        seed = cfg.data_seed + seed_offset
+        if balanced:
+            from .data import BalancedDomains
 
-    return mixed_dataset(spec, cfg.image_size)
+            return BalancedDomains(RandomHOIDataset(n, cfg.image_size, seed=seed, domains=(0,)),
+                                   RandomHOIDataset(n, cfg.image_size, seed=seed + 1000, domains=(1, 2)))
+        return RandomHOIDataset(n, cfg.image_size, seed=seed)
+    from .data import balanced_dataset, mixed_dataset
+
+    return balanced_dataset(spec, cfg.image_size) if balanced else mixed_dataset(spec, cfg.image_size)
 
 
 @contextlib.contextmanager
@@ -126,7 +136,7 @@ class DAPosePipeline:
         return [PhaseSpec("pretrain", self.cfg.pretrain_steps, ("generator",), ("heat", "pos")), joint]
 
     def train_dataset(self):
-        ds = resolve_dataset(self._train_spec, self.cfg, 0)
+        ds = resolve_dataset(self._train_spec, self.cfg, 0, balanced=self.cfg.balanced_batches)
         if ds is None:
             raise ValueError("no training data: set pipeline.train_data (a dataset folder or random:N) "
                              "or pass train_data to DAPosePipeline")
@@ -144,6 +154,11 @@ class DAPosePipeline:
         phase) and the diagnostic ``mpjpe_mm``; ``discriminator`` -> d and its terms."""
         b = prepare_batch(batch, self.cfg.image_size, self.cfg.use_hoi_pose_labels)
         key = (int(ctx.step), id(batch))
+        if ctx.losses is not None and not any(k in ctx.losses for k in ("img_adv", "img_l1", "d")):
+            # warm-up: only labelled samples carry L_Heat / L_Pos, so the rest is not run at all
+            labelled = b.pose | b.pose3d
+            if labelled.any() and not labelled.all():
+                b = b.select(labelled)
         if ctx.optimizer == "discriminator":
             fake = self._fake[2] if self._fake is not None and self._fake[:2] == key else None
             self._fake = None
