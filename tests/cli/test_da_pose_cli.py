@@ -103,6 +103,12 @@ def test_eval_end_to_end(tmp_path, ckpt, folders, capsys):
     assert sum(b["count"] for b in d["by_occlusion"]) == 3 and d["unbinned"] == 0
     assert len(d["curves"]["refined"]["pck3d"]) == len(d["thresholds"]["pck3d"])
     assert d["seconds_per_frame"] > 0
+    # per-sample errors (for paired comparisons) average to the table's numbers
+    ps = d["per_sample"]
+    assert set(ps) == {"refined", "no_refine", "init_mesh", "occlusion"} and len(ps["occlusion"]) == 3
+    for v in ("refined", "init_mesh"):
+        for k in ("mpjpe_mm", "mpjpe_root_mm"):
+            assert np.mean(ps[v][k]) == pytest.approx(d["metrics"][v][k], rel=1e-6), (v, k)
     png = np.asarray(Image.open(out / "pck.png"))
     assert png.shape[0] > 200 and png.std() > 5
     html = (out / "report.html").read_text()

@@ -102,7 +102,7 @@ def _eval(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "refine": refine,
            "image_size": net.cfg.image_size, "seconds": run.seconds, "seconds_per_frame": run.seconds / ev.samples,
-           **ev.to_dict()}
+           **ev.to_dict(), "per_sample": run.per_sample()}
     if args.protocol:  # a benchmark's official alignment and units on the final predictions
         from ..metrics.protocols import evaluate
 

@@ -1,5 +1,6 @@
 """Benchmark metrics with their units: pose (mm, PCK/AUC), mesh (cm, cm^2, F-score), contact
-(%, cm, cm^3), image (dB, SSIM, LPIPS), and the protocols that combine them."""
+(%, cm, cm^3), image (dB, SSIM, LPIPS), the protocols that combine them, and paired bootstrap
+comparisons of two methods."""
 
 from .contact import contact_ratio, in_contact, intersection_volume_cm3, penetration_depth_cm, signed_distance
 from .image import LPIPS, lpips, psnr, ssim
@@ -12,6 +13,7 @@ from .pose import (
     auc, mpjpe, pck_curve, per_joint_errors, procrustes_align,
 )
 from .protocols import PROTOCOLS, evaluate
+from .stats import PairedDifference, paired_difference
 
 __all__ = [
     "contact_ratio", "in_contact", "intersection_volume_cm3", "penetration_depth_cm", "signed_distance",
@@ -21,5 +23,5 @@ __all__ = [
     "object_center_error_cm", "surface_metrics",
     "ALIGNMENTS", "FINGERTIP_JOINTS", "THRESHOLDS_2D_0_30_PX", "THRESHOLDS_3D_0_50_MM", "THRESHOLDS_3D_20_50_MM",
     "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align",
-    "PROTOCOLS", "evaluate",
+    "PROTOCOLS", "evaluate", "PairedDifference", "paired_difference",
 ]

@@ -421,6 +421,31 @@ class EvalRun:
     evaluation: DAPoseEvaluation
     arrays: dict[str, np.ndarray]
     examples: dict[str, torch.Tensor]
+
+    def per_sample(self) -> dict[str, Any]:
+        """Per-sample scores for paired comparisons of two models on the same set
+        (:func:`hoikit.metrics.paired_difference`): ``{variant: {"mpjpe_mm": [N], "mpjpe_root_mm":
+        [N]}}`` (mean over the sample's annotated joints; None where it has none) and ``occlusion``
+        ([N] hidden fraction, None where unknown)."""
+        a = self.arrays
+        valid = a.get("valid")
+        out: dict[str, Any] = {}
+        for k in a:
+            if not k.startswith("pred3d_"):
+                continue
+            v = k[len("pred3d_"):]
+            row = {}
+            for name, align in (("mpjpe_mm", "none"), ("mpjpe_root_mm", "root")):
+                e = np.asarray(per_joint_errors(a[k], a["gt3d"], align, visible=valid), np.float64)
+                if valid is not None:
+                    e = np.where(valid, e, np.nan)
+                ok = np.isfinite(e)
+                m = np.where(ok.any(1), np.where(ok, e, 0.0).sum(1) / np.maximum(ok.sum(1), 1), np.nan)
+                row[name] = [float(x) if math.isfinite(x) else None for x in m]
+            out[v] = row
+        if "occlusion" in a:
+            out["occlusion"] = [float(x) if math.isfinite(x) else None for x in a["occlusion"]]
+        return out
     seconds: float
 
 
