@@ -104,3 +104,16 @@ def test_bf16_autocast_keeps_mesh_in_float32(tiny_cfg, tiny_batch):
         out = pl.net(tiny_batch["rgb"][:2], tiny_batch["K"][:2])
     assert out.mesh.vertices.dtype == torch.float32 and out.render.rgb.dtype == torch.float32
     assert torch.isfinite(out.x_dprime.float()).all()
+
+
+@pytest.mark.parametrize("geometry_grad", [True, False])
+def test_render_geometry_grad_decides_whether_x_prime_bends_the_mesh(tiny_batch, geometry_grad):
+    """The L1 of x' reaches g_HME only with render_geometry_grad; the texture learns from it either way."""
+    torch.manual_seed(0)
+    net = DAPoseNet(DAPoseConfig(render_geometry_grad=geometry_grad))
+    out = net(tiny_batch["rgb"], tiny_batch["K"], full=True)
+    out.x_prime.abs().mean().backward()
+    hme = sum(p.grad.abs().sum() for p in net.hme.parameters() if p.grad is not None)
+    tex = sum(p.grad.abs().sum() for p in net.tex.parameters() if p.grad is not None)
+    assert tex > 0
+    assert (hme > 0) if geometry_grad else (hme == 0)

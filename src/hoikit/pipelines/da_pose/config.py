@@ -84,6 +84,11 @@ class DAPoseConfig:
     """Soft rasteriser depth-aggregation temperature (SoftRas gamma)."""
     render_shading: bool = True
     """Shade the per-face colours with hoikit's default lights (False: flat albedo)."""
+    render_geometry_grad: bool = True
+    """Let the losses on x' and x'' reach the mesh m's geometry (g_HME, g_FPE) through g_NR, as
+    Eq. 2 trains g_HME with L_Img. False renders detached vertices: those losses then train the
+    texture, the x' / x'' branches and the features behind them, but no longer bend the pose of m
+    (with an untrained texture the L1 of x' rewards a small, curled render)."""
 
     # ------------------------------------------------------------------ g_GAN, d1, d2 (Sec. 3.3-3.4)
     gan_base: int = 16

@@ -274,7 +274,8 @@ class DAPoseNet(nn.Module):
         if not texture:
             return mesh, None, None
         colors = self.tex(fpe.features, fpe.heatmaps)
-        return mesh, colors, self.nr(mesh.vertices, colors, K)
+        verts = mesh.vertices if self.cfg.render_geometry_grad else mesh.vertices.detach()
+        return mesh, colors, self.nr(verts, colors, K)
 
     def forward(self, x: Tensor, K: Tensor, full: bool = True) -> DAPoseOutput:
         """The training pass of Fig. 2.
