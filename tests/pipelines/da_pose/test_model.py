@@ -117,3 +117,38 @@ def test_render_geometry_grad_decides_whether_x_prime_bends_the_mesh(tiny_batch,
     tex = sum(p.grad.abs().sum() for p in net.tex.parameters() if p.grad is not None)
     assert tex > 0
     assert (hme > 0) if geometry_grad else (hme == 0)
+
+
+def test_6d_rotation_layout_matches_axis_angle_and_gradchecks():
+    """rotation=6d: p has 64 entries, p = 0 is the mean orientation, and a 6D residual made from a
+    rotation's columns gives the same mesh as that rotation's axis-angle residual."""
+    from hoikit.geometry.rotations import axis_angle_to_matrix, matrix_to_rotation_6d
+
+    aa_net, d6_net = DAPoseNet(DAPoseConfig()), DAPoseNet(DAPoseConfig(rotation="6d"))
+    assert d6_net.hme.layout == ParamLayout(45, 10, 6) and d6_net.hme.layout.dim == 64
+    K = _K(2, 64)
+    g = torch.Generator().manual_seed(1)
+    p_aa = 0.3 * torch.randn(2, 61, generator=g)
+    p_aa[:, :3] = torch.tensor([[2.8, 0.4, -0.9], [0.1, -1.5, 2.2]])  # large angles, near pi for the first
+    d6 = matrix_to_rotation_6d(axis_angle_to_matrix(p_aa[:, :3])) - torch.tensor([1.0, 0, 0, 0, 1.0, 0])
+    p_d6 = torch.cat([d6, p_aa[:, 3:]], 1)
+    a, b = aa_net.hme.decode(p_aa, K, 64), d6_net.hme.decode(p_d6, K, 64)
+    assert torch.allclose(a.vertices, b.vertices, atol=1e-5)
+    zero_aa, zero_d6 = aa_net.hme.decode(torch.zeros(1, 61), K[:1], 64), d6_net.hme.decode(torch.zeros(1, 64), K[:1], 64)
+    assert torch.allclose(zero_aa.joints, zero_d6.joints, atol=1e-6)
+    with pytest.raises(ValueError, match="rotation must be"):
+        DAPoseConfig(rotation="quat")
+    hme = d6_net.hme.double()
+    q = (0.2 * torch.randn(1, 64, generator=g, dtype=torch.float64)).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: project(hme.decode(x, K[:1].double(), 64).joints, K[:1].double()), (q,),
+                                    eps=1e-6, atol=1e-5)
+
+
+def test_6d_rotation_runs_sec_3_5_inference_with_refinement(tiny_batch):
+    from hoikit.pipelines.da_pose import infer
+
+    torch.manual_seed(0)
+    net = DAPoseNet(DAPoseConfig(rotation="6d", refine_steps=5)).eval()
+    pred = infer(net, tiny_batch["rgb"], tiny_batch["K"], refine=True)
+    assert pred.params.shape == (6, 64) and torch.isfinite(pred.joints).all()
+    assert (pred.energy[-1] <= pred.energy[0] + 1e-9).all()  # Eq. 6 descends

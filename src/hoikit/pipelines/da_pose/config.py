@@ -60,6 +60,10 @@ class DAPoseConfig:
     coefficients of the hand model's pose space)."""
     pca_comps: int = 45
     """Number of PCA coefficients when articulation = pca."""
+    rotation: str = "axis_angle"
+    """Global rotation in p: axis_angle (3 entries, MANO's form) or 6d (6 entries, the continuous
+    representation of Zhou et al., CVPR 2019; axis-angle residuals are discontinuous near pi, and
+    the data engine's hands face every way: median 126 degrees from the mean orientation)."""
     mean_pose: bool = True
     """Add the hand model's mean (relaxed) finger pose, so p = 0 is a relaxed hand."""
     num_betas: int = 10
@@ -167,6 +171,8 @@ class DAPoseConfig:
             raise ValueError(f"image_size must be a positive multiple of 2 ** len(fpe_widths) = {ds}, got {self.image_size}")
         if self.norm not in NORMS:
             raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
+        if self.rotation not in ("axis_angle", "6d"):
+            raise ValueError(f"rotation must be 'axis_angle' or '6d', got {self.rotation!r}")
         if self.articulation not in ("axis_angle", "pca"):
             raise ValueError(f"articulation must be 'axis_angle' or 'pca', got {self.articulation!r}")
         if not 1 <= self.pca_comps <= 45 or not 0 <= self.num_betas <= 10:

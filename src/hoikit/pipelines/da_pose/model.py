@@ -11,7 +11,8 @@ Data flow of one training pass (Fig. 2)::
 The parameter vector ``p`` (seed 000 Sec. 3.2 uses a 63-dimensional MANO vector, not split in the
 paper) is laid out by :class:`ParamLayout`::
 
-    p = [ global rotation (3, axis-angle, on top of cfg.mean_orientation)
+    p = [ global rotation (3, axis-angle, on top of cfg.mean_orientation; or 6 with rotation = "6d":
+          the continuous 6D form of Zhou et al. 2019, first two columns minus the identity's)
         | articulation (45: 15 finger joints x 3 axis-angle; or pca_comps PCA coefficients)
         | shape beta (num_betas = 10)
         | camera (3): pixel offset (a, b) of the anchor joint (middle-finger MCP, the palm's centre)
@@ -20,7 +21,7 @@ paper) is laid out by :class:`ParamLayout`::
 
 61 entries with the defaults: the paper's 63 minus two, because our camera is a full perspective
 one through the sample's intrinsics K (3 numbers: where the wrist projects and how deep it is)
-rather than a weak-perspective scale, rotation-free 2D translation and its extras.
+rather than a weak-perspective scale, rotation-free 2D translation and its extras (64 with 6D).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import torch
 from torch import Tensor, nn
 
 from ...geometry.camera import unproject
-from ...geometry.rotations import axis_angle_to_matrix
+from ...geometry.rotations import axis_angle_to_matrix, rotation_6d_to_matrix
 from ...hand.model import HandModel
 from ...nn import ConvEncoder, ConvolutionalPoseMachine, CPMOutput, EncoderDecoder, MLP, PatchDiscriminator
 from ...render.scene import Lights
@@ -55,23 +56,26 @@ class ParamLayout:
     Attributes:
         articulation: entries of the finger articulation (45 axis-angle or the PCA count).
         shape: shape coefficients.
+        rotation: entries of the global rotation (3 axis-angle, 6 for the 6D form).
     """
 
     articulation: int = 45
     shape: int = 10
+    rotation: int = 3
 
     @property
     def dim(self) -> int:
-        """Length of ``p``: 3 + articulation + shape + 3."""
-        return 3 + self.articulation + self.shape + 3
+        """Length of ``p``: rotation + articulation + shape + 3."""
+        return self.rotation + self.articulation + self.shape + 3
 
     def split(self, p: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``(rotation (B, 3), articulation (B, A), shape (B, S), camera (B, 3))`` of ``p (B, dim)``."""
+        """``(rotation (B, 3|6), articulation (B, A), shape (B, S), camera (B, 3))`` of ``p (B, dim)``."""
         if p.dim() != 2 or p.shape[1] != self.dim:
-            raise ValueError(f"p must be (B, {self.dim}) = rotation 3 + articulation {self.articulation} + shape "
-                             f"{self.shape} + camera 3, got {tuple(p.shape)}")
-        a, s = 3 + self.articulation, 3 + self.articulation + self.shape
-        return p[:, :3], p[:, 3:a], p[:, a:s], p[:, s:]
+            raise ValueError(f"p must be (B, {self.dim}) = rotation {self.rotation} + articulation {self.articulation} "
+                             f"+ shape {self.shape} + camera 3, got {tuple(p.shape)}")
+        r = self.rotation
+        a, s = r + self.articulation, r + self.articulation + self.shape
+        return p[:, :r], p[:, r:a], p[:, a:s], p[:, s:]
 
 
 @dataclass
@@ -114,7 +118,7 @@ class HandMeshEstimator(nn.Module):
         super().__init__()
         self.cfg = cfg
         art = 45 if cfg.articulation == "axis_angle" else cfg.pca_comps
-        self.layout = ParamLayout(art, cfg.num_betas)
+        self.layout = ParamLayout(art, cfg.num_betas, 6 if cfg.rotation == "6d" else 3)
         self.encoder = ConvEncoder(cfg.feature_channels + NUM_JOINTS, cfg.hme_widths, pool=4, norm=cfg.norm)
         self.mlp = MLP(self.encoder.out_features, cfg.hme_hidden, self.layout.dim, last_scale=0.01)
         self.hand = HandModel(flat_hand_mean=True, num_betas=max(cfg.num_betas, 0))
@@ -153,7 +157,11 @@ class HandMeshEstimator(nn.Module):
     def _decode(self, p: Tensor, K: Tensor, image_size: int) -> HandMesh:
         rot, art, beta, cam = self.layout.split(p)
         B = p.shape[0]
-        R_g = axis_angle_to_matrix(rot) @ self.mean_rotation.to(p)
+        if rot.shape[1] == 6:  # p = 0 is the identity's columns (1, 0, 0), (0, 1, 0)
+            R_d = rotation_6d_to_matrix(rot + torch.tensor([1.0, 0, 0, 0, 1.0, 0], dtype=p.dtype, device=p.device))
+        else:
+            R_d = axis_angle_to_matrix(rot)
+        R_g = R_d @ self.mean_rotation.to(p)
         R_f = axis_angle_to_matrix(self.finger_pose(art).reshape(B, 15, 3))
         rotations = torch.cat([R_g[:, None], R_f], 1)
         out = self.hand(rotations, beta if self.cfg.num_betas else None)
