@@ -265,3 +265,28 @@ def test_auc_matches_brute_force_integration():
 def test_bad_pck_input_raises(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_rotation_error_deg_recovers_a_known_rotation_and_ignores_translation_and_scale():
+    from hoikit.metrics import rotation_error_deg
+
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(4, 21, 3)) * 0.05
+    angles = np.array([0.0, 30.0, 120.0, 179.0])
+    axes = rng.normal(size=(4, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    R = Rotation.from_rotvec(axes * np.radians(angles)[:, None]).as_matrix()
+    pred = 1.7 * np.einsum("bij,bkj->bki", R, gt) + np.array([0.1, -0.2, 0.5])
+    err = rotation_error_deg(pred, gt)
+    assert isinstance(err, np.ndarray) and err.shape == (4,)
+    np.testing.assert_allclose(err, angles, atol=1e-6)
+    t = rotation_error_deg(torch.from_numpy(pred[1]).float(), torch.from_numpy(gt[1]).float())
+    assert t.shape == () and abs(float(t) - 30.0) < 1e-2
+    # hidden joints do not enter the fit: scrambling them changes nothing
+    vis = np.ones((4, 21), bool)
+    vis[:, :5] = False
+    bad = pred.copy()
+    bad[:, :5] = rng.normal(size=(4, 5, 3))
+    np.testing.assert_allclose(rotation_error_deg(bad, gt, visible=vis), angles, atol=1e-6)
+    with pytest.raises(ValueError, match="3-D joints"):
+        rotation_error_deg(pred[..., :2], gt[..., :2])

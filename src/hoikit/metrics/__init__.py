@@ -10,7 +10,7 @@ from .mesh import (
 )
 from .pose import (
     ALIGNMENTS, FINGERTIP_JOINTS, THRESHOLDS_2D_0_30_PX, THRESHOLDS_3D_0_50_MM, THRESHOLDS_3D_20_50_MM, align_prediction,
-    auc, mpjpe, pck_curve, per_joint_errors, procrustes_align,
+    auc, mpjpe, pck_curve, per_joint_errors, procrustes_align, rotation_error_deg,
 )
 from .protocols import PROTOCOLS, evaluate
 from .stats import PairedDifference, paired_difference
@@ -22,6 +22,6 @@ __all__ = [
     "box_corner_error_cm", "chamfer_cm2", "freihand_vertex_fscore", "fscore", "joint_error_cm",
     "object_center_error_cm", "surface_metrics",
     "ALIGNMENTS", "FINGERTIP_JOINTS", "THRESHOLDS_2D_0_30_PX", "THRESHOLDS_3D_0_50_MM", "THRESHOLDS_3D_20_50_MM",
-    "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align",
+    "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align", "rotation_error_deg",
     "PROTOCOLS", "evaluate", "PairedDifference", "paired_difference",
 ]

@@ -34,6 +34,7 @@ __all__ = [
     "THRESHOLDS_3D_20_50_MM",
     "THRESHOLDS_2D_0_30_PX",
     "procrustes_align",
+    "rotation_error_deg",
     "align_prediction",
     "per_joint_errors",
     "mpjpe",
@@ -214,6 +215,37 @@ def procrustes_align(pred: ArrayLike, gt: ArrayLike, allow_reflection: bool = Fa
     p, g, vis, batched = _prepare(pred, gt, visible)
     out = _procrustes(p, g, vis, allow_reflection)
     return _wrap(out if batched else out[0], pred)
+
+
+def rotation_error_deg(pred: ArrayLike, gt: ArrayLike, visible=None) -> ArrayLike:
+    """Global orientation error: the angle of the rotation that best aligns the centred ``pred`` to
+    the centred ``gt`` (the rotation of :func:`procrustes_align`'s fit, reflections excluded).
+
+    It separates how wrongly a skeleton is turned from how wrongly it is articulated (which the
+    Procrustes-aligned error measures); translation and scale do not change it.
+
+    Args:
+        pred: (B, J, 3) or (J, 3) predicted joints.
+        gt: same shape, ground truth.
+        visible: optional (B, J) or (J,) bool mask of the joints used for the fit.
+
+    Returns:
+        (B,) or () angles in degrees, in [0, 180], same type as ``pred``.
+    """
+    p, g, vis, batched = _prepare(pred, gt, visible)
+    if p.shape[-1] != 3:
+        raise ValueError(f"rotation_error_deg needs 3-D joints, got (..., {p.shape[-1]})")
+    w = vis[..., None].to(p.dtype)
+    n = w.sum(-2, keepdim=True).clamp_min(1.0)
+    pc = (p - (p * w).sum(-2, keepdim=True) / n) * w
+    gc = (g - (g * w).sum(-2, keepdim=True) / n) * w
+    U, _, Vh = torch.linalg.svd(pc.transpose(-1, -2) @ gc)
+    D = torch.ones(p.shape[0], 3, dtype=p.dtype, device=p.device)
+    D[:, -1] = torch.where(torch.linalg.det(U @ Vh) < 0, -1.0, 1.0).to(p.dtype)
+    Q = (U * D[:, None, :]) @ Vh  # pc @ Q ~ gc
+    cos = ((Q.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
+    ang = torch.rad2deg(torch.arccos(cos))
+    return _wrap(ang if batched else ang[0], pred)
 
 
 def align_prediction(

@@ -34,7 +34,9 @@ def test_perfect_prediction_scores_zero_error_and_full_pck():
     j, uv = hands()
     m = joint_metrics(j, j, uv, uv)
     for k, v in m.items():
-        if k.startswith(("mpjpe", "err2d")):
+        if k in ("mpjpe_pa_mm", "rot_err_median_deg"):  # the official Procrustes fit's 1e-8 guard: ~1e-6
+            assert v == pytest.approx(0.0, abs=1e-3), k
+        elif k.startswith(("mpjpe", "err2d")):
             assert v == pytest.approx(0.0, abs=1e-9), k
         else:
             assert v == pytest.approx(1.0), k
@@ -274,3 +276,18 @@ def test_exported_weights_load_like_the_checkpoint(tmp_path, synth_dataset):
     for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
         assert ka == kb and torch.equal(va, vb)
     assert resolve_checkpoint(tmp_path / "x.pt") == tmp_path / "x.pt"
+
+
+def test_procrustes_and_rotation_errors_split_articulation_from_orientation():
+    """A prediction that is the truth turned by 40 degrees about its centroid: the Procrustes-aligned
+    error is 0 and the rotation error is 40 degrees, while the plain error is not 0."""
+    from scipy.spatial.transform import Rotation
+
+    j, _ = hands()
+    R = Rotation.from_rotvec([0.0, np.radians(40.0), 0.0]).as_matrix()
+    c = j.mean(1, keepdims=True)
+    turned = (j - c) @ R.T + c
+    m = joint_metrics(turned, j)
+    assert m["mpjpe_pa_mm"] == pytest.approx(0.0, abs=1e-3)
+    assert m["rot_err_median_deg"] == pytest.approx(40.0, abs=1e-4)
+    assert m["mpjpe_mm"] > 5.0

@@ -25,7 +25,7 @@ import torch
 
 from ...geometry.camera import project
 from ...metrics.pose import (
-    FINGERTIP_JOINTS, THRESHOLDS_2D_0_30_PX, THRESHOLDS_3D_20_50_MM, auc, pck_curve, per_joint_errors,
+    FINGERTIP_JOINTS, THRESHOLDS_2D_0_30_PX, THRESHOLDS_3D_20_50_MM, auc, pck_curve, per_joint_errors, rotation_error_deg,
 )
 from .._config import config_from_dict
 from .config import DAPoseConfig
@@ -122,6 +122,13 @@ def joint_metrics(pred3d: Any, gt3d: Any, pred2d: Any = None, gt2d: Any = None, 
                 out.update(_block(err[:, sub], t3, pck_mm, "mm", *keys, vk[:, sub]))
             else:  # nothing to score (e.g. no annotated wrist): NaN, null in JSON
                 out.update({keys[1]: math.nan, **{f"{keys[0]}_{p:g}mm": math.nan for p in pck_mm}, keys[2]: math.nan})
+    # articulation vs orientation: the error after a similarity fit, and the angle of that fit's rotation
+    fit = v.sum(1) >= 3
+    if fit.any():
+        out["mpjpe_pa_mm"] = float(np.nanmean(np.where(v[fit], per_joint_errors(p3[fit], g3[fit], align="procrustes", visible=v[fit]), np.nan)))
+        out["rot_err_median_deg"] = float(np.median(rotation_error_deg(p3[fit], g3[fit], visible=v[fit])))
+    else:
+        out["mpjpe_pa_mm"] = out["rot_err_median_deg"] = math.nan
     if (pred2d is None) != (gt2d is None):
         raise ValueError("pass both pred2d and gt2d, or neither")
     if pred2d is not None:
@@ -522,6 +529,7 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
 #: Rows of the summary table (:func:`metric_table`): (metric key, label).
 SUMMARY_ROWS = (
     ("mpjpe_mm", "mean joint error (mm)"), ("mpjpe_root_mm", "root-relative error (mm)"),
+    ("mpjpe_pa_mm", "Procrustes-aligned error (mm)"), ("rot_err_median_deg", "global rotation error, median (deg)"),
     ("pck3d_20mm", "3D PCK @ 20 mm"), ("pck3d_30mm", "3D PCK @ 30 mm"), ("pck3d_40mm", "3D PCK @ 40 mm"),
     ("pck3d_50mm", "3D PCK @ 50 mm"), ("auc3d_20_50", "3D AUC 20-50 mm"), ("auc3d_root_20_50", "3D AUC 20-50 mm, root-rel."),
     ("mpjpe_tips_mm", "fingertip error (mm)"), ("mpjpe_root_tips_mm", "fingertip root-rel. error (mm)"),
