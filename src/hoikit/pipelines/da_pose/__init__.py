@@ -25,7 +25,7 @@ from .evaluate import evaluate_predictions, joint_metrics, run_evaluation
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=4, lr=1e-3, device="cpu", progress=False, out_dir="out/da_pose/cpu-tiny",
                      pipeline=CONFIG_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
-    "cpu": dict(steps=6000, batch_size=8, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, grad_clip=10.0, device="cpu",
+    "cpu": dict(steps=4000, batch_size=8, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, grad_clip=10.0, device="cpu",
                 eval_every=1000, checkpoint_every=500, log_every=20, out_dir="out/da_pose/cpu",
                 pipeline=CONFIG_PRESETS["cpu"]()),
     "paper": dict(steps=150000, batch_size=32, lr=1e-4, schedule="step", lr_milestones=(100000,), grad_clip=10.0,

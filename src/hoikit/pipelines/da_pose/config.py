@@ -217,11 +217,16 @@ def _cpu_tiny() -> DAPoseConfig:
 
 
 def _cpu() -> DAPoseConfig:
+    # balanced batches: the labelled stream is the one a hand-only estimator of the same batch sees
+    # (give hand= and hoi= / paired= folders; a hand-only run sets balanced_batches=false);
+    # render_geometry_grad=False: better at equal steps on held-out HOI and hand-only images
+    # (docs/reproduction.md, seed 000, second run)
     return DAPoseConfig(
         image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
         gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
-        pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="", **_POS_BALANCE,
+        pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="", balanced_batches=True,
+        render_geometry_grad=False, **_POS_BALANCE,
     )
 
 
