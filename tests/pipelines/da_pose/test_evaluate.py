@@ -291,3 +291,17 @@ def test_procrustes_and_rotation_errors_split_articulation_from_orientation():
     assert m["mpjpe_pa_mm"] == pytest.approx(0.0, abs=1e-3)
     assert m["rot_err_median_deg"] == pytest.approx(40.0, abs=1e-4)
     assert m["mpjpe_mm"] > 5.0
+
+
+def test_per_sample_errors_skip_unannotated_joints_and_a_missing_wrist():
+    from hoikit.pipelines.da_pose.evaluate import EvalRun
+
+    j, _ = hands()
+    pred = j + 0.01  # every joint 10 mm * sqrt(3) off
+    valid = np.ones(j.shape[:2], bool)
+    valid[0, 0] = False  # sample 0 has no wrist label: no root-relative error for it
+    valid[1, 5:] = False
+    run = EvalRun(evaluation=None, arrays={"gt3d": j, "pred3d_refined": pred, "valid": valid}, examples={}, seconds=0.0)
+    ps = run.per_sample()["refined"]
+    assert ps["mpjpe_mm"] == pytest.approx([10 * np.sqrt(3)] * len(j))
+    assert ps["mpjpe_root_mm"][0] is None and ps["mpjpe_root_mm"][1] == pytest.approx(0.0, abs=1e-9)

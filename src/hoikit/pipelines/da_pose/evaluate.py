@@ -428,6 +428,7 @@ class EvalRun:
     evaluation: DAPoseEvaluation
     arrays: dict[str, np.ndarray]
     examples: dict[str, torch.Tensor]
+    seconds: float
 
     def per_sample(self) -> dict[str, Any]:
         """Per-sample scores for paired comparisons of two models on the same set
@@ -442,10 +443,14 @@ class EvalRun:
                 continue
             v = k[len("pred3d_"):]
             row = {}
+            n = len(a[k])
+            vis = np.ones((n, 21), bool) if valid is None else np.asarray(valid, bool)
             for name, align in (("mpjpe_mm", "none"), ("mpjpe_root_mm", "root")):
-                e = np.asarray(per_joint_errors(a[k], a["gt3d"], align, visible=valid), np.float64)
-                if valid is not None:
-                    e = np.where(valid, e, np.nan)
+                keep = vis[:, 0] if align == "root" else np.ones(n, bool)  # root-relative needs the wrist
+                e = np.full((n, 21), np.nan)
+                if keep.any():
+                    e[keep] = per_joint_errors(a[k][keep], a["gt3d"][keep], align, visible=vis[keep])
+                e = np.where(vis, e, np.nan)
                 ok = np.isfinite(e)
                 m = np.where(ok.any(1), np.where(ok, e, 0.0).sum(1) / np.maximum(ok.sum(1), 1), np.nan)
                 row[name] = [float(x) if math.isfinite(x) else None for x in m]
@@ -453,7 +458,6 @@ class EvalRun:
         if "occlusion" in a:
             out["occlusion"] = [float(x) if math.isfinite(x) else None for x in a["occlusion"]]
         return out
-    seconds: float
 
 
 def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = True, keep: int = 0,
