@@ -156,6 +156,26 @@ def test_config_mismatch_names_each_field(tmp_path):
         Trainer(toy_config(tmp_path / "empty", resume="last"), make_toy)
 
 
+def test_resume_accepts_a_field_the_checkpoint_predates_at_its_default(tmp_path):
+    """A config field added after a checkpoint was written: resuming with the field at its
+    default works (the old run behaved as the default does); any other value is a mismatch."""
+    tr = Trainer(toy_config(tmp_path, steps=2), make_toy)
+    tr.fit()
+    path = find_latest(tmp_path)
+    ck = load_checkpoint(path)
+    cfg = json.loads(ck["config"])
+    del cfg["pipeline"]["jitter"], cfg["grad_clip"]  # "written before these fields existed"
+    ck["config"] = json.dumps(cfg)
+    ckpt_mod.save_checkpoint(ck, path)
+    r = Trainer(toy_config(tmp_path, steps=3, resume="last"), make_toy).fit()
+    assert r.step == 3
+    assert ckpt_mod.config_mismatches(cfg, json.loads(load_checkpoint(path)["config"])) == []
+    with pytest.raises(CheckpointError) as e:
+        Trainer(toy_config(tmp_path, steps=4, resume=str(path), p_jitter=0.1), make_toy)
+    assert "pipeline.jitter: absent (checkpoint) != 0.1 (now)" in str(e.value)
+    assert "grad_clip" not in str(e.value)
+
+
 def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     tr = Trainer(toy_config(tmp_path, steps=4), make_toy)
     tr.fit(stop_at=1)

@@ -15,7 +15,9 @@ A checkpoint is a ``torch.save`` dict (readable with ``torch.load(weights_only=T
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import importlib
 import json
 import os
 import pickle
@@ -29,7 +31,7 @@ from typing import Any, Iterator
 import numpy as np
 import torch
 
-from .config import RESUME_FREE_FIELDS, flatten_config
+from .config import RESUME_FREE_FIELDS, config_to_dict, flatten_config
 
 __all__ = [
     "FORMAT",
@@ -166,19 +168,56 @@ def _show(v: Any) -> str:
     return s if len(s) <= 60 else s[:57] + "..."
 
 
+_NO_DEFAULT = object()
+
+
+def _field_default(flat: dict[str, Any], key: str) -> Any:
+    """The dataclass default of the dotted ``key`` of a flattened config, as JSON; ``_NO_DEFAULT``
+    when the owning class cannot be imported or the field has no default."""
+    parent, _, name = key.rpartition(".")
+    cls_path = flat.get(f"{parent}._class" if parent else "_class")
+    if not isinstance(cls_path, str) or "." not in cls_path:
+        return _NO_DEFAULT
+    module, _, qual = cls_path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module), qual)
+    except (ImportError, AttributeError):
+        return _NO_DEFAULT
+    field = next((f for f in dataclasses.fields(cls) if f.name == name), None) if dataclasses.is_dataclass(cls) else None
+    if field is None:
+        return _NO_DEFAULT
+    if field.default is not dataclasses.MISSING:
+        value = field.default
+    elif field.default_factory is not dataclasses.MISSING:
+        value = field.default_factory()
+    else:
+        return _NO_DEFAULT
+    return config_to_dict(value)
+
+
+def _is_default(flat: dict[str, Any], key: str) -> bool:
+    d = _field_default(flat, key)
+    return d is not _NO_DEFAULT and json.dumps(d) == json.dumps(flat[key])
+
+
 def config_mismatches(saved: dict, current: dict) -> list[str]:
     """The differences that forbid a resume, as ``"lr: 0.001 (checkpoint) != 0.01 (now)"`` lines.
 
     Args:
         saved, current: configs as :func:`~hoikit.train.config.config_to_dict` trees. Fields in
-            ``RESUME_FREE_FIELDS`` (length, intervals, output, device) may differ.
+            ``RESUME_FREE_FIELDS`` (length, intervals, output, device) may differ. A field the
+            checkpoint lacks is no mismatch when it is at its dataclass default now: the checkpoint
+            predates the field, and new fields default to the behaviour that came before them.
     """
     a, b = flatten_config(saved), flatten_config(current)
+    classes = {**b, "_class": current.get("_class")}
     out = []
     for k in sorted(set(a) | set(b)):
         if k in RESUME_FREE_FIELDS:
             continue
         if k not in a:
+            if _is_default(classes, k):
+                continue
             out.append(f"{k}: absent (checkpoint) != {_show(b[k])} (now)")
         elif k not in b:
             out.append(f"{k}: {_show(a[k])} (checkpoint) != absent (now)")
