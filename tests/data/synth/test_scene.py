@@ -189,6 +189,27 @@ def test_bad_config_is_named(tmp_path):
         generate(tmp_path / "x", 2, preset="hoi", colour="red")
 
 
+def _hidden_fraction(s) -> float:
+    return 1.0 - float(np.asarray(s.mask_hand).sum()) / float(np.asarray(s.mask_hand_full).sum())
+
+
+def test_min_occlusion_redraws_cameras_until_the_object_hides_enough(tmp_path):
+    """``min_occlusion``: crop cameras are redrawn until the object hides at least that fraction of
+    the hand's silhouette; a sample that never gets there keeps its last view and is counted."""
+    kw = dict(image_size=48, num_objects=3, sdf=False, progress=False, families=("box", "cylinder"))
+    plain = generate(tmp_path / "plain", 6, preset="paired", seed=5, **kw)
+    heavy = generate(tmp_path / "heavy", 6, preset="paired", seed=5, min_occlusion=0.3, view_tries=24, **kw)
+    occ = {k: [_hidden_fraction(s) for s in HOIDataset(tmp_path / k)] for k in ("plain", "heavy")}
+    missed = sum(o < 0.3 for o in occ["heavy"])
+    assert heavy.stats.get("occlusion_out_of_range", 0) == missed <= 1, occ
+    assert np.mean(occ["heavy"]) > np.mean(occ["plain"]) + 0.15, occ
+    assert heavy.stats["redrawn_views"] > plain.stats.get("redrawn_views", 0)
+    with pytest.raises(ValueError, match="min_occlusion <= max_occlusion"):
+        generate(tmp_path / "x", 2, preset="hoi", min_occlusion=0.9)
+    with pytest.raises(ValueError, match="view_tries >= 1"):
+        generate(tmp_path / "x", 2, preset="hoi", view_tries=0)
+
+
 def _cross_view_colour_gap(s, v0: int, v1: int) -> float:
     """Mean colour difference of the object's surface points seen from both views (by depth
     reprojection: view v0's object pixels, lifted to the world and projected into view v1)."""

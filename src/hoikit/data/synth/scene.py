@@ -103,7 +103,14 @@ class DataConfig:
     """Objects tried per sample when grasps fail before giving up."""
     max_occlusion: float = 0.85
     """Largest hidden fraction of the hand's silhouette; a crop camera that sees less of the hand is
-    drawn again (up to 4 times)."""
+    drawn again (up to ``view_tries`` draws in all)."""
+    min_occlusion: float = 0.0
+    """Smallest hidden fraction of the hand's silhouette (HOI crop cameras); a camera that sees more
+    of the hand is drawn again. Raise it for a severe-occlusion benchmark (with more ``view_tries``:
+    the object hides over 30 % of the hand in under one view in ten); a sample whose every draw
+    misses the range keeps its last view (counted as ``occlusion_out_of_range`` in the stats)."""
+    view_tries: int = 4
+    """Crop-camera draws per sample for the occlusion range [min_occlusion, max_occlusion]."""
 
     def __post_init__(self) -> None:
         if self.content not in ("hoi", "hand", "object"):
@@ -112,6 +119,9 @@ class DataConfig:
             raise ValueError(f"image_size must be >= 16, got {self.image_size}")
         if self.num_views < 1:
             raise ValueError(f"num_views must be >= 1, got {self.num_views}")
+        if not 0.0 <= self.min_occlusion <= self.max_occlusion <= 1.0 or self.view_tries < 1:
+            raise ValueError(f"need 0 <= min_occlusion <= max_occlusion <= 1 and view_tries >= 1, got "
+                             f"min_occlusion={self.min_occlusion}, max_occlusion={self.max_occlusion}, view_tries={self.view_tries}")
         bad = [f for f in self.families if f not in FAMILIES]
         if bad:
             raise ValueError(f"unknown object families {bad}; choose from {list(FAMILIES)}")
@@ -337,8 +347,9 @@ class SynthSampleMaker:
         return self._render(index, content, rng, scene_rng)
 
     def _render(self, index: int, ct: _Content, rng: np.random.Generator, scene_rng: np.random.Generator,
-                tries: int = 4) -> HOISample:
+                tries: int | None = None) -> HOISample:
         c = self.config
+        tries = c.view_tries if tries is None else tries
         S = c.image_size
         t0 = time.perf_counter()
         # geometry in the world frame
@@ -459,9 +470,12 @@ class SynthSampleMaker:
             vis_px = sum(int((w["mask"] == 1).sum()) for w in views)
             full_px = sum(int(m.sum()) for m in full)
             occlusion = 1.0 - vis_px / max(full_px, 1)
-            if c.num_views == 1 and occlusion > c.max_occlusion and tries > 1:
+            outside = not c.min_occlusion <= occlusion <= c.max_occlusion
+            if c.num_views == 1 and outside and tries > 1:
                 self._stat("redrawn_views", 1)
                 return self._render(index, ct, rng, scene_rng, tries - 1)
+            if outside and c.num_views == 1:
+                self._stat("occlusion_out_of_range", 1)
             self._stat("occlusion", occlusion)
             self._stat("occlusion_n", 1)
             if c.paired:
