@@ -3,7 +3,7 @@ import torch
 
 from hoikit.pipelines.da_pose import (
     DAPosePipeline, collate, discriminator_losses, generator_adversarial, heatmap_loss, heatmap_targets, masked_mean,
-    prepare_batch,
+    prepare_batch, silhouette_terms,
 )
 from hoikit.pipelines.da_pose.batch import HAND, HOI, PAIRED
 
@@ -118,3 +118,35 @@ def test_discriminator_step_reuses_generator_fakes(tiny_cfg, tiny_batch):
     assert set(g) == {"heat", "pos", "img_adv", "img_l1", "mpjpe_mm"}
     warm = pl.training_step(tiny_batch, ctx(phase="pretrain", losses=("heat", "pos")))
     assert set(warm) == {"heat", "pos", "mpjpe_mm"} and pl._fake is None
+
+
+def test_silhouette_terms_against_hand_computed_values(tiny_batch):
+    """The soft IoU loss and the outside share on handmade masks: each domain gets its own target
+    (hand-only s_Hand, paired mask_hand_full, HOI only s_HOI), and 2x downsampling averages masks."""
+    b = prepare_batch(tiny_batch, 64)
+    assert b.has_silhouette.tolist() == [True, False, True, True, False, True]
+    assert torch.equal(b.hand_silhouette[0], tiny_batch["mask_hand"][0])
+    assert torch.equal(b.hand_silhouette[2], tiny_batch["mask_hand_full"][2])
+    assert torch.equal(b.mask_hoi[1], (tiny_batch["mask_hand"][1] + tiny_batch["mask_object"][1]).clamp(max=1))
+    B = b.size
+    t = torch.zeros(B, 1, 64, 64)
+    t[:, :, 16:48, 16:48] = 1.0  # 32 x 32 target
+    fg = torch.zeros(B, 1, 64, 64)
+    fg[:, :, :, :32] = 1.0  # left half is hand or object
+    b = type(b)(**{**b.__dict__, "hand_silhouette": t, "mask_hoi": fg})
+    sil = torch.zeros(B, 1, 64, 64)
+    sil[:, :, 16:48, 32:64] = 1.0  # shifted right by 16: overlap 32 x 16
+    iou, outside = silhouette_terms(sil, b)
+    inter, union = 32 * 16, 2 * 32 * 32 - 32 * 16
+    assert iou.item() == pytest.approx(1 - inter / union)
+    assert outside.item() == pytest.approx(1.0)  # all of it right of the foreground
+    # soft values: a = 0.5 on the target, 0 elsewhere: IoU = 0.5 * n / n
+    iou_half, _ = silhouette_terms(0.5 * t, b)
+    assert iou_half.item() == pytest.approx(0.5)
+    # the same geometry at half resolution, masks area-averaged: the same numbers
+    iou2, outside2 = silhouette_terms(torch.nn.functional.avg_pool2d(sil, 2), b)
+    assert iou2.item() == pytest.approx(iou.item()) and outside2.item() == pytest.approx(1.0)
+    # exact fit, inside the foreground: both zero
+    b_in = type(b)(**{**b.__dict__, "mask_hoi": torch.ones(B, 1, 64, 64)})
+    z_iou, z_out = silhouette_terms(t, b_in)
+    assert z_iou.item() == pytest.approx(0.0, abs=1e-7) and z_out.item() == 0.0

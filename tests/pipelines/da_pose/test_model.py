@@ -119,6 +119,30 @@ def test_render_geometry_grad_decides_whether_x_prime_bends_the_mesh(tiny_batch,
     assert (hme > 0) if geometry_grad else (hme == 0)
 
 
+def test_silhouette_term_bends_the_mesh_even_without_render_geometry_grad(tiny_batch):
+    """w_silhouette > 0: the pass carries m's silhouette with its geometry attached, at 1/2 the crop;
+    it matches the full-resolution silhouette area-averaged, and its loss reaches g_HME although
+    x' is rendered from detached vertices."""
+    torch.manual_seed(0)
+    net = DAPoseNet(DAPoseConfig(render_geometry_grad=False, w_silhouette=1.0))
+    out = net(tiny_batch["rgb"], tiny_batch["K"], full=True)
+    assert out.silhouette.shape == (6, 1, 32, 32)
+    full = net.nr.silhouette(out.mesh.vertices.detach(), tiny_batch["K"], 1)
+    pooled = torch.nn.functional.avg_pool2d(full, 2)
+    assert (out.silhouette.detach() - pooled).abs().sum() / pooled.sum() < 0.06  # measured 0.039
+    def centroid(a):
+        g = torch.arange(a.shape[-1], dtype=a.dtype)
+        m = a[:, 0].sum((1, 2))
+        return torch.stack([(a[:, 0].sum(1) * g).sum(-1) / m, (a[:, 0].sum(2) * g).sum(-1) / m], -1)
+    # pixel centres at integers: u_half = (u_full + 0.5) / 2 - 0.5
+    assert torch.allclose(centroid(out.silhouette.detach()), (centroid(full) + 0.5) / 2 - 0.5, atol=0.05)
+    out.silhouette.mean().backward()
+    assert sum(p.grad.abs().sum() for p in net.hme.parameters() if p.grad is not None) > 0
+    assert DAPoseNet(DAPoseConfig())(tiny_batch["rgb"], tiny_batch["K"], full=True).silhouette is None
+    with pytest.raises(ValueError, match="silhouette_downsample"):
+        DAPoseConfig(silhouette_downsample=3)
+
+
 def test_6d_rotation_layout_matches_axis_angle_and_gradchecks():
     """rotation=6d: p has 64 entries, p = 0 is the mean orientation, and a 6D residual made from a
     rotation's columns gives the same mesh as that rotation's axis-angle residual."""

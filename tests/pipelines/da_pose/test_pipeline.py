@@ -9,6 +9,8 @@ from hoikit.pipelines.da_pose import (
 )
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
+from .helpers import JOINT_LOSSES, ctx
+
 
 def test_registry_finds_presets():
     e = get_pipeline("da_pose")
@@ -45,6 +47,18 @@ def test_two_step_training_and_exact_resume(tmp_path, tiny_data):
     for m in sa:
         for k in sa[m]:
             assert torch.equal(sa[m][k], sb[m][k]), (m, k)
+
+
+def test_silhouette_loss_is_optimised_in_the_joint_phase_only(tiny_batch):
+    """With w_silhouette the joint phase's generator step returns ``sil`` (and its two terms as
+    diagnostics); the warm-up does not; with the default weight 0 no ``sil`` at all."""
+    pl = DAPosePipeline(DAPoseConfig(w_silhouette=2.0))
+    joint = pl.training_step(tiny_batch, ctx(losses=JOINT_LOSSES + ("sil",)))
+    assert joint["sil"] > 0 and {"sil_iou_loss", "sil_outside"} <= set(joint)
+    assert joint["sil"].item() == pytest.approx(2.0 * (joint["sil_iou_loss"] + joint["sil_outside"]).item(), rel=1e-6)
+    warm = pl.training_step(tiny_batch, ctx(phase="pretrain", losses=("heat", "pos")))
+    assert "sil" not in warm
+    assert "sil" not in DAPosePipeline(DAPoseConfig()).training_step(tiny_batch, ctx())
 
 
 def test_resolve_dataset_and_collate_conversions(tiny_data):

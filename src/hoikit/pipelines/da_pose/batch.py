@@ -25,6 +25,9 @@ Supervision per domain (seed 000 Table 2, Sec. 3.4):
 * L1 of L_Img, and the "real hand-only" images of L_d: hand-only samples (target x * s_Hand) and
   paired samples (target x_*, times ``mask_hand_full`` when given); none for HOI samples.
 * The "HOI" images of d2: x * s_HOI of HOI and paired samples.
+* The optional silhouette term (``w_silhouette``): the full hand mask of hand-only samples
+  (s_Hand) and paired ones (``mask_hand_full``); for HOI samples only s_HOI, the region the hand
+  must stay inside.
 """
 
 from __future__ import annotations
@@ -61,6 +64,9 @@ class DABatch:
         has_target: (B,) bool, samples with a hand-only target (hand-only and paired).
         hoi_real: (B, 3, S, S) x * s_HOI (zeros where none).
         has_hoi: (B,) bool, samples with an HOI image for d2 (HOI and paired).
+        mask_hoi: (B, 1, S, S) s_HOI, hand or object pixels (zeros where none; where ``has_hoi``).
+        hand_silhouette: (B, 1, S, S) the hand's full, unoccluded mask (zeros where none).
+        has_silhouette: (B,) bool, samples with one: hand-only (s_Hand) and paired with ``mask_hand_full``.
     """
 
     rgb: Tensor
@@ -74,6 +80,9 @@ class DABatch:
     has_target: Tensor
     hoi_real: Tensor
     has_hoi: Tensor
+    mask_hoi: Tensor
+    hand_silhouette: Tensor
+    has_silhouette: Tensor
 
     @property
     def size(self) -> int:
@@ -159,12 +168,22 @@ def prepare_batch(batch: Mapping[str, Any], image_size: int, use_hoi_pose_labels
         star = x_star * m_full if m_full is not None else x_star
         target = torch.where(is_paired[:, None, None, None], star, target)
         has_target = has_target | is_paired
-    hoi_real, has_hoi = zeros, false
+    zeros1 = zeros[:, :1]
+    hoi_real, has_hoi, mask_hoi = zeros, false, zeros1
     if m_hand is not None and m_obj is not None:
         has_hoi = domain != HAND
-        hoi_real = torch.where(has_hoi[:, None, None, None], rgb * (m_hand + m_obj).clamp(max=1), zeros)
+        mask_hoi = torch.where(has_hoi[:, None, None, None], (m_hand + m_obj).clamp(max=1), zeros1)
+        hoi_real = rgb * mask_hoi
+    sil, has_sil = zeros1, false
+    if m_hand is not None:
+        is_hand = domain == HAND
+        sil, has_sil = torch.where(is_hand[:, None, None, None], m_hand, sil), is_hand
+    if m_full is not None:
+        is_paired = domain == PAIRED
+        sil, has_sil = torch.where(is_paired[:, None, None, None], m_full, sil), has_sil | is_paired
     return DABatch(rgb=rgb, K=K, domain=domain, joints_2d=j2d, joints_3d=j3d, pose=pose, pose3d=pose3d,
-                   hand_target=target, has_target=has_target, hoi_real=hoi_real, has_hoi=has_hoi)
+                   hand_target=target, has_target=has_target, hoi_real=hoi_real, has_hoi=has_hoi,
+                   mask_hoi=mask_hoi, hand_silhouette=sil, has_silhouette=has_sil)
 
 
 def _tensor(v: Any, key: str) -> Any:

@@ -94,6 +94,16 @@ class DAPoseConfig:
     texture, the x' / x'' branches and the features behind them, but no longer bend the pose of m
     (with an untrained texture the L1 of x' rewards a small, curled render)."""
 
+    w_silhouette: float = 0.0
+    """Weight of a silhouette term on the mesh m of x in the joint phase (0: off, seed 000's Eq. 2).
+    Not one of the paper's losses: its weak supervision by segmentation masks made explicit on the
+    geometry. Per sample, the soft IoU loss ``1 - sum(a t) / sum(a + t - a t)`` (Kato et al., CVPR
+    2018) between m's soft silhouette a and the hand's full mask t (hand-only: s_Hand; paired: the
+    twin's mask_hand_full, which the object does not cut), and for HOI samples, which have no hand
+    mask, the share of a outside s_HOI. It bends the pose whatever ``render_geometry_grad`` says."""
+    silhouette_downsample: int = 2
+    """The silhouette term renders at image_size / this (the masks are area-averaged to match)."""
+
     # ------------------------------------------------------------------ g_GAN, d1, d2 (Sec. 3.3-3.4)
     gan_base: int = 16
     """Channels after the generator's first block."""
@@ -181,6 +191,9 @@ class DAPoseConfig:
             raise ValueError(f"adv_loss must be 'nonsaturating' or 'minimax', got {self.adv_loss!r}")
         if self.cpm_stages < 1 or self.cpm_kernel % 2 == 0:
             raise ValueError(f"need cpm_stages >= 1 and an odd cpm_kernel, got {self.cpm_stages}, {self.cpm_kernel}")
+        if self.w_silhouette < 0 or self.silhouette_downsample < 1 or self.image_size % self.silhouette_downsample:
+            raise ValueError(f"need w_silhouette >= 0 and a silhouette_downsample >= 1 that divides image_size "
+                             f"{self.image_size}, got {self.w_silhouette}, {self.silhouette_downsample}")
         for name in ("pretrain_steps", "refine_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

@@ -34,7 +34,7 @@ from .config import DAPoseConfig
 from .model import DAPoseOutput, HandMesh
 
 __all__ = [
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "generator_adversarial",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "generator_adversarial",
     "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
 ]
 
@@ -85,6 +85,30 @@ def image_l1(x_hat: Tensor, target: Tensor, mask: Tensor) -> Tensor:
     return masked_mean((x_hat - tgt).abs().mean((1, 2, 3)), mask)
 
 
+def silhouette_terms(sil: Tensor, b: DABatch) -> tuple[Tensor, Tensor]:
+    """The silhouette term of ``w_silhouette`` (see :class:`~hoikit.pipelines.da_pose.config.DAPoseConfig`).
+
+    Args:
+        sil: (B, 1, s, s) soft silhouette of the mesh of x, at the batch's resolution or an integer
+            fraction of it (the masks are area-averaged down to it).
+        b: the batch (``hand_silhouette``, ``has_silhouette``, ``mask_hoi``, ``has_hoi``).
+
+    Returns:
+        ``(iou, outside)``: the masked means over samples of the soft IoU loss
+        ``1 - sum(a t) / sum(a + t - a t)`` (Kato et al., CVPR 2018) against the full hand mask, and
+        over HOI samples without one of the share of the silhouette outside s_HOI,
+        ``sum(a (1 - s_HOI)) / sum(a)``.
+    """
+    s = sil.shape[-1]
+    t = F.adaptive_avg_pool2d(b.hand_silhouette.to(sil.dtype), s)
+    fg = F.adaptive_avg_pool2d(b.mask_hoi.to(sil.dtype), s)
+    inter = (sil * t).sum((1, 2, 3))
+    union = (sil + t - sil * t).sum((1, 2, 3))
+    iou = masked_mean(1.0 - inter / union.clamp_min(1e-6), b.has_silhouette)
+    outside = (sil * (1.0 - fg)).sum((1, 2, 3)) / sil.sum((1, 2, 3)).clamp_min(1e-6)
+    return iou, masked_mean(outside, b.has_hoi & ~b.has_silhouette)
+
+
 def _bce(logits: Tensor, label: float) -> Tensor:
     """(B,) patch-mean binary cross-entropy of (B, 1, h, w) logits against a constant label."""
     return F.binary_cross_entropy_with_logits(logits, torch.full_like(logits, label), reduction="none").mean((1, 2, 3))
@@ -113,6 +137,7 @@ class GeneratorLosses:
         img_adv: w_img_adv * adversarial terms of L_Img (0 in a warm-up pass).
         img_l1: w_img_l1 * L1 terms of L_Img (0 in a warm-up pass).
         diagnostics: {name: () detached tensor}, e.g. ``mpjpe_mm`` of y on labelled samples.
+        sil: w_silhouette * (IoU loss + outside share), None unless the pass has a silhouette.
     """
 
     heat: Tensor
@@ -120,9 +145,11 @@ class GeneratorLosses:
     img_adv: Tensor
     img_l1: Tensor
     diagnostics: dict[str, Tensor]
+    sil: Tensor | None = None
 
     def as_dict(self) -> dict[str, Tensor]:
-        return {"heat": self.heat, "pos": self.pos, "img_adv": self.img_adv, "img_l1": self.img_l1, **self.diagnostics}
+        extra = {} if self.sil is None else {"sil": self.sil}
+        return {"heat": self.heat, "pos": self.pos, "img_adv": self.img_adv, "img_l1": self.img_l1, **extra, **self.diagnostics}
 
 
 def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn.Module | None, cfg: DAPoseConfig) -> GeneratorLosses:
@@ -149,11 +176,16 @@ def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn
         if d1 is not None and d2 is not None:
             both = torch.cat([x2, x1])
             adv = sum(generator_adversarial(d(both), cfg.adv_loss).mean() * 2.0 for d in (d1, d2))
+    sil = None
     with torch.no_grad():
         err = (out.mesh.joints - b.joints_3d).norm(dim=-1).mean(-1) * 1000.0
         diag = {"mpjpe_mm": masked_mean(err, b.pose3d)}
+    if out.silhouette is not None:
+        iou, outside = silhouette_terms(out.silhouette, b)
+        sil = cfg.w_silhouette * (iou + outside)
+        diag.update(sil_iou_loss=iou.detach(), sil_outside=outside.detach())
     return GeneratorLosses(heat=cfg.w_heat * heat, pos=sum(pos), img_adv=cfg.w_img_adv * adv,
-                           img_l1=cfg.w_img_l1 * l1, diagnostics=diag)
+                           img_l1=cfg.w_img_l1 * l1, diagnostics=diag, sil=sil)
 
 
 @dataclass

@@ -26,12 +26,13 @@ rather than a weak-perspective scale, rotation-free 2D translation and its extra
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor, nn
 
-from ...geometry.camera import unproject
+from ...geometry.camera import crop_intrinsics, unproject
 from ...geometry.rotations import axis_angle_to_matrix, rotation_6d_to_matrix
 from ...hand.model import HandModel
 from ...nn import ConvEncoder, ConvolutionalPoseMachine, CPMOutput, EncoderDecoder, MLP, PatchDiscriminator
@@ -203,6 +204,19 @@ class NeuralRenderer(nn.Module):
         self.lights = Lights() if cfg.render_shading else None
         self.image_size = cfg.image_size
 
+    def silhouette(self, vertices: Tensor, K: Tensor, downsample: int = 1) -> Tensor:
+        """vertices (B, V, 3), K (B, 3, 3) -> (B, 1, S/d, S/d) soft silhouette at 1/``downsample`` of the
+        crop, with the edge blur (sigma, pixels^2) scaled by 1/d^2 so it spans the same part of the image."""
+        S, d = self.image_size, int(downsample)
+        with torch.autocast(vertices.device.type, enabled=False):
+            dt = vertices.dtype
+            K, st = K.to(dt), self.settings
+            if d > 1:
+                box = torch.tensor([[0.0, 0.0, S, S]], dtype=dt, device=K.device).expand(K.shape[0], 4)
+                K = crop_intrinsics(K, box, (S // d, S // d))
+                st = dataclasses.replace(st, sigma=st.sigma / d ** 2)
+            return soft_render([(vertices, self.faces, None)], K, (S // d, S // d), st, None).silhouette
+
     def forward(self, vertices: Tensor, colors: Tensor, K: Tensor) -> SoftRender:
         """vertices (B, V, 3) camera frame, colors (B, F, 3), K (B, 3, 3) -> :class:`SoftRender` at (S, S)
         on a black background (the background of the masked targets x * s_Hand)."""
@@ -240,6 +254,8 @@ class DAPoseOutput:
         mesh_prime: g_HME on (f', h'): the joints of x' for L_Pos.
         x_dprime: (B, 3, S, S) x'' = g_GAN(f, h, f', h').
         fpe_dprime: g_FPE(x'').
+        silhouette: (B, 1, S/d, S/d) soft silhouette of m with its geometry attached (d =
+            ``silhouette_downsample``; only when ``w_silhouette > 0``).
     """
 
     fpe: CPMOutput
@@ -250,6 +266,7 @@ class DAPoseOutput:
     mesh_prime: HandMesh | None = None
     x_dprime: Tensor | None = None
     fpe_dprime: CPMOutput | None = None
+    silhouette: Tensor | None = None
 
     @property
     def x_prime(self) -> Tensor | None:
@@ -306,8 +323,13 @@ class DAPoseNet(nn.Module):
         mesh_p = self.hme.decode(self.hme(fpe_p.features, fpe_p.heatmaps), K, self.cfg.image_size)
         x2 = self.gan(fpe.features, fpe.heatmaps, fpe_p.features, fpe_p.heatmaps)
         fpe_pp = self.fpe(x2)
+        sil = None
+        if self.cfg.w_silhouette > 0:
+            d = self.cfg.silhouette_downsample
+            sil = (render.silhouette if d == 1 and self.cfg.render_geometry_grad
+                   else self.nr.silhouette(mesh.vertices, K, d))
         return DAPoseOutput(fpe=fpe, mesh=mesh, colors=colors, render=render, fpe_prime=fpe_p, mesh_prime=mesh_p,
-                            x_dprime=x2, fpe_dprime=fpe_pp)
+                            x_dprime=x2, fpe_dprime=fpe_pp, silhouette=sil)
 
 
 def build_discriminators(cfg: DAPoseConfig) -> tuple[PatchDiscriminator, PatchDiscriminator]:

@@ -33,7 +33,7 @@ from .synthetic import RandomHOIDataset
 
 __all__ = ["DAPosePipeline", "PhaseSpec", "make_pipeline", "resolve_dataset"]
 
-GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1")
+GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1", "sil")
 
 
 DataSpec = Any  # a Dataset, a zero-argument callable returning one, or a string (see resolve_dataset)
@@ -176,6 +176,7 @@ class DAPosePipeline:
         if not full:
             losses.pop("img_adv")
             losses.pop("img_l1")
+            losses.pop("sil", None)
         if ctx.losses is None:  # every returned loss would be optimised: no diagnostics
             losses = {k: v for k, v in losses.items() if k in GENERATOR_LOSSES}
         return losses
