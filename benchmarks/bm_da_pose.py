@@ -2,7 +2,11 @@
 refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at the ``cpu`` (128x128)
 and ``paper`` (256x256) presets with random weights.
 
-    .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper]
+    .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper] [--silhouette]
+
+``--silhouette`` adds, per preset, the training step with the optional silhouette term
+(``w_silhouette=1``) rendered at full and at half resolution, against the step without it in the
+same run.
 
 Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no grad): x -> x' -> x''
 -> p(0) -> 50 steps of Eq. 6 -> z. A training step is what the shared trainer does in the joint
@@ -31,10 +35,11 @@ from hoikit.pipelines.da_pose.pipeline import GENERATOR_LOSSES  # noqa: E402
 from hoikit.train import StepContext  # noqa: E402
 
 
-def bench(preset: str, batch: int, repeats: int) -> tuple[float, float, float, int]:
-    """(ms per frame with refinement, without, training images/s, parameters of the generator side)."""
+def bench(preset: str, batch: int, repeats: int, **changes) -> tuple[float, float, float, int]:
+    """(ms per frame with refinement, without, training images/s, parameters of the generator side);
+    ``changes`` replace fields of the preset's config."""
     torch.manual_seed(0)
-    cfg = CONFIG_PRESETS[preset]()
+    cfg = CONFIG_PRESETS[preset]().replace(**changes)
     pipe = DAPosePipeline(cfg)
     data = collate([RandomHOIDataset(batch, cfg.image_size, seed=0)[i] for i in range(batch)])
     net = pipe.net.eval()
@@ -69,6 +74,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--batch", type=int, default=8, help="training batch (default 8)")
     ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(CONFIG_PRESETS))
+    ap.add_argument("--silhouette", action="store_true", help="also time training with the silhouette term")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
@@ -81,6 +87,11 @@ def main() -> None:
         c = CONFIG_PRESETS[name]()
         print(f"| {name} | {c.image_size}x{c.image_size} | {n_par / 1e6:.1f} | {ref:.0f} | {c.refine_steps} | {noref:.0f} | "
               f"{(ref - noref) / ref:.0%} | {ips:.2f} |", flush=True)
+        if args.silhouette:
+            for d in (1, 2):
+                _, _, ips_s, _ = bench(name, args.batch, args.repeats, w_silhouette=1.0, silhouette_downsample=d)
+                print(f"|   {name} + silhouette term at 1/{d} | | | | | | | {ips_s:.2f} ({ips / ips_s:.2f}x the step time) |",
+                      flush=True)
 
 
 if __name__ == "__main__":
