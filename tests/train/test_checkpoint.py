@@ -169,7 +169,8 @@ def test_resume_accepts_a_field_the_checkpoint_predates_at_its_default(tmp_path)
     ckpt_mod.save_checkpoint(ck, path)
     r = Trainer(toy_config(tmp_path, steps=3, resume="last"), make_toy).fit()
     assert r.step == 3
-    assert ckpt_mod.config_mismatches(cfg, json.loads(load_checkpoint(path)["config"])) == []
+    now = json.loads(load_checkpoint(find_latest(tmp_path))["config"])  # step 3: every field present
+    assert "jitter" in now["pipeline"] and ckpt_mod.config_mismatches(cfg, now) == []
     with pytest.raises(CheckpointError) as e:
         Trainer(toy_config(tmp_path, steps=4, resume=str(path), p_jitter=0.1), make_toy)
     assert "pipeline.jitter: absent (checkpoint) != 0.1 (now)" in str(e.value)
