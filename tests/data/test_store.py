@@ -162,3 +162,47 @@ def test_invalid_sample_rejected_before_writing(tmp_path):
     assert not w.is_done(0)
     with pytest.raises(ValueError, match="NaN"):
         w.write_shard(0, [HOISample(joints_3d=np.full((21, 3), np.nan, np.float32))])
+
+
+class DyingMaker(Maker):
+    """Kills its worker process (as a native crash would) at sample ``die_at``, the first
+    ``times`` times, counted in a file so that the count survives the dead processes."""
+
+    def __init__(self, die_at: int, counter, times: int):
+        super().__init__()
+        self.die_at, self.counter, self.times = die_at, str(counter), times
+
+    def __call__(self, i: int) -> HOISample:
+        if i == self.die_at:
+            import os
+            from pathlib import Path
+
+            p = Path(self.counter)
+            n = int(p.read_text()) if p.exists() else 0
+            if n < self.times:
+                p.write_text(str(n + 1))
+                os._exit(3)
+        return super().__call__(i)
+
+
+def test_a_dead_worker_restarts_the_pool_and_the_result_is_the_same(tmp_path, capsys):
+    root = tmp_path / "d"
+    write_dataset(root, 8, DyingMaker(5, tmp_path / "count", times=1), shard_size=2, workers=2, progress=False)
+    assert (tmp_path / "count").read_text() == "1"  # it did die once
+    write_dataset(tmp_path / "s", 8, Maker(), shard_size=2, progress=False)
+    assert _digest(root) == _digest(tmp_path / "s")
+    assert "worker died" in capsys.readouterr().err
+
+
+def test_a_worker_that_keeps_dying_is_named_and_written_shards_are_kept(tmp_path):
+    import hoikit.data.store as store
+
+    root = tmp_path / "d"
+    with pytest.raises(RuntimeError, match=r"worker died 3 times .*shards \[2\].*rerun the same command"):
+        write_dataset(root, 8, DyingMaker(5, tmp_path / "count", times=99), shard_size=2, workers=2, progress=False)
+    assert (tmp_path / "count").read_text() == str(store.POOL_RESTARTS + 1)
+    assert sorted(p.name for p in (root / "shards").iterdir()) == ["00000.zip", "00001.zip", "00003.zip"]
+    # a resume with a maker that no longer dies makes only the missing shard
+    m = Maker()
+    write_dataset(root, 8, m, shard_size=2, progress=False)
+    assert m.calls == [4, 5]

@@ -275,6 +275,44 @@ def _run_shard(args) -> tuple[int, int, dict]:
     return i, len(samples), stats
 
 
+#: How many times :func:`write_dataset` restarts its worker pool after a worker died.
+POOL_RESTARTS = 2
+
+
+def _run_pool(w: StoreWriter, make_sample, todo: list[int], workers: int, account, shards) -> None:
+    """Run the pending shards on ``workers`` spawned processes. A worker that dies (a native crash,
+    the OOM killer) breaks the pool: the shards it left unwritten are retried on a fresh pool, up to
+    :data:`POOL_RESTARTS` times, then a RuntimeError names them. Written shards are never redone.
+    (``multiprocessing.Pool`` would silently replace the dead worker and wait forever for its shard.)"""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no inherited GL / torch threads
+    for attempt in range(POOL_RESTARTS + 1):
+        futures, seen = [], set()
+        try:
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_worker_init) as pool:
+                futures = [pool.submit(_run_shard, (w, make_sample, i)) for i in todo]
+                for fut in as_completed(futures):
+                    _, n, st = fut.result()
+                    seen.add(fut)
+                    account(n, st)
+            return
+        except BrokenProcessPool as e:
+            for fut in futures:  # shards finished before the break still count
+                if fut not in seen and fut.done() and not fut.cancelled() and fut.exception() is None:
+                    account(*fut.result()[1:])
+            todo = w.pending(shards)
+            if attempt == POOL_RESTARTS:
+                raise RuntimeError(
+                    f"a generation worker died {attempt + 1} times (a crash in native code or the OOM killer) with "
+                    f"shards {todo} of {w.root} unwritten; the {w.num_shards - len(w.pending())} shards written are "
+                    f"kept: rerun the same command to resume, with --workers 1 to see the crash") from e
+            print(f"\nwarning: a generation worker died; restarting the pool for the {len(todo)} unwritten shards",
+                  file=sys.stderr, flush=True)
+
+
 def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int], HOISample], shard_size: int = 64,
                   meta: dict | None = None, shards: tuple[int, int] | None = None, workers: int = 1,
                   compress: bool = False, progress: bool = True, stats_line: Callable[[dict], str] | None = None,
@@ -312,12 +350,7 @@ def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int
                 _, n, st = _run_shard((w, make_sample, i))
                 account(n, st)
         else:
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no inherited GL / torch threads
-            with ctx.Pool(min(workers, len(todo)), initializer=_worker_init) as pool:
-                for _, n, st in pool.imap_unordered(_run_shard, [(w, make_sample, i) for i in todo]):
-                    account(n, st)
+            _run_pool(w, make_sample, todo, workers, account, shards)
     finally:
         bar.close()
     w.stats = total
