@@ -105,3 +105,34 @@ def test_two_balanced_steps_on_generated_data(tmp_path, folders):
     cfg = dataclasses.replace(preset, batch_size=2, out_dir=str(tmp_path), tensorboard=False, pipeline=pc)
     res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
     assert res.finished and res.step == 2 and all(np.isfinite(v) for v in res.losses.values())
+
+
+def test_fitted_camera_prior_puts_the_anchor_at_the_true_depth(folders):
+    """With hand_extent_m = implied_hand_extent of a sample, p = 0 places that sample's anchor joint
+    (middle MCP) exactly at its labelled depth; the fit over a folder is the median of those."""
+    from hoikit.pipelines.da_pose import CONFIG_PRESETS, DAPoseNet, fit_hand_extent, implied_hand_extent
+    from hoikit.pipelines.da_pose.model import ANCHOR_JOINT
+
+    ds = DomainDataset(folders["hand"], "hand", 64)
+    cfg = CONFIG_PRESETS["cpu-tiny"]()
+    per = []
+    for i in range(len(ds)):
+        s = ds[i]
+        K = torch.as_tensor(s["K"], dtype=torch.float32).reshape(1, 3, 3)
+        z = float(s["joints_3d"][ANCHOR_JOINT, 2])
+        e = float(implied_hand_extent([z], [float(K[0, 0, 0])], 64, cfg.crop_fill)[0])
+        net = DAPoseNet(cfg.replace(hand_extent_m=e))
+        m = net.hme.decode(torch.zeros(1, net.hme.layout.dim), K, 64)
+        assert float(m.joints[0, ANCHOR_JOINT, 2]) == pytest.approx(z, rel=1e-5)
+        per.append(e)
+    assert fit_hand_extent(ds, cfg.crop_fill, 64) == pytest.approx(float(np.median(per)), rel=1e-9)
+    # log-normal depths around a known extent: the median recovers it, the mean would not
+    g = torch.Generator().manual_seed(0)
+    f = 100.0 + 200.0 * torch.rand(4001, generator=g, dtype=torch.float64)
+    z = f * 0.17 / (0.75 * 128) * torch.exp(0.4 * torch.randn(4001, generator=g, dtype=torch.float64))
+    ext = implied_hand_extent(z, f, 128, 0.75)
+    assert float(ext.median()) == pytest.approx(0.17, rel=0.03) and float(ext.mean()) > 0.17 * 1.05
+    with pytest.raises(ValueError, match="finite and > 0"):
+        implied_hand_extent([0.4, -0.1], [200.0, 200.0], 128, 0.75)
+    with pytest.raises(ValueError, match="hand= folder"):
+        fit_hand_extent([{"K": np.eye(3), "has_pose": False}], 0.75, 64)

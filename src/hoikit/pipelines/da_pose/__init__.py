@@ -18,7 +18,7 @@ from .model import (
 from .pipeline import DAPosePipeline, PhaseSpec, make_pipeline, resolve_dataset
 from .refine import DAPosePrediction, RefineResult, infer, refine_params, reprojection_energy
 from .synthetic import RandomHOIDataset, random_hand_params
-from .data import DomainDataset, mixed_dataset, parse_data_spec
+from .data import DomainDataset, fit_hand_extent, implied_hand_extent, mixed_dataset, parse_data_spec
 from .evaluate import evaluate_predictions, joint_metrics, run_evaluation
 
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
@@ -43,5 +43,6 @@ __all__ = [
     "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
     "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult",
     "RandomHOIDataset", "random_hand_params", "DomainDataset", "mixed_dataset", "parse_data_spec",
+    "implied_hand_extent", "fit_hand_extent",
     "evaluate_predictions", "joint_metrics", "run_evaluation",
 ]

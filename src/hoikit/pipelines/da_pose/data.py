@@ -22,7 +22,10 @@ import torch
 
 from .batch import HAND, HOI, PAIRED
 
-__all__ = ["DomainDataset", "BalancedDomains", "parse_data_spec", "mixed_dataset", "balanced_dataset", "DOMAIN_FIELDS"]
+__all__ = [
+    "DomainDataset", "BalancedDomains", "parse_data_spec", "mixed_dataset", "balanced_dataset", "DOMAIN_FIELDS",
+    "implied_hand_extent", "fit_hand_extent",
+]
 
 _BASE = ("rgb", "K", "mask_hand", "joints_2d", "joints_3d")
 #: The fields each domain loads.
@@ -103,6 +106,68 @@ class DomainDataset(torch.utils.data.Dataset):
         d["domain"] = _CODES[self.domain]
         d["has_pose"] = "joints_2d" in d
         return d
+
+
+def implied_hand_extent(anchor_depth: Any, focal: Any, image_size: int, crop_fill: float) -> torch.Tensor:
+    """The ``hand_extent_m`` that makes g_HME's camera prior exact for each sample.
+
+    At a zero log-depth offset the camera part of p puts the anchor joint at
+    ``z_ref = f_x * hand_extent / (crop_fill * S)`` (:mod:`.model`), so a sample whose anchor lies
+    at depth ``z`` is matched by ``hand_extent = z * crop_fill * S / f_x``.
+
+    Args:
+        anchor_depth: (N,) camera-frame depth of the anchor joint (middle-finger MCP), metres.
+        focal: (N,) the crop's f_x, pixels.
+        image_size: crop side S.
+        crop_fill: the config's ``crop_fill``.
+
+    Returns:
+        (N,) float64 extents, metres.
+    """
+    z = torch.as_tensor(anchor_depth, dtype=torch.float64).reshape(-1)
+    f = torch.as_tensor(focal, dtype=torch.float64).reshape(-1)
+    if z.shape != f.shape:
+        raise ValueError(f"anchor_depth and focal must have the same length, got {tuple(z.shape)} and {tuple(f.shape)}")
+    if not (torch.isfinite(z).all() and torch.isfinite(f).all()) or (z <= 0).any() or (f <= 0).any():
+        raise ValueError("anchor depths and focal lengths must be finite and > 0 (a joint behind the camera, or a "
+                         "broken K?)")
+    return z * crop_fill * float(image_size) / f
+
+
+def fit_hand_extent(dataset: torch.utils.data.Dataset, crop_fill: float, image_size: int,
+                    max_samples: int = 1000) -> float:
+    """Fit the camera prior to labelled training crops: the median of :func:`implied_hand_extent`
+    over up to ``max_samples`` evenly spaced items of ``dataset`` that carry 3D joints.
+
+    Use it on D_Hand (the labelled domain), never on HOI images, whose 3D labels seed 000 does not
+    use. The median, not the mean: a log-normal spread of depths at fixed crop fill would bias a
+    mean upwards.
+
+    Args:
+        dataset: items as :class:`DomainDataset` gives them (``joints_3d`` (21, 3), ``K`` (3, 3),
+            ``has_pose``), already cropped to ``image_size``.
+        crop_fill, image_size: the model config's values.
+        max_samples: how many items to read.
+
+    Returns:
+        hand_extent_m, metres.
+    """
+    from .model import ANCHOR_JOINT
+
+    n = len(dataset)
+    if n == 0:
+        raise ValueError("fit_hand_extent needs a non-empty dataset")
+    idx = sorted({int(i) for i in torch.linspace(0, n - 1, min(n, max_samples)).round().tolist()})
+    z, f = [], []
+    for i in idx:
+        d = dataset[i]
+        if not d.get("has_pose", "joints_3d" in d) or "joints_3d" not in d:
+            continue
+        z.append(float(torch.as_tensor(d["joints_3d"])[ANCHOR_JOINT, 2]))
+        f.append(float(torch.as_tensor(d["K"]).reshape(3, 3)[0, 0]))
+    if not z:
+        raise ValueError("no item of the dataset has 3D joints: fit the camera prior on D_Hand (a hand= folder)")
+    return float(implied_hand_extent(torch.tensor(z), torch.tensor(f), image_size, crop_fill).median())
 
 
 def parse_data_spec(spec: str) -> list[tuple[str | None, str]]:
