@@ -303,3 +303,17 @@ def test_predict_errors_are_clear(tmp_path, ckpt, photo, capsys):
     assert "--fov" in err("--fov", "200")
     assert "--context" in err("--context", "0")
     assert not (tmp_path / "o").exists()  # nothing written on an error
+
+
+def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, capsys):
+    runs = {}
+    for name, extra in (("eq6", []), ("held", ["--refine-hold-depth"])):
+        out = tmp_path / name
+        assert main(["eval", "da-pose", "--ckpt", str(ckpt), "--data", str(folders["paired"]), "--out", str(out),
+                     "--limit", "2", "--report", "0", *extra]) == 0
+        runs[name] = json.loads((out / "metrics.json").read_text())
+    capsys.readouterr()
+    assert runs["eq6"]["refine_depth"] is True and runs["held"]["refine_depth"] is False
+    # the same p(0), a different p(T)
+    assert runs["eq6"]["metrics"]["no_refine"] == runs["held"]["metrics"]["no_refine"]
+    assert runs["eq6"]["metrics"]["refined"] != runs["held"]["metrics"]["refined"]

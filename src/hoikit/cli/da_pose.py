@@ -79,6 +79,8 @@ def _eval(args: argparse.Namespace) -> int:
 
         ds = torch.utils.data.Subset(ds, range(args.limit))
     refine = not args.no_refine
+    if args.refine_hold_depth:
+        net.cfg = net.cfg.replace(refine_depth=False)
     print(f"hoikit eval da-pose: {len(ds)} samples of {args.data}, checkpoint step {step} "
           f"({net.cfg.image_size}x{net.cfg.image_size}), {'with' if refine else 'without'} test-time refinement", flush=True)
 
@@ -101,6 +103,7 @@ def _eval(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "refine": refine,
+           "refine_depth": net.cfg.refine_depth,
            "image_size": net.cfg.image_size, "seconds": run.seconds, "seconds_per_frame": run.seconds / ev.samples,
            **ev.to_dict(), "per_sample": run.per_sample()}
     if args.protocol:  # a benchmark's official alignment and units on the final predictions
@@ -155,6 +158,8 @@ def add_eval_parser(sub) -> None:
                    help="crop side over the joints' box's longer side (default 1.8, the training crops' framing)")
     p.add_argument("--out", type=Path, default=Path("out/eval_da_pose"), help="output folder (default: out/eval_da_pose)")
     p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement (faster; no 'refined' column)")
+    p.add_argument("--refine-hold-depth", action="store_true",
+                   help="hold the camera depth of p fixed during Eq. 6 (pipeline.refine_depth=false; not in the paper)")
     p.add_argument("--batch-size", type=int, default=8, help="crops per forward pass (default 8)")
     p.add_argument("--limit", type=int, default=None, help="evaluate the first N samples only")
     p.add_argument("--protocol", default=None, choices=list(PROTOCOLS),

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from hoikit.geometry import intrinsics_from_fov, project
-from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, infer, refine_params
+from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, infer, refine_params, reprojection_energy
 
 
 def test_refinement_reduces_reprojection_error_to_known_truth():
@@ -36,6 +36,23 @@ def test_refinement_reduces_reprojection_error_to_known_truth():
     with pytest.raises(ValueError):
         refine_params(hme, p0, target[:, :20], K, S)
 
+    # hold_depth: the log-depth entry stays at p0's to the bit, every other entry descends as before
+    held = refine_params(hme, p0, target, K, S, steps=cfg.refine_steps, gamma=cfg.refine_gamma, hold_depth=True)
+    d = hme.layout.depth_index
+    assert d == 60 and torch.equal(held.params[:, d], p0[:, d])
+    assert not torch.equal(held.params[:, :d], p0[:, :d])
+    assert (held.energy[1:] <= held.energy[:-1] + 1e-9).all() and (px(held.params) < px(p0)).all()
+    # with the depth entry's step zero the other entries follow the same descent as a manual loop
+    p = p0.clone()
+    for _ in range(3):
+        p.requires_grad_(True)
+        with torch.enable_grad():
+            (gr,) = torch.autograd.grad(reprojection_energy(hme, p, target, K, S).sum(), p)
+        gr[:, d] = 0.0
+        p = (p - cfg.refine_gamma * gr).detach()
+    three = refine_params(hme, p0, target, K, S, steps=3, gamma=cfg.refine_gamma, hold_depth=True)
+    assert torch.allclose(three.params, p, atol=1e-7, rtol=0)
+
 
 def test_infer_outputs(tiny_batch):
     cfg = DAPoseConfig(refine_steps=3)
@@ -47,6 +64,11 @@ def test_infer_outputs(tiny_batch):
     assert pred.vertices.shape == (2, 778, 3) and pred.joints.shape == pred.joints_x.shape == (2, 21, 3)
     assert pred.heatmap_joints.shape == pred.joints_2d.shape == (2, 21, 2) and pred.energy.shape == (4, 2)
     assert not torch.equal(pred.params, pred.params_init)
+    net.cfg = cfg.replace(refine_depth=False)
+    held = infer(net, x, K)
+    d = net.hme.layout.depth_index
+    assert torch.equal(held.params[:, d], held.params_init[:, d]) and not torch.equal(held.params, held.params_init)
+    net.cfg = cfg
     plain = infer(net, x, K, refine=False)
     assert torch.equal(plain.params, plain.params_init) and plain.energy.shape == (1, 2)
     assert torch.allclose(plain.params_init, pred.params_init)

@@ -69,6 +69,11 @@ class ParamLayout:
         """Length of ``p``: rotation + articulation + shape + 3."""
         return self.rotation + self.articulation + self.shape + 3
 
+    @property
+    def depth_index(self) -> int:
+        """Index in ``p`` of the camera's log-depth offset c (the last entry)."""
+        return self.dim - 1
+
     def split(self, p: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(rotation (B, 3|6), articulation (B, A), shape (B, S), camera (B, 3))`` of ``p (B, dim)``."""
         if p.dim() != 2 or p.shape[1] != self.dim:

@@ -14,6 +14,8 @@ a 0.01 step is stable (``hoikit.hand.FitConfig.seed000_refinement`` makes the sa
 camera part included) rather than through ``hoikit.hand.fit_to_keypoints``, whose variables are the
 hand model's raw pose, shape and metric translation: Eq. 6 is a descent on p itself, and the
 step's meaning depends on that parametrisation. Every sample descends independently (batched).
+``DAPoseConfig.refine_depth = False`` holds p's depth entry fixed during the descent (not in the
+paper; see that field for why).
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ def reprojection_energy(hme: HandMeshEstimator, p: Tensor, target: Tensor, K: Te
 
 
 def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
-                  gamma: float = 0.01, weights: Tensor | None = None) -> RefineResult:
+                  gamma: float = 0.01, weights: Tensor | None = None, hold_depth: bool = False) -> RefineResult:
     """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``.
 
     Args:
@@ -66,6 +68,8 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         steps: T.
         gamma: step size.
         weights: optional (B, 21) per-joint weights (Eq. 6 has none).
+        hold_depth: keep the camera's log-depth offset (``hme.layout.depth_index``) at p0's; Eq. 6
+            moves every entry (``DAPoseConfig.refine_depth``).
 
     Returns:
         :class:`RefineResult`. Runs with gradients enabled even under ``torch.no_grad()``; the
@@ -77,6 +81,9 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
     if steps < 0 or gamma < 0:
         raise ValueError(f"need steps >= 0 and gamma >= 0, got {steps}, {gamma}")
     target, K = target.detach(), K.detach()
+    step = torch.full((p0.shape[1],), gamma, dtype=p0.dtype, device=p0.device)
+    if hold_depth:
+        step[hme.layout.depth_index] = 0.0
     history = []
     with torch.enable_grad():
         p = p0.detach().clone().requires_grad_(True)
@@ -84,7 +91,7 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
             e = reprojection_energy(hme, p, target, K, image_size, weights)
             (g,) = torch.autograd.grad(e.sum(), p)
             history.append(e.detach())
-            p = (p - gamma * g).detach().requires_grad_(True)
+            p = (p - step * g).detach().requires_grad_(True)
         with torch.no_grad():
             history.append(reprojection_energy(hme, p, target, K, image_size, weights))
     return RefineResult(params=p.detach(), energy=torch.stack(history))
@@ -153,7 +160,7 @@ def infer(net: DAPoseNet, x: Tensor, K: Tensor, refine: bool = True, steps: int 
     mesh0 = net.hme.decode(p0, K, S)
     if refine and (steps if steps is not None else cfg.refine_steps) > 0:
         res = refine_params(net.hme, p0, peaks.points, K, S, cfg.refine_steps if steps is None else steps,
-                            cfg.refine_gamma if gamma is None else gamma)
+                            cfg.refine_gamma if gamma is None else gamma, hold_depth=not cfg.refine_depth)
         p, energy = res.params, res.energy
         mesh = net.hme.decode(p, K, S)
     else:
