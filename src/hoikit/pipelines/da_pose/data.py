@@ -141,7 +141,9 @@ def fit_hand_extent(dataset: torch.utils.data.Dataset, crop_fill: float, image_s
 
     Use it on D_Hand (the labelled domain), never on HOI images, whose 3D labels seed 000 does not
     use. The median, not the mean: a log-normal spread of depths at fixed crop fill would bias a
-    mean upwards.
+    mean upwards. (Measured on the ``cpu`` preset: the fit gives 0.169 for the default 0.18, and a
+    hand-only estimator trained with it is level with the default one; the network learns the depth
+    offset either way. docs/reproduction.md, seed 000.)
 
     Args:
         dataset: items as :class:`DomainDataset` gives them (``joints_3d`` (21, 3), ``K`` (3, 3),
