@@ -185,6 +185,15 @@ class DyingMaker(Maker):
         return super().__call__(i)
 
 
+def test_a_resume_removes_the_temporary_files_of_a_killed_run(tmp_path):
+    root = tmp_path / "d"
+    write_dataset(root, 4, Maker(), shard_size=2, shards=(0, 2), progress=False)
+    stale = root / "shards" / ".00001.zip.tmp-12345"
+    stale.write_bytes(b"half a shard")
+    write_dataset(root, 4, Maker(), shard_size=2, progress=False)
+    assert not stale.exists() and sorted(p.name for p in (root / "shards").iterdir()) == ["00000.zip", "00001.zip"]
+
+
 def test_a_dead_worker_restarts_the_pool_and_the_result_is_the_same(tmp_path, capsys):
     root = tmp_path / "d"
     write_dataset(root, 8, DyingMaker(5, tmp_path / "count", times=1), shard_size=2, workers=2, progress=False)
@@ -201,6 +210,7 @@ def test_a_worker_that_keeps_dying_is_named_and_written_shards_are_kept(tmp_path
     with pytest.raises(RuntimeError, match=r"worker died 3 times .*shards \[2\].*rerun the same command"):
         write_dataset(root, 8, DyingMaker(5, tmp_path / "count", times=99), shard_size=2, workers=2, progress=False)
     assert (tmp_path / "count").read_text() == str(store.POOL_RESTARTS + 1)
+    # no temporary file is left behind, not even by the workers killed with the broken pool
     assert sorted(p.name for p in (root / "shards").iterdir()) == ["00000.zip", "00001.zip", "00003.zip"]
     # a resume with a maker that no longer dies makes only the missing shard
     m = Maker()

@@ -220,6 +220,16 @@ class StoreWriter:
     def complete(self) -> bool:
         return not self.pending()
 
+    def remove_stale_temps(self, shards: Iterable[int]) -> int:
+        """Delete the temporary files a killed writer left for ``shards`` (``.00007.zip.tmp-PID``);
+        call it only for shards this run owns. Returns how many were removed."""
+        n = 0
+        for i in shards:
+            for t in (self.root / "shards").glob(f".{self.shard_path(i).name}.tmp-*"):
+                t.unlink(missing_ok=True)
+                n += 1
+        return n
+
 
 class _Progress:
     """A one-line stderr progress bar: done/total, samples/s, ETA and extra statistics."""
@@ -304,6 +314,7 @@ def _run_pool(w: StoreWriter, make_sample, todo: list[int], workers: int, accoun
                 if fut not in seen and fut.done() and not fut.cancelled() and fut.exception() is None:
                     account(*fut.result()[1:])
             todo = w.pending(shards)
+            w.remove_stale_temps(todo)  # the pool's other workers are killed mid-write
             if attempt == POOL_RESTARTS:
                 raise RuntimeError(
                     f"a generation worker died {attempt + 1} times (a crash in native code or the OOM killer) with "
@@ -336,6 +347,7 @@ def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int
     """
     w = StoreWriter(root, num_samples, shard_size, meta, compress)
     todo = w.pending(shards)
+    w.remove_stale_temps(todo)  # left by a killed earlier run
     bar = _Progress(sum(len(w.shard_range(i)) for i in todo), stream, progress)
     total: dict = {}
 
