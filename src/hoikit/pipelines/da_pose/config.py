@@ -160,8 +160,8 @@ class DAPoseConfig:
     refine_depth: bool = True
     """Let Eq. 6 move every entry of p (True, the paper). False holds the camera's log-depth offset
     at p(0)'s: a 2D energy barely constrains depth, and with a wrong hand shape the descent trades
-    depth for a better 2D fit (the shipped model, 200 severe-occlusion images: p(T) +5.7 mm absolute
-    error with it, +0.3 mm with it held; root-relative -0.5 mm either way; docs/reproduction.md)."""
+    depth for a better 2D fit (the shipped model, 300 severe-occlusion images: p(T) - p(0) +6.1 mm
+    absolute error with it, +0.4 mm with it held; root-relative -0.7 mm either way; docs/reproduction.md)."""
     eval_refine: bool = True
     """Evaluate with the refinement (the metrics without it are reported as well)."""
 
