@@ -2,6 +2,7 @@ from types import SimpleNamespace
 
 import pytest
 import torch
+from torch.nn import functional as F
 
 from hoikit.geometry.camera import project
 from hoikit.pipelines.rgbd_recon import (
@@ -102,6 +103,28 @@ def test_sparse_and_dense_losses_vanish_at_ground_truth_and_have_units():
     assert float(sparse_losses(out, b, cfg)["occlusion"]) == pytest.approx(0.0, abs=1e-6)
     out.occlusion_logits = torch.zeros(2, 21)
     assert float(sparse_losses(out, b, cfg)["occlusion"]) == pytest.approx(0.6931, abs=1e-4)
+    # the per-pixel mask: its map is read at the labelled joints (a map linear in u is read exactly)
+    S = cfg.image_size
+    cu = torch.arange(S // 4) * 4 + 1.5  # feature cell centres, image pixels
+    a, u0 = 0.2, S / 2
+    out.occlusion_map = (a * (cu - u0)).expand(2, 1, S // 4, S // 4).clone()
+    out.occlusion_logits = None
+    u = b.joints_2d[..., 0]
+    assert float(u.min()) > 1.5 and float(u.max()) < float(cu[-1])  # inside the cell centres
+    ref = F.binary_cross_entropy_with_logits(a * (u - u0), (~b.joint_visible).float(), reduction="none").mean(-1).mean()
+    assert float(sparse_losses(out, b, cfg)["occlusion"]) == pytest.approx(float(ref), rel=1e-5)
+    out.occlusion_map = None
+    # occlusion_label="object": the target is the object-occluded joints, on samples that have them
+    cfg_o = RGBDReconConfig(occlusion_label="object")
+    b.joint_visible = (torch.arange(21) < 5) | (torch.arange(21) > 15)
+    b.joint_visible = b.joint_visible.expand(2, 21).clone()
+    b.joint_obj_occluded = ~b.joint_visible & (torch.arange(21) < 10)
+    b.has_object_occlusion = torch.tensor([True, False])
+    out.occlusion_logits = torch.where(b.joint_obj_occluded, 50.0, -50.0)
+    assert float(sparse_losses(out, b, cfg_o)["occlusion"]) == pytest.approx(0.0, abs=1e-6)
+    assert float(sparse_losses(out, b, cfg)["occlusion"]) > 1.0  # the "any" target differs
+    out.occlusion_logits[1] = 50.0  # the unlabelled sample does not count
+    assert float(sparse_losses(out, b, cfg_o)["occlusion"]) == pytest.approx(0.0, abs=1e-6)
     # samples without a mesh label do not count
     b.has_hand_mesh[:] = False
     b.has_object_mesh[:] = False

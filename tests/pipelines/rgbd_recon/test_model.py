@@ -7,7 +7,8 @@ from hoikit.geometry import axis_angle_to_matrix
 from hoikit.hand import HandModel
 from hoikit.pipelines.rgbd_recon import (
     CONFIG_PRESETS, NUM_NODES, RGBDReconConfig, RGBDReconNet, box_trilinear, count_macs, count_parameters,
-    hand_point_features, kabsch_rotation, soft_argmax, normalize_depth, occlusion_weight, reference_depth, sample_at, sparse_edges,
+    hand_point_features, kabsch_rotation, soft_argmax, normalize_depth, occlusion_weight, pixel_occlusion_weight, reference_depth,
+    sample_at, sparse_edges,
 )
 
 S = 64
@@ -60,6 +61,8 @@ def test_module_switches_and_errors():
         RGBDReconConfig(image_size=72)
     with pytest.raises(ValueError, match="input_mode"):
         RGBDReconConfig(input_mode="rgbdd")
+    with pytest.raises(ValueError, match="occlusion_mask"):
+        RGBDReconConfig(occlusion_mask="joint")
 
 
 def test_occlusion_weight_eq3():
@@ -102,6 +105,67 @@ def test_occlusion_predictor_learns_from_its_labels_only_unless_asked(mask_grad)
     assert moved == mask_grad
     g2 = torch.autograd.grad(out.occlusion_logits.sum(), head, allow_unused=True)
     assert all(x is not None for x in g2) and g2[-1].abs().sum() > 0  # the BCE still trains it
+
+
+def test_pixel_mask_shapes_and_formula():
+    """occlusion_mask="pixel": a logit per feature pixel, weights 1 - sigmoid, the image mean as
+    rgb_weight, and per-joint logits read at the predicted 2D joints."""
+    net = RGBDReconNet(RGBDReconConfig(occlusion_mask="pixel"))
+    rgb, depth, K = _inputs()
+    f = net.fusion(rgb, depth, K)
+    assert f.occlusion_logits is None and f.occlusion_map.shape == (2, 1, S // 4, S // 4)
+    torch.testing.assert_close(f.rgb_weight_map, 1 - torch.sigmoid(f.occlusion_map))
+    torch.testing.assert_close(f.rgb_weight, f.rgb_weight_map.mean((1, 2, 3)))
+    assert 0.85 < float(f.rgb_weight.detach().mean()) < 0.91  # initialised near 0.88, as the per-image head
+    out = net(rgb, depth, K)
+    assert out.occlusion_map.shape == (2, 1, S // 4, S // 4) and out.occlusion_logits.shape == (2, 21)
+    torch.testing.assert_close(out.occlusion_logits, sample_at(out.occlusion_map, out.uv[:, :21], 4)[..., 0])
+    # the logits read at the predicted joints send no gradient into the 2D pose network
+    g = torch.autograd.grad(out.occlusion_logits.sum(), list(net.sparse.parameters()), allow_unused=True)
+    assert all(x is None or float(x.abs().sum()) == 0.0 for x in g)
+    torch.testing.assert_close(pixel_occlusion_weight(torch.tensor([[[[0.0, 2.0]]]])),
+                               torch.tensor([[[[0.5, 1 - 1 / (1 + math.exp(-2.0))]]]]))
+    with pytest.raises(ValueError, match=r"\(B, 1, h, w\)"):
+        pixel_occlusion_weight(torch.zeros(2, 21))
+
+
+def test_pixel_mask_hides_rgb_only_where_it_says_occluded():
+    """A map that says "occluded" on the left half: there the texture half of the dense fusion's
+    input no longer depends on the RGB image (it is 0), on the right half it still does, and the
+    depth half is untouched."""
+    net = RGBDReconNet(RGBDReconConfig(occlusion_mask="pixel")).eval()
+    rgb, depth, K = _inputs()
+
+    def left_occluded(module, args, out):
+        m = torch.full_like(out, -30.0)
+        m[..., : out.shape[-1] // 2] = 30.0
+        return m
+
+    seen = []
+    net.fusion.occlusion.register_forward_hook(left_occluded)
+    net.fusion.fuse.register_forward_hook(lambda module, args, out: seen.append(args[0]))
+    with torch.no_grad():
+        a = net.fusion(rgb, depth, K)
+        net.fusion(torch.rand_like(rgb), depth, K)
+    C, h = net.cfg.hg_channels, S // 8
+    ta, tb = seen[0][:, :C], seen[1][:, :C]
+    assert float(ta[..., :h].abs().max()) < 1e-9 and float(tb[..., :h].abs().max()) < 1e-9
+    assert not torch.allclose(ta[..., h:], tb[..., h:], atol=1e-3)
+    torch.testing.assert_close(ta[..., h:], a.texture[..., h:])  # weight 1 - sigmoid(-30) = 1
+    torch.testing.assert_close(seen[0][:, C:], seen[1][:, C:])
+    assert float(a.rgb_weight.mean()) == pytest.approx(0.5, abs=1e-6)
+
+
+@pytest.mark.parametrize("mask_grad", [False, True])
+def test_pixel_mask_predictor_learns_from_its_labels_only_unless_asked(mask_grad):
+    net = RGBDReconNet(RGBDReconConfig(occlusion_mask="pixel", occlusion_mask_grad=mask_grad))
+    rgb, depth, K = _inputs()
+    out = net.fusion(rgb, depth, K)
+    head = list(net.fusion.occlusion.parameters())
+    g = torch.autograd.grad(out.fused.square().sum(), head, allow_unused=True, retain_graph=True)
+    assert any(x is not None and x.abs().sum() > 0 for x in g) == mask_grad
+    g2 = torch.autograd.grad(out.occlusion_map.sum(), head, allow_unused=True)
+    assert all(x is not None for x in g2) and g2[-1].abs().sum() > 0
 
 
 def test_reference_and_normalized_depth():

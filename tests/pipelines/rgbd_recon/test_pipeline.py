@@ -61,6 +61,40 @@ def test_dataset_is_camera_frame_and_metric(rgbd_ds):
     assert in_obj.any() and (s["sdf_hand"] < 0).any()
 
 
+def test_object_occlusion_labels(rgbd_ds):
+    """Occluded by the object = not visible and on an object pixel; self-occlusion and joints
+    outside the image do not count. The dataset's labels are those of its raw samples."""
+    from hoikit.data import HOIDataset
+    from hoikit.pipelines.rgbd_recon import object_occluded_joints
+
+    m = np.zeros((10, 10), np.uint8)
+    m[:, 5:] = 1  # the object covers the right half
+    uv = np.zeros((21, 2))
+    uv[:, 1] = 4.0
+    uv[0:4, 0] = (7.2, 7.2, 2.0, 2.0)  # on the object / on the object / elsewhere / elsewhere
+    uv[4, 0] = 12.0  # outside the image
+    uv[5, 0] = 4.6  # rounds to column 5: the object
+    vis = np.ones(21, bool)
+    vis[[1, 3, 4, 5]] = False
+    got = object_occluded_joints(uv, vis, m)
+    assert got.tolist() == [False, True, False, False, False, True] + [False] * 15
+    with pytest.raises(ValueError, match="joints_2d"):
+        object_occluded_joints(uv[:20], vis, m)
+    raw = HOIDataset(rgbd_ds.root)
+    n_obj = n_any = 0
+    for i in range(len(rgbd_ds)):
+        s, r = rgbd_ds[i], raw[i]
+        assert bool(s["has_object_occlusion"])
+        want = object_occluded_joints(r.joints_2d, r.joint_visible, r.mask_object)
+        assert s["joint_obj_occluded"].numpy().tolist() == want.tolist()
+        assert not (s["joint_obj_occluded"] & s["joint_visible"]).any()
+        n_obj, n_any = n_obj + int(want.sum()), n_any + int((~r.joint_visible).sum())
+    assert n_obj <= n_any and n_any > 0
+    b = prepare_batch(collate([rgbd_ds[i] for i in range(2)]), 64)
+    assert b.joint_obj_occluded.shape == (2, 21) and b.has_object_occlusion.all()
+    assert rotate_batch(b, torch.tensor([0.3, -0.2])).joint_obj_occluded.equal(b.joint_obj_occluded)
+
+
 def test_collate_prepare_resize_and_errors(rgbd_ds):
     batch = collate([rgbd_ds[i] for i in range(3)])
     b = prepare_batch(batch, 128, sdf_points=25)
@@ -116,7 +150,8 @@ def test_two_step_training_of_every_preset(preset, tmp_path, rgbd_ds):
 
 
 @pytest.mark.parametrize("variant", [dict(input_mode="rgb"), dict(input_mode="depth"), dict(input_mode="rgbd"),
-                                     dict(use_pom=False, use_mam=False, use_scm=False), dict(interaction_warmup_steps=1)])
+                                     dict(use_pom=False, use_mam=False, use_scm=False), dict(interaction_warmup_steps=1),
+                                     dict(occlusion_mask="pixel"), dict(occlusion_label="object")])
 def test_ablation_variants_train(variant, tmp_path, rgbd_ds):
     res = _train("cpu-tiny", tmp_path, rgbd_ds, **variant).fit()
     assert res.step == 2 and all(np.isfinite(v) for v in res.losses.values())

@@ -7,16 +7,16 @@ decoders. ``make_pipeline`` and ``PRESETS`` register it with the shared trainer
 (``hoikit.train.registry.discover``) as ``rgbd-recon``.
 """
 
-from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, prepare_batch, rotate_batch
+from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, object_occluded_joints, prepare_batch, rotate_batch
 from .canonical import canonical_object_box, canonical_object_labels, object_view_frame
-from .config import CONFIG_PRESETS, INPUT_MODES, RGBDReconConfig
+from .config import CONFIG_PRESETS, INPUT_MODES, OCCLUSION_LABELS, OCCLUSION_MASKS, RGBDReconConfig
 from .evaluate import (
     Reconstruction, ReconMetrics, evaluate_reconstructions, ground_truth_from_sample, metric_table, mesh_sdf,
     reconstructions_from_output, sample_metrics,
 )
 from .flops import ComplexityReport, count_macs, count_parameters
 from .graphs import MeshHierarchy, hand_hierarchy, normalized_adjacency, object_hierarchy, shrink_wrap
-from .fusion import AdaptiveFusion, FusionOutput, normalize_depth, occlusion_weight, reference_depth, sample_at
+from .fusion import AdaptiveFusion, FusionOutput, normalize_depth, occlusion_weight, pixel_occlusion_weight, reference_depth, sample_at
 from .losses import (
     INTERACTION_TERMS, LOSS_WEIGHTS, RGBDLosses, clamped_sdf_l1, contact_loss, dense_losses, edge_length_loss, interpenetration,
     masked_mean, normal_loss, sparse_losses, surface_losses, total_loss, vertex_l1,
@@ -41,13 +41,13 @@ PRESETS = {
 
 __all__ = [
     "PRESETS", "make_pipeline", "RGBDReconPipeline", "PhaseSpec", "resolve_dataset", "compute_losses",
-    "RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES",
+    "RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS",
     "RGBDReconNet", "RGBDReconOutput", "SDFValues",
-    "AdaptiveFusion", "FusionOutput", "occlusion_weight", "reference_depth", "normalize_depth", "sample_at",
+    "AdaptiveFusion", "FusionOutput", "occlusion_weight", "pixel_occlusion_weight", "reference_depth", "normalize_depth", "sample_at",
     "SparsePoseNet", "SparsePose", "sparse_edges", "soft_argmax", "NUM_HAND", "NUM_CORNERS", "NUM_NODES",
     "DenseMeshNet", "MeshStages", "kabsch_rotation", "box_trilinear", "PALM_JOINTS",
     "SurfaceConstraintModule", "SDFDecoder", "SDFContext", "hand_point_features", "object_point_features",
-    "RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter",
+    "RGBDDataset", "RGBDBatch", "object_occluded_joints", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter",
     "FIELDS", "canonical_object_box", "canonical_object_labels", "object_view_frame",
     "LOSS_WEIGHTS", "INTERACTION_TERMS", "RGBDLosses", "masked_mean", "clamped_sdf_l1", "interpenetration", "contact_loss", "normal_loss",
     "edge_length_loss", "vertex_l1", "sparse_losses", "dense_losses", "surface_losses", "total_loss",

@@ -12,13 +12,16 @@ K                  (3, 3)            intrinsics of the crop
 joints_2d          (21, 2)           hand joints, pixels
 joints_3d          (21, 3)           hand joints
 joint_visible      (21,) bool        not occluded (rendered depth within 30 mm of the joint)
+joint_obj_occluded (21,) bool        occluded by the object: not visible and the object's mask covers
+                                     the joint's pixel (False for self-occlusion by the hand)
 corners_3d         (8, 3)            object box corners in the view-canonical frame (:mod:`.canonical`)
 hand_vertices      (778, 3)          hand mesh (HandModel topology)
 object_vertices    (1000, 3)         object mesh shrink-wrapped onto the shared template, same frame
 sdf_points         (N, 3)            SDF sample points
 sdf_hand           (N,)              signed distance to the hand, metres (negative inside)
 sdf_object         (N,)              signed distance to the object, metres
-has_* flags        () bool           has_hand_mesh, has_object_mesh, has_sdf, has_visibility
+has_* flags        () bool           has_hand_mesh, has_object_mesh, has_sdf, has_visibility,
+                                     has_object_occlusion (visibility and an object mask)
 =================  ================  ====================================================================
 
 The data engine stores SDF samples in a normalised frame ``p_n = (x_world - sdf_offset) * sdf_scale``
@@ -49,13 +52,42 @@ from torch.nn import functional as F
 from ...geometry.camera import crop_intrinsics
 from .canonical import canonical_object_labels
 
-__all__ = ["RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter", "FIELDS"]
+__all__ = ["RGBDDataset", "RGBDBatch", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter", "FIELDS",
+           "object_occluded_joints"]
 
 #: Store fields the pipeline reads.
-FIELDS = ("rgb", "depth", "K", "cam_R", "cam_t", "joints_2d", "joint_visible", "joints_3d", "hand_vertices",
+FIELDS = ("rgb", "depth", "K", "cam_R", "cam_t", "joints_2d", "joint_visible", "mask_object", "joints_3d", "hand_vertices",
           "object_R", "object_t", "object_corners", "object_vertices", "object_faces", "object_id",
           "sdf_points", "sdf_hand", "sdf_object", "sdf_offset", "sdf_scale")
 _REQUIRED = ("rgb", "depth", "K", "joints_2d", "joints_3d", "object_corners")
+
+
+def object_occluded_joints(joints_2d: np.ndarray, joint_visible: np.ndarray, mask_object: np.ndarray) -> np.ndarray:
+    """Joints hidden by the object: not visible, and the object's visible mask covers the joint's
+    pixel (the rounded projection, as the data engine's visibility test). Seed 001 Sec. 3.1.1
+    gates RGB on "hand occlusion by the operating object"; the data's ``joint_visible`` also
+    counts the hand hiding its own joints (a curled finger, the palm seen from the back), which
+    on hoikit's synthetic data is most of the occluded joints (median 8 occluded per frame, 1 by
+    the object).
+
+    Args:
+        joints_2d: (21, 2) pixels; joint_visible: (21,) bool; mask_object: (H, W) visible object pixels.
+
+    Returns:
+        (21,) bool; joints outside the image are not counted as occluded by the object.
+    """
+    uv = np.asarray(joints_2d, np.float64)
+    vis = np.asarray(joint_visible, bool)
+    m = np.asarray(mask_object)
+    if uv.shape != (21, 2) or vis.shape != (21,) or m.ndim != 2:
+        raise ValueError(f"expected joints_2d (21, 2), joint_visible (21,), mask_object (H, W); got "
+                         f"{uv.shape}, {vis.shape}, {m.shape}")
+    H, W = m.shape
+    px = np.round(uv).astype(np.int64)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
+    on_object = np.zeros(21, bool)
+    on_object[inside] = m[px[inside, 1], px[inside, 0]] > 0
+    return ~vis & on_object
 
 
 class RGBDDataset(torch.utils.data.Dataset):
@@ -111,6 +143,10 @@ class RGBDDataset(torch.utils.data.Dataset):
         }
         out["has_visibility"] = torch.tensor(s.joint_visible is not None)
         out["joint_visible"] = torch.from_numpy(np.asarray(s.joint_visible, bool)) if s.joint_visible is not None else torch.ones(21, dtype=torch.bool)
+        has_occ = s.joint_visible is not None and s.mask_object is not None
+        out["has_object_occlusion"] = torch.tensor(has_occ)
+        out["joint_obj_occluded"] = (torch.from_numpy(object_occluded_joints(s.joints_2d, s.joint_visible, s.mask_object))
+                                     if has_occ else torch.zeros(21, dtype=torch.bool))
         hv = s.hand_vertices
         out["has_hand_mesh"] = torch.tensor(hv is not None and len(hv) == 778)
         out["hand_vertices"] = cam(hv) if bool(out["has_hand_mesh"]) else torch.zeros(778, 3)
@@ -182,6 +218,8 @@ class RGBDBatch:
     sdf_hand: Tensor | None
     sdf_object: Tensor | None
     has_sdf: Tensor
+    joint_obj_occluded: Tensor | None = None
+    has_object_occlusion: Tensor | None = None
 
     @property
     def size(self) -> int:
@@ -243,6 +281,8 @@ def prepare_batch(batch: dict[str, Tensor], image_size: int, sdf_points: int | N
         object_vertices=batch.get("object_vertices", torch.zeros(B, 1000, 3, device=dev)).float(),
         has_object_mesh=flag("has_object_mesh"),
         sdf_points=pts, sdf_hand=sd_h, sdf_object=sd_o, has_sdf=flag("has_sdf") if pts is not None else flag("__none__"),
+        joint_obj_occluded=batch.get("joint_obj_occluded", torch.zeros(B, 21, dtype=torch.bool, device=dev)).bool(),
+        has_object_occlusion=flag("has_object_occlusion"),
     )
 
 

@@ -13,11 +13,15 @@ from dataclasses import dataclass
 
 from ...nn.conv import NORMS
 
-__all__ = ["RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES"]
+__all__ = ["RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS"]
 
 #: Input variants of seed 001 Table 6: RGB only, depth only, RGB-D with plain fusion, RGB-D with
 #: the adaptive feature fusion (spatial attention + occlusion soft mask; the full model).
 INPUT_MODES = ("rgb", "depth", "rgbd", "rgbd_aff")
+#: the form of the adaptive fusion's soft RGB mask: one weight per image (Eq. 3) or one per pixel.
+OCCLUSION_MASKS = ("image", "pixel")
+#: what the occlusion predictor learns: any occluded joint (the data's visibility) or only those the object hides.
+OCCLUSION_LABELS = ("any", "object")
 
 
 @dataclass
@@ -57,6 +61,22 @@ class RGBDReconConfig:
     """Normalisation of the convolutional blocks: group, batch, instance or none."""
     attention_kernel: int = 7
     """Kernel of the spatial attention's convolution (Eq. 1: 7)."""
+    occlusion_mask: str = "image"
+    """One of :data:`OCCLUSION_MASKS`. ``"image"`` (the default, the paper's Eq. 3): a per-joint
+    occlusion predictor whose expected count of occluded joints gives one RGB weight per image.
+    ``"pixel"`` (hoikit's variant, not in the paper): the predictor outputs an occlusion logit per
+    feature-map pixel, trained by the same BCE at the labelled joints' pixels, and the RGB
+    features are weighted per pixel by ``1 - sigmoid(logit)``, so RGB is hidden only where the
+    object covers the hand and kept elsewhere; ``occlusion_threshold`` and ``occlusion_sharpness``
+    do not apply."""
+    occlusion_label: str = "any"
+    """One of :data:`OCCLUSION_LABELS`: the occlusion predictor's target. ``"any"``: the data's
+    visibility (a joint is occluded when the rendered depth at its pixel is more than 30 mm in
+    front of it, whatever covers it: on hoikit's data mostly the hand itself, median 8 occluded
+    joints per frame, 76-79 % of frames above Eq. 3's five). ``"object"``: only joints the object
+    hides (:func:`~hoikit.pipelines.rgbd_recon.batch.object_occluded_joints`; seed 001 Sec. 3.1.1
+    speaks of "hand occlusion by the operating object"; median 1 per frame, 13-15 % of frames
+    above five). Needs ``mask_object`` in the data."""
     occlusion_threshold: float = 5.5
     """Eq. 3: the RGB weight is 1 - sigmoid(sharpness * (expected occluded joints - threshold)), so it
     tends to 0 with more than five occluded joints and to 1 otherwise."""
@@ -170,6 +190,10 @@ class RGBDReconConfig:
             raise ValueError(f"image_size must be a positive multiple of 4 * 2 ** hg_depth = {m}, got {self.image_size}")
         if self.input_mode not in INPUT_MODES:
             raise ValueError(f"input_mode must be one of {INPUT_MODES}, got {self.input_mode!r}")
+        if self.occlusion_mask not in OCCLUSION_MASKS:
+            raise ValueError(f"occlusion_mask must be one of {OCCLUSION_MASKS}, got {self.occlusion_mask!r}")
+        if self.occlusion_label not in OCCLUSION_LABELS:
+            raise ValueError(f"occlusion_label must be one of {OCCLUSION_LABELS}, got {self.occlusion_label!r}")
         if self.norm not in NORMS:
             raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
         if len(self.mesh_channels) != 3:

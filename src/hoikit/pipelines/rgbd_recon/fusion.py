@@ -6,7 +6,9 @@ the depth crop into geometric features ``F_g``. With the adaptive fusion (``inpu
 a per-joint occlusion predictor on the geometric features (supervised by the data's visibility
 labels: a joint is occluded when the rendered depth at its pixel is closer than the joint by more
 than 30 mm) whose expected number of occluded joints drives a soft mask on the texture features
-(Eq. 3: towards 0 with more than five occluded joints, towards 1 otherwise); then a pixel-level
+(Eq. 3: towards 0 with more than five occluded joints, towards 1 otherwise) or, with
+``occlusion_mask = "pixel"`` (hoikit's variant), an occlusion logit per feature pixel that weights
+the texture features pixel by pixel (:func:`pixel_occlusion_weight`); then a pixel-level
 dense fusion, a 1x1 convolution over the concatenated maps (DenseFusion, Wang et al. 2019).
 ``"rgbd"`` is the plain fusion of Table 6 (concatenation and 1x1 convolution, no attention and no
 mask), ``"rgb"`` / ``"depth"`` one stream only (with its spatial attention, no mask).
@@ -29,7 +31,7 @@ from ...nn.heatmaps import image_to_heatmap
 from ...nn.hourglass import StackedHourglass
 from .config import RGBDReconConfig
 
-__all__ = ["FusionOutput", "AdaptiveFusion", "occlusion_weight", "reference_depth", "normalize_depth", "sample_at"]
+__all__ = ["FusionOutput", "AdaptiveFusion", "occlusion_weight", "pixel_occlusion_weight", "reference_depth", "normalize_depth", "sample_at"]
 
 
 def occlusion_weight(occluded_prob: Tensor, threshold: float = 5.5, sharpness: float = 3.0) -> Tensor:
@@ -47,6 +49,23 @@ def occlusion_weight(occluded_prob: Tensor, threshold: float = 5.5, sharpness: f
     if occluded_prob.dim() != 2:
         raise ValueError(f"occluded_prob must be (B, J), got {tuple(occluded_prob.shape)}")
     return 1.0 - torch.sigmoid(sharpness * (occluded_prob.sum(-1) - threshold))
+
+
+def pixel_occlusion_weight(occlusion_map: Tensor) -> Tensor:
+    """Per-pixel soft RGB mask ``1 - sigmoid(logit)`` (hoikit's per-pixel form of seed 001 Eq. 3).
+
+    Where the predictor says a hand point is hidden (logit > 0) the texture features are damped,
+    elsewhere they pass; one weight per feature pixel instead of Eq. 3's one per image.
+
+    Args:
+        occlusion_map: (B, 1, h, w) logits of "the hand point at this pixel is occluded".
+
+    Returns:
+        (B, 1, h, w) weights in (0, 1).
+    """
+    if occlusion_map.dim() != 4 or occlusion_map.shape[1] != 1:
+        raise ValueError(f"occlusion_map must be (B, 1, h, w), got {tuple(occlusion_map.shape)}")
+    return 1.0 - torch.sigmoid(occlusion_map)
 
 
 def reference_depth(depth: Tensor) -> Tensor:
@@ -114,10 +133,13 @@ class FusionOutput:
         fused: (B, C, h, w) the fused features F (h = H / 4).
         texture: (B, C, h, w) the (attended) RGB features before the soft mask, or None (depth only).
         geometry: (B, C, h, w) the (attended) depth features, or None (RGB only).
-        occlusion_logits: (B, 21) logits of "joint occluded", or None without the adaptive fusion.
-        rgb_weight: (B,) the soft mask of Eq. 3, or None.
+        occlusion_logits: (B, 21) logits of "joint occluded" (``occlusion_mask="image"``), or None
+            (per-pixel mask: the network samples ``occlusion_map`` at its 2D joints; no adaptive fusion).
+        rgb_weight: (B,) the soft mask of Eq. 3 (per-pixel mask: its mean over the image), or None.
         depth_ref: (B,) the reference depth, metres (median depth, or the RGB-only prior).
         depth_input: (B, 1, H, W) the normalised depth given to the depth stream, or None.
+        occlusion_map: (B, 1, h, w) per-pixel occlusion logits (``occlusion_mask="pixel"``), or None.
+        rgb_weight_map: (B, 1, h, w) the per-pixel RGB weights applied to the texture features, or None.
     """
 
     fused: Tensor
@@ -127,6 +149,8 @@ class FusionOutput:
     rgb_weight: Tensor | None
     depth_ref: Tensor
     depth_input: Tensor | None
+    occlusion_map: Tensor | None = None
+    rgb_weight_map: Tensor | None = None
 
 
 class AdaptiveFusion(nn.Module):
@@ -145,7 +169,12 @@ class AdaptiveFusion(nn.Module):
         aff = cfg.input_mode in ("rgbd_aff", "depth", "rgb")
         self.rgb_attention = SpatialAttention(cfg.attention_kernel) if cfg.uses_rgb and aff else None
         self.depth_attention = SpatialAttention(cfg.attention_kernel) if cfg.uses_depth and aff else None
-        if cfg.input_mode == "rgbd_aff":
+        if cfg.input_mode == "rgbd_aff" and cfg.occlusion_mask == "pixel":
+            self.occlusion = nn.Sequential(ConvBlock(C, C, 3, 1, cfg.norm), nn.Conv2d(C, 1, 1))
+            with torch.no_grad():  # start at p = 0.12 per pixel (RGB weight 0.88 everywhere), as the per-image head
+                self.occlusion[-1].weight.mul_(0.1)
+                self.occlusion[-1].bias.fill_(-2.0)
+        elif cfg.input_mode == "rgbd_aff":
             self.occlusion = nn.Sequential(ConvBlock(C, C, 3, 2, cfg.norm), nn.AdaptiveAvgPool2d(4), nn.Flatten(),
                                            nn.Linear(16 * C, 21))
             with torch.no_grad():  # start at p = 0.12 per joint (2.5 expected occluded: RGB weight ~1), not 0.5 (10.5: ~0)
@@ -166,7 +195,7 @@ class AdaptiveFusion(nn.Module):
         else:  # the hand spans crop_fill of the crop at this depth (pinhole: size_px = f size / z)
             ref = K[:, 0, 0] * cfg.hand_extent_m / (cfg.crop_fill * S)
             d_in = None
-        tex = geo = occ = w = None
+        tex = geo = occ = w = occ_map = w_map = None
         parts = []
         if self.rgb_net is not None:
             tex = self.rgb_net(rgb).features
@@ -176,14 +205,22 @@ class AdaptiveFusion(nn.Module):
             geo = self.depth_net(d_in).features
             if self.depth_attention is not None:
                 geo = self.depth_attention(geo)
-        if self.occlusion is not None:
+        if self.occlusion is not None and cfg.occlusion_mask == "pixel":
+            occ_map = self.occlusion(geo)
+            w_map = pixel_occlusion_weight(occ_map if cfg.occlusion_mask_grad else occ_map.detach())
+            w = w_map.mean((1, 2, 3))
+        elif self.occlusion is not None:
             occ = self.occlusion(geo)
             p = torch.sigmoid(occ)
             w = occlusion_weight(p if cfg.occlusion_mask_grad else p.detach(), cfg.occlusion_threshold,
                                  cfg.occlusion_sharpness)  # Eq. 3
         if tex is not None:
-            parts.append(tex * w[:, None, None, None] if w is not None else tex)
+            if w_map is not None:
+                tex_in = tex * w_map
+            else:
+                tex_in = tex * w[:, None, None, None] if w is not None else tex
+            parts.append(tex_in)
         if geo is not None:
             parts.append(geo)
         fused = self.fuse(torch.cat(parts, 1))  # pixel-level dense fusion
-        return FusionOutput(fused, tex, geo, occ, w, ref, d_in)
+        return FusionOutput(fused, tex, geo, occ, w, ref, d_in, occ_map, w_map)

@@ -5,7 +5,8 @@
 * ``L_sparse`` (Eq. 10): ``pose2d`` (L1 of the refined 2D nodes, percent of the crop side; and
   ``pose2d_coarse`` of the coarse ones), ``pose3d`` (L1 of the corrected 3D nodes, cm; and
   ``pose3d_coarse`` of the back-projected ones), plus ``occlusion``, the binary cross-entropy of
-  the occlusion predictor of Sec. 3.1.1 against the visibility labels.
+  the occlusion predictor of Sec. 3.1.1 against the visibility labels (with the per-pixel mask: its
+  logit map read at the labelled 2D joints).
 * ``L_dense`` (Eq. 11, following Wang et al. 2023 / Pose2Mesh, Choi et al. 2020): ``vertex`` (L1 of
   the dense vertices, cm, hand + object; ``vertex_coarse`` for the first two stages against the
   ground truth at their nodes), ``normal`` (``|<unit predicted edge, ground-truth face normal>|``
@@ -35,8 +36,9 @@ from ...geometry.camera import project
 from ...geometry.mesh import face_normals
 from .batch import RGBDBatch
 from .config import RGBDReconConfig
+from .fusion import sample_at
 
-__all__ = ["LOSS_WEIGHTS", "INTERACTION_TERMS", "RGBDLosses", "masked_mean", "clamped_sdf_l1", "interpenetration", "contact_loss",
+__all__ = ["LOSS_WEIGHTS", "INTERACTION_TERMS", "RGBDLosses", "masked_mean", "occlusion_target", "clamped_sdf_l1", "interpenetration", "contact_loss",
            "normal_loss", "edge_length_loss", "vertex_l1", "sparse_losses", "dense_losses", "surface_losses",
            "total_loss"]
 
@@ -124,6 +126,17 @@ def edge_length_loss(pred: Tensor, gt: Tensor, edges: Tensor) -> Tensor:
     return (lp - lg).abs().mean(-1)
 
 
+def occlusion_target(b: RGBDBatch, cfg: RGBDReconConfig) -> tuple[Tensor, Tensor]:
+    """The occlusion predictor's labels for ``cfg.occlusion_label``: ``(occluded (B, 21) bool,
+    labelled (B,) bool)``; ``"object"`` counts only joints the object hides."""
+    if cfg.occlusion_label == "object":
+        has = b.has_visibility & (b.has_object_occlusion if b.has_object_occlusion is not None
+                                  else torch.zeros_like(b.has_visibility))
+        occ = b.joint_obj_occluded if b.joint_obj_occluded is not None else torch.zeros_like(b.joint_visible)
+        return occ, has
+    return ~b.joint_visible, b.has_visibility
+
+
 def sparse_losses(out, b: RGBDBatch, cfg: RGBDReconConfig) -> dict[str, Tensor]:
     """``pose2d``, ``pose2d_coarse``, ``pose3d``, ``pose3d_coarse`` and (adaptive fusion) ``occlusion``."""
     S = cfg.image_size
@@ -133,10 +146,15 @@ def sparse_losses(out, b: RGBDBatch, cfg: RGBDReconConfig) -> dict[str, Tensor]:
     l2 = lambda uv: masked_mean((uv - uv_gt).abs().sum(-1).mean(-1) * (100.0 / S), all_)  # noqa: E731
     l3 = lambda x: masked_mean((x - xyz_gt).abs().sum(-1).mean(-1) * M_TO_CM, all_)  # noqa: E731
     terms = {"pose2d": l2(out.uv), "pose2d_coarse": l2(out.uv_coarse), "pose3d": l3(out.xyz), "pose3d_coarse": l3(out.xyz_coarse)}
-    if out.occlusion_logits is not None:
-        occluded = (~b.joint_visible).to(out.occlusion_logits.dtype)
-        bce = F.binary_cross_entropy_with_logits(out.occlusion_logits, occluded, reduction="none").mean(-1)
-        terms["occlusion"] = masked_mean(bce, b.has_visibility)
+    occ_map = getattr(out, "occlusion_map", None)
+    if occ_map is not None:  # per-pixel mask: its logits at the labelled joints' pixels (stride 4, see fusion.py)
+        logits = sample_at(occ_map, b.joints_2d, S // occ_map.shape[-1])[..., 0]
+    else:
+        logits = out.occlusion_logits
+    if logits is not None:
+        target, labelled = occlusion_target(b, cfg)
+        bce = F.binary_cross_entropy_with_logits(logits, target.to(logits.dtype), reduction="none").mean(-1)
+        terms["occlusion"] = masked_mean(bce, labelled)
     return terms
 
 

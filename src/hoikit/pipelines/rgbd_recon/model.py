@@ -15,7 +15,7 @@ from torch import Tensor, nn
 
 from ...nn.conv import ConvBlock
 from .config import RGBDReconConfig
-from .fusion import AdaptiveFusion
+from .fusion import AdaptiveFusion, sample_at
 from .graphs import hand_hierarchy, object_hierarchy
 from .mam import DenseMeshNet
 from .pom import NUM_HAND, NUM_NODES, SparsePoseNet
@@ -42,12 +42,15 @@ class RGBDReconOutput:
         z: (B, 29) regressed node depths.
         xyz_coarse: (B, 29, 3) back-projected 3D nodes.
         xyz: (B, 29, 3) corrected 3D nodes.
-        occlusion_logits: (B, 21) "joint occluded" logits (adaptive fusion only, else None).
-        rgb_weight: (B,) soft RGB mask of Eq. 3 (adaptive fusion only, else None).
+        occlusion_logits: (B, 21) "joint occluded" logits (adaptive fusion only, else None; with the
+            per-pixel mask, ``occlusion_map`` sampled at the refined 2D joints ``uv``).
+        rgb_weight: (B,) soft RGB mask of Eq. 3, or the per-pixel mask's image mean (adaptive fusion
+            only, else None).
         depth_ref: (B,) reference depth.
         hand_stages: hand vertices per mesh stage, (B, 56 / 222 / 778, 3).
         object_stages: object vertices per stage, (B, 56 / 223 / 1000, 3).
         context: what :meth:`RGBDReconNet.sdf` needs (None without the SCM).
+        occlusion_map: (B, 1, S/4, S/4) per-pixel occlusion logits (``occlusion_mask="pixel"``, else None).
     """
 
     uv_coarse: Tensor
@@ -64,6 +67,7 @@ class RGBDReconOutput:
     hand_center: Tensor
     object_center: Tensor
     context: SDFContext | None
+    occlusion_map: Tensor | None = None
 
     @property
     def joints(self) -> Tensor:
@@ -151,9 +155,12 @@ class RGBDReconNet(nn.Module):
         sp = self.sparse(f.fused, maps, geo, tex, f.depth_input, g, f.depth_ref, K)
         mesh = self.mesh(sp.xyz, sp.features, maps, g, K)
         ctx = SDFContext(maps, g, K, mesh.hand_rotation, mesh.hand_center, mesh.object_center) if self.scm is not None else None
-        return RGBDReconOutput(sp.uv_coarse, sp.uv, sp.z, sp.xyz_coarse, sp.xyz, f.occlusion_logits, f.rgb_weight,
+        occ = f.occlusion_logits
+        if f.occlusion_map is not None:  # per-pixel mask: read it at the predicted joints (the loss reads it at the labelled ones)
+            occ = sample_at(f.occlusion_map, sp.uv[:, :NUM_HAND].detach(), self.fusion.downsample)[..., 0]
+        return RGBDReconOutput(sp.uv_coarse, sp.uv, sp.z, sp.xyz_coarse, sp.xyz, occ, f.rgb_weight,
                                f.depth_ref, mesh.hand, mesh.object, mesh.hand_rotation, mesh.hand_center,
-                               mesh.object_center, ctx)
+                               mesh.object_center, ctx, f.occlusion_map)
 
     def sdf(self, points: Tensor, out: RGBDReconOutput, frozen: bool = False) -> SDFValues:
         """Hand and object signed distances at camera-frame points for the images of ``out``.

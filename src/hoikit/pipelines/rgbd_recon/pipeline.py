@@ -25,7 +25,7 @@ from ...metrics.mesh import box_corner_error_cm, joint_error_cm, object_center_e
 from .._phases import PhaseSpec
 from .batch import RGBDDataset, augment, collate, prepare_batch
 from .config import RGBDReconConfig
-from .losses import INTERACTION_TERMS, LOSS_WEIGHTS, dense_losses, sparse_losses, surface_losses, total_loss
+from .losses import INTERACTION_TERMS, LOSS_WEIGHTS, dense_losses, occlusion_target, sparse_losses, surface_losses, total_loss
 from .model import RGBDReconNet
 
 __all__ = ["RGBDReconPipeline", "PhaseSpec", "make_pipeline", "resolve_dataset", "compute_losses"]
@@ -147,9 +147,10 @@ class RGBDReconPipeline:
                     add("ov", (out.object_vertices - b.object_vertices).norm(dim=-1).mean(-1)[b.has_object_mesh])
                 if out.occlusion_logits is not None:
                     add("rgbw", out.rgb_weight)
-                    if b.has_visibility.any():
-                        hit = ((out.occlusion_logits > 0) == ~b.joint_visible).float().mean(-1)
-                        add("occ", hit[b.has_visibility])
+                    target, labelled = occlusion_target(b, cfg)
+                    if labelled.any():
+                        hit = ((out.occlusion_logits > 0) == target).float().mean(-1)
+                        add("occ", hit[labelled])
                 if self.net.scm is not None and b.sdf_points is not None and b.has_sdf.any():
                     f = self.net.sdf(b.sdf_points, out)
                     d = cfg.sdf_delta_m
