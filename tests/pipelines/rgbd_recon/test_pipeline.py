@@ -8,7 +8,7 @@ import torch
 from hoikit.geometry.camera import project
 from hoikit.metrics.contact import signed_distance
 from hoikit.pipelines.rgbd_recon import (
-    PRESETS, LOSS_WEIGHTS, RGBDDataset, RGBDReconPipeline, collate, make_pipeline, prepare_batch, rotate_batch,
+    PRESETS, LOSS_WEIGHTS, RGBDDataset, RGBDReconConfig, RGBDReconPipeline, collate, make_pipeline, prepare_batch, rotate_batch,
 )
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
@@ -93,6 +93,12 @@ def test_object_occlusion_labels(rgbd_ds):
     b = prepare_batch(collate([rgbd_ds[i] for i in range(2)]), 64)
     assert b.joint_obj_occluded.shape == (2, 21) and b.has_object_occlusion.all()
     assert rotate_batch(b, torch.tensor([0.3, -0.2])).joint_obj_occluded.equal(b.joint_obj_occluded)
+    # data without object masks: a clear error for the object labels, fine for "any"
+    no_masks = RGBDDataset(rgbd_ds.root)
+    no_masks.fields = tuple(f for f in no_masks.fields if f != "mask_object")
+    with pytest.raises(ValueError, match="mask_object.*occlusion_label=any"):
+        RGBDReconPipeline(RGBDReconConfig(), train_data=no_masks).train_dataset()
+    assert RGBDReconPipeline(RGBDReconConfig(occlusion_label="any"), train_data=no_masks).train_dataset() is no_masks
 
 
 def test_collate_prepare_resize_and_errors(rgbd_ds):
@@ -151,7 +157,7 @@ def test_two_step_training_of_every_preset(preset, tmp_path, rgbd_ds):
 
 @pytest.mark.parametrize("variant", [dict(input_mode="rgb"), dict(input_mode="depth"), dict(input_mode="rgbd"),
                                      dict(use_pom=False, use_mam=False, use_scm=False), dict(interaction_warmup_steps=1),
-                                     dict(occlusion_mask="pixel"), dict(occlusion_label="object")])
+                                     dict(occlusion_mask="pixel"), dict(occlusion_label="any", occlusion_mask_grad=True)])
 def test_ablation_variants_train(variant, tmp_path, rgbd_ds):
     res = _train("cpu-tiny", tmp_path, rgbd_ds, **variant).fit()
     assert res.step == 2 and all(np.isfinite(v) for v in res.losses.values())

@@ -114,6 +114,7 @@ class RGBDDataset(torch.utils.data.Dataset):
         else:
             fields = FIELDS
         self.root = Path(root)
+        self.fields = tuple(fields)
         self.ds = HOIDataset(root, fields=list(fields))
         self._labels: dict[int, tuple[Tensor, Tensor]] = {}
 

@@ -69,23 +69,28 @@ class RGBDReconConfig:
     features are weighted per pixel by ``1 - sigmoid(logit)``, so RGB is hidden only where the
     object covers the hand and kept elsewhere; ``occlusion_threshold`` and ``occlusion_sharpness``
     do not apply."""
-    occlusion_label: str = "any"
+    occlusion_label: str = "object"
     """One of :data:`OCCLUSION_LABELS`: the occlusion predictor's target. ``"any"``: the data's
     visibility (a joint is occluded when the rendered depth at its pixel is more than 30 mm in
     front of it, whatever covers it: on hoikit's data mostly the hand itself, median 8 occluded
     joints per frame, 76-79 % of frames above Eq. 3's five). ``"object"``: only joints the object
     hides (:func:`~hoikit.pipelines.rgbd_recon.batch.object_occluded_joints`; seed 001 Sec. 3.1.1
     speaks of "hand occlusion by the operating object"; median 1 per frame, 13-15 % of frames
-    above five). Needs ``mask_object`` in the data."""
+    above five; the default). Needs ``mask_object`` in the data. With ``"any"`` the gate of Eq. 3
+    closes on most frames or (with the mask gradient) is learnt as a free gate; with
+    ``"object"`` and ``occlusion_mask_grad=False`` the model is better on every mesh metric (1000
+    steps, 50 paired held-out samples: GCN CDo -2.9 cm², Eh -0.27 cm, Eo -0.52 cm; SDF CDh
+    -3.3, CDo -5.7 cm²; docs/reproduction.md, seed 001, session 10)."""
     occlusion_threshold: float = 5.5
     """Eq. 3: the RGB weight is 1 - sigmoid(sharpness * (expected occluded joints - threshold)), so it
     tends to 0 with more than five occluded joints and to 1 otherwise."""
     occlusion_sharpness: float = 3.0
     """Steepness of that soft mask, per joint."""
-    occlusion_mask_grad: bool = True
-    """Let the reconstruction losses reach the occlusion predictor through Eq. 3's soft mask (True,
-    the default and how the shipped model was trained), or train the predictor on its visibility
-    labels only (False: the mask uses the detached estimate). With True the predictor learns
+    occlusion_mask_grad: bool = False
+    """Let the reconstruction losses reach the occlusion predictor through Eq. 3's soft mask (True),
+    or train the predictor on its labels only (False, the default: the mask uses the detached
+    estimate, so the gate does what the labels say). Measured with ``occlusion_label="any"`` (the
+    default before the object-only labels): with True the predictor learns
     little (held-out accuracy 0.62, it says "visible" almost everywhere) and the mask keeps RGB on
     (weight 0.92). With False it learns more (0.69) and, since 76 % of the held-out frames have
     more than five occluded joints, switches RGB off (weight 0.05), and the meshes get worse

@@ -94,6 +94,12 @@ class RGBDReconPipeline:
         if ds is None:
             raise ValueError("no training data: set pipeline.train_data to a folder made with "
                              "`hoikit data generate --preset rgbd --out DIR --num N` or pass train_data")
+        cfg = self.cfg
+        fields = getattr(ds, "fields", None)
+        if cfg.input_mode == "rgbd_aff" and cfg.occlusion_label == "object" and fields is not None and "mask_object" not in fields:
+            raise ValueError(f"occlusion_label='object' needs the object masks, and {getattr(ds, 'root', 'the training data')} "
+                             "has no mask_object field: regenerate it with `hoikit data generate --preset rgbd` or set "
+                             "pipeline.occlusion_label=any")
         return ds
 
     def eval_dataset(self):
