@@ -33,5 +33,5 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     ds = HOIDataset(synth_dataset("rgbd", num=6))  # 64x64 frames, resized to the model's 128 like any input
     trained = _joint_errors_cm(net, ds)
     untrained = _joint_errors_cm(RGBDReconNet(net.cfg).eval(), ds)
-    # measured: 3.5 cm vs 5.8 cm mean joint error (camera frame, no alignment)
+    # measured: 3.2 cm vs 5.8 cm mean joint error (camera frame, no alignment; 3.5 for the model shipped before 2026-12-15)
     assert trained.mean() < 4.5 and trained.mean() < 0.75 * untrained.mean()
