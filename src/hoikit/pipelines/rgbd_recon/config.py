@@ -66,9 +66,12 @@ class RGBDReconConfig:
     occlusion predictor whose expected count of occluded joints gives one RGB weight per image.
     ``"pixel"`` (hoikit's variant, not in the paper): the predictor outputs an occlusion logit per
     feature-map pixel, trained by the same BCE at the labelled joints' pixels, and the RGB
-    features are weighted per pixel by ``1 - sigmoid(logit)``, so RGB is hidden only where the
-    object covers the hand and kept elsewhere; ``occlusion_threshold`` and ``occlusion_sharpness``
-    do not apply."""
+    features are weighted per pixel by ``1 - sigmoid(logit)``, meant to hide RGB only where the hand
+    is hidden; ``occlusion_threshold`` and ``occlusion_sharpness`` do not apply. Measured (1000
+    steps, any-occluder labels): better than the old default, level with the new one but for a
+    worse SDF object Chamfer (+2.8 cm²), and it
+    learns a spatial gate (weights 0.66 / 0.59 / 0.74 on hand / object / background pixels)
+    rather than an occlusion map."""
     occlusion_label: str = "object"
     """One of :data:`OCCLUSION_LABELS`: the occlusion predictor's target. ``"any"``: the data's
     visibility (a joint is occluded when the rendered depth at its pixel is more than 30 mm in
@@ -80,7 +83,7 @@ class RGBDReconConfig:
     closes on most frames or (with the mask gradient) is learnt as a free gate; with
     ``"object"`` and ``occlusion_mask_grad=False`` the model is better on every mesh metric (1000
     steps, 50 paired held-out samples: GCN CDo -2.9 cm², Eh -0.27 cm, Eo -0.52 cm; SDF CDh
-    -3.3, CDo -5.7 cm²; docs/reproduction.md, seed 001, session 10)."""
+    -3.3, CDo -5.7 cm²; docs/reproduction.md, seed 001, 2026-12-15)."""
     occlusion_threshold: float = 5.5
     """Eq. 3: the RGB weight is 1 - sigmoid(sharpness * (expected occluded joints - threshold)), so it
     tends to 0 with more than five occluded joints and to 1 otherwise."""

@@ -134,7 +134,8 @@ class FusionOutput:
         texture: (B, C, h, w) the (attended) RGB features before the soft mask, or None (depth only).
         geometry: (B, C, h, w) the (attended) depth features, or None (RGB only).
         occlusion_logits: (B, 21) logits of "joint occluded" (``occlusion_mask="image"``), or None
-            (per-pixel mask: the network samples ``occlusion_map`` at its 2D joints; no adaptive fusion).
+            (without the adaptive fusion, or with the per-pixel mask, whose ``occlusion_map`` the
+            network reads at its predicted 2D joints).
         rgb_weight: (B,) the soft mask of Eq. 3 (per-pixel mask: its mean over the image), or None.
         depth_ref: (B,) the reference depth, metres (median depth, or the RGB-only prior).
         depth_input: (B, 1, H, W) the normalised depth given to the depth stream, or None.
