@@ -81,9 +81,10 @@ class RGBDReconConfig:
     speaks of "hand occlusion by the operating object"; median 1 per frame, 13-15 % of frames
     above five; the default). Needs ``mask_object`` in the data. With ``"any"`` the gate of Eq. 3
     closes on most frames or (with the mask gradient) is learnt as a free gate; with
-    ``"object"`` and ``occlusion_mask_grad=False`` the model is better on every mesh metric (1000
-    steps, 50 paired held-out samples: GCN CDo -2.9 cm², Eh -0.27 cm, Eo -0.52 cm; SDF CDh
-    -3.3, CDo -5.7 cm²; docs/reproduction.md, seed 001, 2026-12-15)."""
+    ``"object"`` and ``occlusion_mask_grad=False`` it closes on the few heavily occluded frames.
+    Measured at 1000 steps (docs/reproduction.md, seed 001, 2026-12-15): with training seed 0
+    better than the old default on every mesh metric (GCN CDo -2.9 cm², Eo -0.52 cm), with seed 1
+    level with it, so the gain is within the run-to-run spread."""
     occlusion_threshold: float = 5.5
     """Eq. 3: the RGB weight is 1 - sigmoid(sharpness * (expected occluded joints - threshold)), so it
     tends to 0 with more than five occluded joints and to 1 otherwise."""
