@@ -85,7 +85,7 @@ def _perfect_output(b, hier):
 def test_sparse_and_dense_losses_vanish_at_ground_truth_and_have_units():
     b, hier = _gt_batch()
     out = _perfect_output(b, hier)
-    cfg = RGBDReconConfig()
+    cfg = RGBDReconConfig(occlusion_label="any")  # the data's visibility; "object" below
     terms = {**sparse_losses(out, b, cfg), **dense_losses(out, b, hier, hier[0].faces[-1], hier[1].faces[-1])}
     assert set(terms) == {"pose2d", "pose2d_coarse", "pose3d", "pose3d_coarse", "vertex", "vertex_coarse", "normal", "edge"}
     for k, v in terms.items():
