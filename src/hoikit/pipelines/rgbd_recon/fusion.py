@@ -3,9 +3,10 @@
 Two stacked hourglasses of the same structure turn the RGB crop into texture features ``F_t`` and
 the depth crop into geometric features ``F_g``. With the adaptive fusion (``input_mode =
 "rgbd_aff"``): spatial attention on each (Eq. 1-2, :class:`hoikit.nn.attention.SpatialAttention`);
-a per-joint occlusion predictor on the geometric features (supervised by the data's visibility
-labels: a joint is occluded when the rendered depth at its pixel is closer than the joint by more
-than 30 mm) whose expected number of occluded joints drives a soft mask on the texture features
+a per-joint occlusion predictor on the geometric features (supervised by visibility labels: a
+joint is occluded when the rendered depth at its pixel is closer than the joint by more than
+30 mm; by default only joints the object hides count, see ``RGBDReconConfig.occlusion_label``)
+whose expected number of occluded joints drives a soft mask on the texture features
 (Eq. 3: towards 0 with more than five occluded joints, towards 1 otherwise) or, with
 ``occlusion_mask = "pixel"`` (hoikit's variant), an occlusion logit per feature pixel that weights
 the texture features pixel by pixel (:func:`pixel_occlusion_weight`); then a pixel-level
