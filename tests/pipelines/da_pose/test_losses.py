@@ -3,8 +3,10 @@ import torch
 
 from hoikit.pipelines.da_pose import (
     DAPosePipeline, collate, discriminator_losses, generator_adversarial, heatmap_loss, heatmap_targets, masked_mean,
-    prepare_batch, silhouette_terms,
+    prepare_batch, silhouette_terms, twin_loss,
 )
+from hoikit.geometry.camera import project
+from hoikit.pipelines.da_pose.model import DAPoseOutput
 from hoikit.pipelines.da_pose.batch import HAND, HOI, PAIRED
 
 from .helpers import ctx
@@ -150,3 +152,49 @@ def test_silhouette_terms_against_hand_computed_values(tiny_batch):
     b_in = type(b)(**{**b.__dict__, "mask_hoi": torch.ones(B, 1, 64, 64)})
     z_iou, z_out = silhouette_terms(t, b_in)
     assert z_iou.item() == pytest.approx(0.0, abs=1e-7) and z_out.item() == 0.0
+
+
+def test_twin_fields_are_the_unmasked_twin_of_paired_samples(tiny_batch):
+    b = prepare_batch(tiny_batch, 64)
+    assert b.has_twin.tolist() == (tiny_batch["domain"] == PAIRED).tolist()
+    assert torch.equal(b.twin[2], tiny_batch["rgb_hand_only"][2])  # unmasked, unlike hand_target
+    assert not torch.equal(b.twin[2], b.hand_target[2])
+    assert b.twin[0].abs().sum() == 0 and b.twin[1].abs().sum() == 0
+
+
+def test_twin_loss_against_hand_computed_values(tiny_cfg, tiny_batch):
+    """Zero at the twin's prediction; a 1 cm shift of every joint and +0.1 on every cell of two of
+    three stages give the analytic terms; rows without a twin (NaN teachers) contribute nothing."""
+    b = prepare_batch(tiny_batch, 64)
+    torch.manual_seed(0)
+    B, s = b.size, tiny_cfg.map_size
+    th = torch.rand(3, B, 21, s, s)
+    tj = torch.randn(B, 21, 3) * 0.03 + torch.tensor([0.0, 0.0, 0.5])
+    th[:, ~b.has_twin], tj[~b.has_twin] = float("nan"), float("nan")
+
+    class _M:
+        pass
+
+    def out_with(stages, joints):
+        o = DAPoseOutput.__new__(DAPoseOutput)
+        f, m = _M(), _M()
+        f.stages, f.heatmaps, m.joints = stages, stages[-1], joints
+        object.__setattr__(o, "fpe", f)
+        object.__setattr__(o, "mesh", m)
+        return o
+
+    good = torch.where(b.has_twin[:, None, None], tj, torch.zeros_like(tj))
+    hgood = list(torch.where(b.has_twin[:, None, None, None], th, torch.zeros_like(th)))
+    assert twin_loss(out_with(hgood, good), th, tj, b, tiny_cfg).item() == 0.0
+    shift = torch.tensor([0.01, 0.0, 0.0])
+    y = (good + shift).requires_grad_(True)
+    loss = twin_loss(out_with([hgood[0] + 0.1, hgood[1], hgood[2] + 0.1], y), th, tj, b, tiny_cfg)
+    heat = 2 * 0.01 * s * s  # two stages off by 0.1 on every cell
+    d2 = (project(good + shift, b.K) - project(good, b.K))[b.has_twin] * (100.0 / 64)
+    l2 = d2.pow(2).sum(-1).mean(-1).mean() / 100.0
+    want = tiny_cfg.w_heat * heat + tiny_cfg.w_pos3d * 1.0 + tiny_cfg.w_pos2d * l2
+    assert loss.item() == pytest.approx(want.item(), rel=1e-5)
+    loss.backward()
+    assert torch.isfinite(y.grad).all() and y.grad[~b.has_twin].abs().sum() == 0
+    with pytest.raises(ValueError, match="stages"):
+        twin_loss(out_with(hgood[:2], good), th, tj, b, tiny_cfg)

@@ -61,6 +61,28 @@ def test_silhouette_loss_is_optimised_in_the_joint_phase_only(tiny_batch):
     assert "sil" not in DAPosePipeline(DAPoseConfig()).training_step(tiny_batch, ctx())
 
 
+def test_twin_term_labels_x_with_the_model_on_its_twin(tiny_batch):
+    """With w_twin the joint phase returns ``twin``: exactly the model's own disagreement between a
+    paired sample's HOI image and its twin. A twin equal to its HOI image costs nothing; a real twin
+    costs something and trains g_FPE; the warm-up and the default weight 0 have no such term."""
+    torch.manual_seed(0)
+    pl = DAPosePipeline(DAPoseConfig(w_twin=2.0))
+    losses = JOINT_LOSSES + ("twin",)
+    paired = tiny_batch["domain"] == 2
+    same = dict(tiny_batch, rgb_hand_only=torch.where(paired[:, None, None, None], tiny_batch["rgb"], tiny_batch["rgb_hand_only"]))
+    assert pl.training_step(same, ctx(losses=losses))["twin"].item() == pytest.approx(0.0, abs=1e-8)
+    out = pl.training_step(tiny_batch, ctx(losses=losses))
+    assert out["twin"] > 0
+    pl.net.zero_grad()
+    out["twin"].backward()
+    g = [p.grad for p in pl.net.fpe.parameters() if p.grad is not None]
+    assert g and any(torch.count_nonzero(x) > 0 for x in g)
+    assert "twin" not in pl.training_step(tiny_batch, ctx(phase="pretrain", losses=("heat", "pos")))
+    assert "twin" not in DAPosePipeline(DAPoseConfig()).training_step(tiny_batch, ctx())
+    with pytest.raises(ValueError, match="w_twin"):
+        DAPoseConfig(w_twin=-1.0)
+
+
 def test_resolve_dataset_and_collate_conversions(tiny_data):
     cfg = DAPoseConfig()
     ds = resolve_dataset("random:3", cfg)

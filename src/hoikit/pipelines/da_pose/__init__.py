@@ -10,6 +10,7 @@ from .config import CONFIG_PRESETS, MEAN_ORIENTATION, DAPoseConfig
 from .losses import (
     DiscriminatorLosses, GeneratorLosses, discriminator_losses, discriminator_terms, generator_adversarial,
     generator_losses, heatmap_loss, heatmap_targets, image_l1, masked_mean, pose_loss, silhouette_terms,
+    twin_loss,
 )
 from .model import (
     DAPoseNet, DAPoseOutput, HandImageGenerator, HandMesh, HandMeshEstimator, NeuralRenderer, ParamLayout,
@@ -39,8 +40,8 @@ __all__ = [
     "DAPoseNet", "DAPoseOutput", "HandMesh", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer",
     "HandImageGenerator", "ParamLayout", "build_discriminators",
     "HAND", "HOI", "PAIRED", "DABatch", "prepare_batch", "collate", "to_sample",
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "generator_adversarial",
-    "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss",
+    "generator_adversarial", "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
     "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult",
     "RandomHOIDataset", "random_hand_params", "DomainDataset", "mixed_dataset", "parse_data_spec",
     "implied_hand_extent", "fit_hand_extent",

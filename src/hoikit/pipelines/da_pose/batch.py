@@ -28,6 +28,8 @@ Supervision per domain (seed 000 Table 2, Sec. 3.4):
 * The optional silhouette term (``w_silhouette``): the full hand mask of hand-only samples
   (s_Hand) and paired ones (``mask_hand_full``); for HOI samples only s_HOI, the region the hand
   must stay inside.
+* The optional twin term (``w_twin``, not in the paper): paired samples, whose unmasked twin x_*
+  the model itself labels.
 """
 
 from __future__ import annotations
@@ -67,6 +69,8 @@ class DABatch:
         mask_hoi: (B, 1, S, S) s_HOI, hand or object pixels (zeros where none; where ``has_hoi``).
         hand_silhouette: (B, 1, S, S) the hand's full, unoccluded mask (zeros where none).
         has_silhouette: (B,) bool, samples with one: hand-only (s_Hand) and paired with ``mask_hand_full``.
+        twin: (B, 3, S, S) the unmasked hand-only twin x_* (zeros where none).
+        has_twin: (B,) bool, paired samples with a twin.
     """
 
     rgb: Tensor
@@ -83,6 +87,8 @@ class DABatch:
     mask_hoi: Tensor
     hand_silhouette: Tensor
     has_silhouette: Tensor
+    twin: Tensor
+    has_twin: Tensor
 
     @property
     def size(self) -> int:
@@ -159,6 +165,7 @@ def prepare_batch(batch: Mapping[str, Any], image_size: int, use_hoi_pose_labels
     x_star = image("rgb_hand_only", 3)
     zeros = torch.zeros_like(rgb)
     target, has_target = zeros, false
+    twin, has_twin = zeros, false
     if m_hand is not None:
         is_hand = domain == HAND
         target = torch.where(is_hand[:, None, None, None], rgb * m_hand, target)
@@ -168,6 +175,7 @@ def prepare_batch(batch: Mapping[str, Any], image_size: int, use_hoi_pose_labels
         star = x_star * m_full if m_full is not None else x_star
         target = torch.where(is_paired[:, None, None, None], star, target)
         has_target = has_target | is_paired
+        twin, has_twin = torch.where(is_paired[:, None, None, None], x_star, zeros), is_paired
     zeros1 = zeros[:, :1]
     hoi_real, has_hoi, mask_hoi = zeros, false, zeros1
     if m_hand is not None and m_obj is not None:
@@ -183,7 +191,7 @@ def prepare_batch(batch: Mapping[str, Any], image_size: int, use_hoi_pose_labels
         sil, has_sil = torch.where(is_paired[:, None, None, None], m_full, sil), has_sil | is_paired
     return DABatch(rgb=rgb, K=K, domain=domain, joints_2d=j2d, joints_3d=j3d, pose=pose, pose3d=pose3d,
                    hand_target=target, has_target=has_target, hoi_real=hoi_real, has_hoi=has_hoi,
-                   mask_hoi=mask_hoi, hand_silhouette=sil, has_silhouette=has_sil)
+                   mask_hoi=mask_hoi, hand_silhouette=sil, has_silhouette=has_sil, twin=twin, has_twin=has_twin)
 
 
 def _tensor(v: Any, key: str) -> Any:

@@ -103,6 +103,13 @@ class DAPoseConfig:
     mask, the share of a outside s_HOI. It bends the pose whatever ``render_geometry_grad`` says."""
     silhouette_downsample: int = 2
     """The silhouette term renders at image_size / this (the masks are area-averaged to match)."""
+    w_twin: float = 0.0
+    """Weight of the twin term in the joint phase (0: off). Not one of the paper's losses: a paired
+    sample's HOI image x and its hand-only twin x_* show the same hand from the same camera, so the
+    model's own prediction on x_* (g_FPE's heatmaps and g_MR's joints, no gradient) labels x:
+    L_Heat of every CPM stage and L_Pos of the mesh of x against them, with their weights
+    (``w_heat``, ``w_pos3d``, ``w_pos2d``), times this. No pose label of an HOI image is used; the
+    twin is D_Paired's (Table 2), which the paper uses for L_Img only."""
 
     # ------------------------------------------------------------------ g_GAN, d1, d2 (Sec. 3.3-3.4)
     gan_base: int = 16
@@ -199,6 +206,8 @@ class DAPoseConfig:
         if self.w_silhouette < 0 or self.silhouette_downsample < 1 or self.image_size % self.silhouette_downsample:
             raise ValueError(f"need w_silhouette >= 0 and a silhouette_downsample >= 1 that divides image_size "
                              f"{self.image_size}, got {self.w_silhouette}, {self.silhouette_downsample}")
+        if self.w_twin < 0:
+            raise ValueError(f"w_twin must be >= 0, got {self.w_twin}")
         for name in ("pretrain_steps", "refine_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

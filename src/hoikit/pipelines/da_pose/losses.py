@@ -14,6 +14,8 @@ Every supervised term is computed per sample and averaged over the samples that 
 * Eq. 3, L_d: d1 real = masked hand-only images, fake = x'' (detached); d2 hand-only = masked
   hand-only images, HOI = x * s_HOI. Discriminator outputs are PatchGAN logits; every log-term is
   a binary cross-entropy with logits averaged over patches.
+* The twin term (``w_twin``, not in the paper): L_Heat and L_Pos of x against the model's own,
+  detached prediction on the paired hand-only twin x_* (:func:`twin_loss`).
 * Eq. 5: L = L_Heat + L_Pos + L_Img + L_d, each weighted by the config; the generator side steps on
   the first three, the discriminators on L_d.
 """
@@ -34,7 +36,7 @@ from .config import DAPoseConfig
 from .model import DAPoseOutput, HandMesh
 
 __all__ = [
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "generator_adversarial",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss", "generator_adversarial",
     "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
 ]
 
@@ -109,6 +111,34 @@ def silhouette_terms(sil: Tensor, b: DABatch) -> tuple[Tensor, Tensor]:
     return iou, masked_mean(outside, b.has_hoi & ~b.has_silhouette)
 
 
+def twin_loss(out: DAPoseOutput, teacher_stages: Tensor, teacher_joints: Tensor, b: DABatch, cfg: DAPoseConfig) -> Tensor:
+    """The twin term of ``w_twin`` (see :class:`~hoikit.pipelines.da_pose.config.DAPoseConfig`), unweighted
+    by ``w_twin``: per paired sample, L_Heat (Eq. 1) of each CPM stage of x against the same stage
+    on the twin x_*, plus L_Pos (Eq. 4, 3D cm^2 and 2D through K, with ``w_pos3d`` / ``w_pos2d``) of
+    the mesh of x against the twin's joints; masked mean over ``b.has_twin``. Zero when x = x_*.
+
+    Args:
+        out: the pass on x (``out.fpe.stages``, ``out.mesh.joints``).
+        teacher_stages: (T, B, 21, s, s) g_FPE's heatmaps of x_*, every stage (detached; rows
+            without a twin are ignored).
+        teacher_joints: (B, 21, 3) m, the joints of g_MR on x_* (detached; likewise).
+        b: the batch (``has_twin``, ``K``).
+    """
+    m = b.has_twin
+    if teacher_stages.shape[0] != len(out.fpe.stages):
+        raise ValueError(f"teacher_stages has {teacher_stages.shape[0]} stages, the CPM {len(out.fpe.stages)}")
+    mh = m[:, None, None, None]
+    per = sum(((h - torch.where(mh, t.detach(), h.detach())) ** 2).sum((2, 3)).mean(1)
+              for h, t in zip(out.fpe.stages, teacher_stages))
+    heat = masked_mean(per, m)
+    y = out.mesh.joints
+    ty = torch.where(m[:, None, None], teacher_joints.detach(), y.detach())
+    l3 = masked_mean((100.0 * (y - ty)).pow(2).sum(-1).mean(-1), m)
+    d2 = (project(y, b.K) - project(ty, b.K)) * (100.0 / cfg.image_size)
+    l2 = masked_mean(d2.pow(2).sum(-1).mean(-1) / 100.0, m)
+    return cfg.w_heat * heat + cfg.w_pos3d * l3 + cfg.w_pos2d * l2
+
+
 def _bce(logits: Tensor, label: float) -> Tensor:
     """(B,) patch-mean binary cross-entropy of (B, 1, h, w) logits against a constant label."""
     return F.binary_cross_entropy_with_logits(logits, torch.full_like(logits, label), reduction="none").mean((1, 2, 3))
@@ -138,6 +168,7 @@ class GeneratorLosses:
         img_l1: w_img_l1 * L1 terms of L_Img (0 in a warm-up pass).
         diagnostics: {name: () detached tensor}, e.g. ``mpjpe_mm`` of y on labelled samples.
         sil: w_silhouette * (IoU loss + outside share), None unless the pass has a silhouette.
+        twin: w_twin * :func:`twin_loss`, None unless the pass has the twin's prediction.
     """
 
     heat: Tensor
@@ -146,13 +177,15 @@ class GeneratorLosses:
     img_l1: Tensor
     diagnostics: dict[str, Tensor]
     sil: Tensor | None = None
+    twin: Tensor | None = None
 
     def as_dict(self) -> dict[str, Tensor]:
-        extra = {} if self.sil is None else {"sil": self.sil}
+        extra = {k: v for k, v in (("sil", self.sil), ("twin", self.twin)) if v is not None}
         return {"heat": self.heat, "pos": self.pos, "img_adv": self.img_adv, "img_l1": self.img_l1, **extra, **self.diagnostics}
 
 
-def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn.Module | None, cfg: DAPoseConfig) -> GeneratorLosses:
+def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn.Module | None, cfg: DAPoseConfig,
+                     twin: tuple[Tensor, Tensor] | None = None) -> GeneratorLosses:
     """L_Heat (Eq. 1), L_Pos (Eq. 4) and, when ``out`` has the x' / x'' branches, L_Img (Eq. 2).
 
     Args:
@@ -160,6 +193,8 @@ def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn
         b: the prepared batch.
         d1, d2: the discriminators (their parameters should not require grad during this step).
         cfg: weights and modes.
+        twin: ``(stages (T, B, 21, s, s), joints (B, 21, 3))`` of the model on ``b.twin`` (detached):
+            adds the twin term (:func:`twin_loss`, times ``cfg.w_twin``).
     """
     target = heatmap_targets(b.joints_2d, cfg)
     fpes = [out.fpe] + [f for f in (out.fpe_prime, out.fpe_dprime) if f is not None]
@@ -184,8 +219,11 @@ def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn
         iou, outside = silhouette_terms(out.silhouette, b)
         sil = cfg.w_silhouette * (iou + outside)
         diag.update(sil_iou_loss=iou.detach(), sil_outside=outside.detach())
+    tw = None
+    if twin is not None:
+        tw = cfg.w_twin * twin_loss(out, twin[0], twin[1], b, cfg)
     return GeneratorLosses(heat=cfg.w_heat * heat, pos=sum(pos), img_adv=cfg.w_img_adv * adv,
-                           img_l1=cfg.w_img_l1 * l1, diagnostics=diag, sil=sil)
+                           img_l1=cfg.w_img_l1 * l1, diagnostics=diag, sil=sil, twin=tw)
 
 
 @dataclass

@@ -33,7 +33,7 @@ from .synthetic import RandomHOIDataset
 
 __all__ = ["DAPosePipeline", "PhaseSpec", "make_pipeline", "resolve_dataset"]
 
-GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1", "sil")
+GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1", "sil", "twin")
 
 
 DataSpec = Any  # a Dataset, a zero-argument callable returning one, or a string (see resolve_dataset)
@@ -168,18 +168,33 @@ class DAPosePipeline:
             dl = discriminator_losses(self.d1, self.d2, b, fake, self.cfg)
             return {"d": dl.d} if ctx.losses is None else {"d": dl.d, **dl.terms}
         full = ctx.losses is None or any(k in ctx.losses for k in ("img_adv", "img_l1"))
+        twin = self._twin_targets(b) if full and self.cfg.w_twin > 0 and b.has_twin.any() else None
         with _frozen(self.d1, self.d2):
             out = self.net(b.rgb, b.K, full=full)
-            gl = generator_losses(out, b, self.d1 if full else None, self.d2 if full else None, self.cfg)
+            gl = generator_losses(out, b, self.d1 if full else None, self.d2 if full else None, self.cfg, twin=twin)
         self._fake = (*key, out.x_dprime.detach()) if full else None
         losses = gl.as_dict()
         if not full:
             losses.pop("img_adv")
             losses.pop("img_l1")
             losses.pop("sil", None)
+            losses.pop("twin", None)
         if ctx.losses is None:  # every returned loss would be optimised: no diagnostics
             losses = {k: v for k, v in losses.items() if k in GENERATOR_LOSSES}
         return losses
+
+    @torch.no_grad()
+    def _twin_targets(self, b) -> tuple[torch.Tensor, torch.Tensor]:
+        """The twin term's labels: g_FPE's heatmaps (every stage, (T, B, 21, s, s)) and g_MR's joints
+        ((B, 21, 3)) on the paired twins x_* (rows without a twin: zeros, masked out by the loss)."""
+        sel = b.has_twin
+        fpe = self.net.fpe(b.twin[sel])
+        mesh = self.net.hme.decode(self.net.hme(fpe.features, fpe.heatmaps), b.K[sel], self.cfg.image_size)
+        s = self.cfg.map_size
+        heat = b.twin.new_zeros(len(fpe.stages), b.size, fpe.heatmaps.shape[1], s, s)
+        joints = b.twin.new_zeros(b.size, mesh.joints.shape[1], 3)
+        heat[:, sel], joints[sel] = torch.stack(fpe.stages), mesh.joints
+        return heat, joints
 
     # -- evaluation -------------------------------------------------------------------------------
     def evaluate(self, loader, ctx: Any) -> dict[str, float]:
