@@ -72,6 +72,12 @@ def test_fit_video(synth_dataset, tmp_path, capsys):
     # progress on stderr: the window steps (1 sweep x 1 window x 1 repeat x 2 steps), then the scoring
     assert "fit [####################] 2/2" in cap.err and "rays/s | ETA" in cap.err
     assert "fit: scoring 4 frame(s) before and after (held-out views)" in cap.err
+    # then a bar over the scoring's renders: every held-out view of 4 frames twice, the strip's fitting views twice
+    from hoikit.pipelines.sparse_view import load_sequence as _ls
+
+    V, F = _ls(data, 1)[0].views.num_views, len(m["fit_views"])
+    n = 2 * 4 * (V - F) + 2 * F
+    assert f"score [####################] {n}/{n}" in cap.err
     # the ablation of A.7: the same windows without the smoothness and stable-contact terms
     off = tmp_path / "video_off"
     assert run(["fit", "sparse-view", "--data", str(data), "--out", str(off), "--video", "--sequence", "1", "--rays", "32",
@@ -160,3 +166,25 @@ def test_fit_with_trained_neural_models(synth_dataset, tmp_path):
     with pytest.raises(ValueError, match="hand checkpoint"):  # the two checkpoints swapped
         run(["fit", "sparse-view", "--data", str(data), "--out", str(out), "--model", str(ckpts["object"]),
              "--object-model", str(ckpts["hand"]), "--iterations", "1"])
+
+
+def test_strip_reuses_the_scored_held_out_renders(synth_dataset, tmp_path):
+    """The strip drawn from the scoring's held-out renders is the same PNG as one rendering them again."""
+    from hoikit.pipelines.sparse_view.fit_eval import novel_view_metrics
+    from hoikit.pipelines.sparse_view.fit_run import FitRunConfig, _init, load_fit_scene, write_strip
+    from hoikit.pipelines.sparse_view.views import load_frame, split_views
+
+    cfg = FitRunConfig()
+    frame = load_frame(synth_dataset("multiview"), 0)
+    fitv, held = split_views(frame.views, 2)
+    scene = load_fit_scene(cfg, frame)
+    h0, o0 = _init(cfg, frame, fitv, 0)
+    h1, o1 = _init(FitRunConfig(seed=5), frame, fitv, 0)
+    r0 = novel_view_metrics(scene, held, h0, o0)["rendered"][:1]
+    r1 = novel_view_metrics(scene, held, h1, o1)["rendered"][:1]
+    calls = []
+    a = write_strip(scene, (fitv, held), (h0, o0), (h1, o1), tmp_path / "a.png", held_renders=(r0, r1),
+                    on_view=lambda: calls.append(1))
+    b = write_strip(scene, (fitv, held), (h0, o0), (h1, o1), tmp_path / "b.png")
+    assert len(calls) == 2 * fitv.num_views  # only the fitting views were rendered
+    assert np.array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))

@@ -167,18 +167,21 @@ def contact_stability(scene, hand_poses, object_poses, object_points: Tensor, th
             "contact_frames": int(sum(bool(s.any()) for s in sets))}
 
 
-def novel_view_metrics(scene, views: ObservedViews, hand_pose: HandPose, object_pose: ObjectPose, **render_kw) -> dict:
+def novel_view_metrics(scene, views: ObservedViews, hand_pose: HandPose, object_pose: ObjectPose, on_view=None,
+                       **render_kw) -> dict:
     """PSNR / SSIM of renders of ``views`` (e.g. the held-out ones) against the observed images.
 
     Both images have a black background: the observed pixels outside the hand and object masks are
-    set to 0, and the scene is rendered over black.
+    set to 0, and the scene is rendered over black. ``on_view`` (no arguments) is called after each
+    view is rendered (progress).
 
     Returns:
         ``{"psnr", "ssim"}`` means over the views, ``"psnr_views"``, ``"ssim_views"`` lists and
         ``"rendered"`` (V, 3, H, W), ``"observed"`` (V, 3, H, W) tensors.
     """
     H, W = views.image_size
-    r = render_views(scene, hand_pose, object_pose, views.K, views.cam_to_world(), H, W, background=0.0, **render_kw)
+    r = render_views(scene, hand_pose, object_pose, views.K, views.cam_to_world(), H, W, background=0.0, on_view=on_view,
+                     **render_kw)
     obs = views.rgb * views.mask
     p = psnr(r.rgb.clamp(0, 1), obs)
     s = ssim(r.rgb.clamp(0, 1), obs) if min(H, W) >= 11 else torch.full_like(p, float("nan"))

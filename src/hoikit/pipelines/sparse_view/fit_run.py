@@ -104,11 +104,14 @@ def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int):
     return noisy_init(frame.gt, cfg.joint_noise_mm, cfg.obj_rot_deg, cfg.obj_trans_mm, cfg.seed + k)
 
 
-def _frame_metrics(scene, frame, held, hand, obj, cfg: FitRunConfig) -> dict:
+def _frame_metrics(scene, frame, held, hand, obj, cfg: FitRunConfig, on_view=None, keep: list | None = None) -> dict:
+    """The frame's scores; ``keep`` (a list) receives the held-out renders (V, 3, H, W) when made."""
     m = pose_errors(hand.joints().detach(), obj, frame.gt) if frame.gt is not None else {}
     if held is not None and cfg.novel_views:
-        nv = novel_view_metrics(scene, held, hand, obj)
+        nv = novel_view_metrics(scene, held, hand, obj, on_view=on_view)
         m.update(heldout_psnr=nv["psnr"], heldout_ssim=nv["ssim"])
+        if keep is not None:
+            keep.append(nv["rendered"])
     if cfg.contact:
         try:
             h, o = scene_meshes(scene, hand, obj, cfg.mesh_resolution)
@@ -133,6 +136,29 @@ class _Progress:
         now = time.perf_counter()
         dt, self.last = now - self.last, now
         self.bar.update(done, {k: terms[k] for k in ("total", "color", "mask") if k in terms}, dt, self.rays / max(dt, 1e-9))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class _RenderProgress:
+    """Progress of the scoring renders (called once per rendered view): ``hoikit.train``'s bar in
+    views, with rays per second and ETA."""
+
+    def __init__(self, total: int, image_size: tuple[int, int]):
+        from ...train.logs import ProgressBar
+
+        self.bar = ProgressBar(max(total, 1), label="score", unit="rays") if total > 0 else None
+        self.done, self.rays, self.last = 0, image_size[0] * image_size[1], time.perf_counter()
+
+    def __call__(self) -> None:
+        if self.bar is None:
+            return
+        now = time.perf_counter()
+        dt, self.last = now - self.last, now
+        self.done += 1
+        self.bar.update(min(self.done, self.bar.total), {}, dt, self.rays / max(dt, 1e-9))
 
     def close(self) -> None:
         if self.bar is not None:
@@ -191,13 +217,21 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
     else:
         r = fit_frame(scene, splits[0][0], inits[0][0], inits[0][1], cfg.fit, on_step=on_step)
         fitted, seconds, res = [(r.hand_pose, r.object_pose)], r.seconds, r
+    # the renders of scoring and of the strip, counted for the progress bar
+    n_held = [0 if held is None or not cfg.novel_views else held.num_views for _, held in splits]
+    n_renders = 2 * sum(n_held) + 2 * (splits[0][0].num_views + (splits[0][1] is not None and not n_held[0]))
+    on_view = None
     if on_step is not None:
         on_step.close()
         what = [n for n, on in (("held-out views", cfg.novel_views), ("contact", cfg.contact)) if on]
         print(f"fit: scoring {len(frames)} frame(s) before and after" + (f" ({', '.join(what)})" if what else ""),
               file=sys.stderr, flush=True)
-    before = [_frame_metrics(scene, fr, held, h, o, cfg) for fr, (_, held), (h, o) in zip(frames, splits, inits)]
-    after = [_frame_metrics(scene, fr, held, h, o, cfg) for fr, (_, held), (h, o) in zip(frames, splits, fitted)]
+        on_view = _RenderProgress(n_renders, splits[0][0].image_size)
+    kept: list = []
+    before = [_frame_metrics(scene, fr, held, h, o, cfg, on_view, kept if k == 0 else None)
+              for k, (fr, (_, held), (h, o)) in enumerate(zip(frames, splits, inits))]
+    after = [_frame_metrics(scene, fr, held, h, o, cfg, on_view, kept if k == 0 else None)
+             for k, (fr, (_, held), (h, o)) in enumerate(zip(frames, splits, fitted))]
     metrics = {"mode": "video" if cfg.video else "frame", "frames": [fr.index for fr in frames],
                "fit_views": list(splits[0][0].view_ids), "seconds": seconds, "before": _mean(before), "after": _mean(after),
                "per_frame": [{"before": b, "after": a} for b, a in zip(before, after)]}
@@ -232,7 +266,10 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
                         for fr, (h0, o0), (h, o) in zip(frames, inits, fitted)]}
     (out / "poses.json").write_text(json.dumps(poses, indent=1))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    write_strip(scene, splits[0], inits[0], fitted[0], out / "fit_strip.png")
+    held0 = (kept[0][:1], kept[1][:1]) if len(kept) == 2 else None  # the strip's held-out view, rendered above
+    write_strip(scene, splits[0], inits[0], fitted[0], out / "fit_strip.png", held_renders=held0, on_view=on_view)
+    if on_view is not None:
+        on_view.close()
     return metrics
 
 
@@ -276,9 +313,13 @@ def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
     return metrics_d
 
 
-def write_strip(scene, split, init, fitted, path) -> Path:
+def write_strip(scene, split, init, fitted, path, held_renders=None, on_view=None) -> Path:
     """PNG: rows observed / initial render / fitted render, columns the fitting views and the
-    first held-out view (marked by a red bar under it)."""
+    first held-out view (marked by a red bar under it).
+
+    ``held_renders``: ``(initial, fitted)`` (1, 3, H, W) renders of that held-out view over black,
+    if already made (scoring renders them); ``on_view``: called after each view rendered here.
+    """
     from PIL import Image
 
     fitv, held = split
@@ -286,8 +327,11 @@ def write_strip(scene, split, init, fitted, path) -> Path:
     cols = []
     for k, v in enumerate(views):
         H, W = v.image_size
-        r0 = render_views(scene, init[0], init[1], v.K, v.cam_to_world(), H, W).rgb
-        r1 = render_views(scene, fitted[0], fitted[1], v.K, v.cam_to_world(), H, W).rgb
+        if k == 1 and held_renders is not None:
+            r0, r1 = held_renders
+        else:
+            r0 = render_views(scene, init[0], init[1], v.K, v.cam_to_world(), H, W, on_view=on_view).rgb
+            r1 = render_views(scene, fitted[0], fitted[1], v.K, v.cam_to_world(), H, W, on_view=on_view).rgb
         for i in range(v.num_views):
             col = torch.cat([v.rgb[i] * v.mask[i], r0[i], r1[i]], 1)
             if k == 1:

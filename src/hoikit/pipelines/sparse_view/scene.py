@@ -12,6 +12,7 @@ the hand's joints' box grown by ``hand_margin`` (the skin, the palm and the wris
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import torch
 from torch import Tensor, nn
@@ -191,7 +192,7 @@ class RenderedViews:
 
 def render_views(scene: HOIScene, hand_pose: HandPose | None, object_pose: ObjectPose | None, K: Tensor,
                  cam_to_world: Tensor, H: int, W: int, *, chunk: int = 4096, background: Tensor | float = 0.0,
-                 **render_kw) -> RenderedViews:
+                 on_view: Callable[[], None] | None = None, **render_kw) -> RenderedViews:
     """Render full images of the scene from cameras, without autograd, in ray chunks.
 
     Args:
@@ -201,6 +202,7 @@ def render_views(scene: HOIScene, hand_pose: HandPose | None, object_pose: Objec
         H, W: image size.
         chunk: rays per renderer call.
         background: background colour ((3,) or a grey level).
+        on_view: called after each view is rendered (progress).
         render_kw: :meth:`HOIScene.render` options.
 
     Returns:
@@ -220,6 +222,8 @@ def render_views(scene: HOIScene, hand_pose: HandPose | None, object_pose: Objec
             cat = lambda name: torch.cat([getattr(p, name) for p in parts])  # noqa: E731
             zdir = (d @ c2w[v, :3, :3])[:, 2]  # ray direction's camera z
             outs.append((cat("rgb"), cat("opacity"), cat("depth") * zdir, cat("field_opacity")))
+            if on_view is not None:
+                on_view()
     img = lambda x: x.reshape(H, W, -1).permute(2, 0, 1)  # noqa: E731
     rgb = torch.stack([img(o[0]) for o in outs]).clamp(0, 1)
     mask = torch.stack([img(o[1][:, None]) for o in outs])
