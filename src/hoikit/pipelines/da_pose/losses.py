@@ -36,8 +36,8 @@ from .config import DAPoseConfig
 from .model import DAPoseOutput, HandMesh
 
 __all__ = [
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss", "generator_adversarial",
-    "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss",
+    "generator_adversarial", "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
 ]
 
 
