@@ -40,7 +40,8 @@ demo: $(STAMP)
 	  --samples 10000 --resolution 96
 	@# seed 002: the shipped neural hand model from 8 novel views, and the shipped seq0 hand and mug
 	@# models fitted to a frame they were not trained on (3 views fitted, 5 held out; the strip shows one
-	@# held-out view; --no-novel-views skips scoring all five: a 192 px view of the neural fields takes 1-2 min of one CPU thread)
+	@# held-out view; --no-novel-views skips scoring all five: a 192 px view of the neural fields takes 1-2 min of one CPU thread;
+	@# --strip-downsample 2 renders the strip's 8 views at 96 px, a quarter of the rays)
 	$(VENV)/bin/hoikit data generate --preset multiview --num 1 --out $(OUT)/demo/mv_hand --seed 0 --no-progress \
 	  --set image_size=96 --set content=hand
 	$(VENV)/bin/hoikit render sparse-view --model shipped:hand --pose $(OUT)/demo/mv_hand --camera turntable:8 --size 96 \
@@ -48,7 +49,8 @@ demo: $(STAMP)
 	$(VENV)/bin/hoikit data generate --preset sequence --num 16 --out $(OUT)/demo/seq0 --seed 0 --no-progress \
 	  --set paired=true --set image_size=192
 	$(VENV)/bin/hoikit fit sparse-view --data $(OUT)/demo/seq0 --index 3 --model shipped:seq0-hand \
-	  --object-model shipped:seq0-object --out $(OUT)/demo/sparse_view_fit --iterations 40 --no-novel-views
+	  --object-model shipped:seq0-object --out $(OUT)/demo/sparse_view_fit --iterations 40 --no-novel-views \
+	  --strip-downsample 2
 	$(VENV)/bin/hoikit report combine --out $(OUT)/demo/report.html --title "hoikit demo" \
 	  --subtitle "the three pipelines' shipped models on held-out synthetic data" \
 	  $(OUT)/demo/da_pose $(OUT)/demo/rgbd_recon $(OUT)/demo/sparse_view_turntable $(OUT)/demo/sparse_view_fit

@@ -115,6 +115,8 @@ def test_errors(synth_dataset, tmp_path):
              str(tmp_path / "hand.pt"), "--iterations", "1"])
     with pytest.raises(ValueError, match="no sequences"):
         run(["fit", "sparse-view", "--data", str(synth_dataset("multiview")), "--out", str(tmp_path), "--video"])
+    with pytest.raises(ValueError, match="strip_downsample must be an integer >= 1 that divides the image size 64x64"):
+        run(["fit", "sparse-view", "--data", str(synth_dataset("multiview")), "--out", str(tmp_path), "--strip-downsample", "3"])
 
 
 def test_mesh_silhouette_baseline(synth_dataset, tmp_path, capsys):
@@ -188,3 +190,55 @@ def test_strip_reuses_the_scored_held_out_renders(synth_dataset, tmp_path):
     b = write_strip(scene, (fitv, held), (h0, o0), (h1, o1), tmp_path / "b.png")
     assert len(calls) == 2 * fitv.num_views  # only the fitting views were rendered
     assert np.array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))
+
+
+def test_downsampled_intrinsics_maps_block_centres():
+    """Pixel k of the n-times smaller image sees what the block centre n k + (n - 1) / 2 sees."""
+    from hoikit.pipelines.sparse_view.fit_run import downsampled_intrinsics
+    from hoikit.render.volume import camera_rays
+
+    K = torch.tensor([[150.0, 0.0, 31.7], [0.0, 140.0, 30.2], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    X = torch.tensor([[0.03, -0.02, 0.5], [-0.1, 0.07, 0.8]], dtype=torch.float64)
+    for n in (1, 2, 4):
+        Kn = downsampled_intrinsics(K, n)
+        uv = (X @ K.T)[:, :2] / X[:, 2:]
+        uv_n = (X @ Kn.T)[:, :2] / X[:, 2:]
+        assert torch.allclose(uv_n, (uv - (n - 1) / 2) / n, atol=1e-12)
+        # the ray of small pixel (i, j) is the full image's ray through (n i + (n-1)/2, n j + (n-1)/2)
+        _, d_small = camera_rays(Kn, torch.eye(4, dtype=torch.float64), 64 // n, 64 // n)
+        i, j = 3, 5
+        p = torch.tensor([n * i + (n - 1) / 2, n * j + (n - 1) / 2, 1.0], dtype=torch.float64) @ torch.linalg.inv(K).T
+        assert torch.allclose(d_small[j * (64 // n) + i], p / p.norm(), atol=1e-12)
+    assert torch.equal(downsampled_intrinsics(K[None].expand(3, 3, 3), 2)[1], downsampled_intrinsics(K, 2))
+
+
+def test_strip_downsample(synth_dataset, tmp_path):
+    """At 1/2 size the strip's renders are the full-size renders' 2x2 averages up to edge
+    aliasing, and the PNG's columns stay square."""
+    from hoikit.pipelines.sparse_view.fit_run import (FitRunConfig, _init, downsampled_intrinsics, load_fit_scene,
+                                                      write_strip)
+    from hoikit.pipelines.sparse_view.scene import render_views
+    from hoikit.pipelines.sparse_view.views import load_frame, split_views
+
+    cfg = FitRunConfig()
+    frame = load_frame(synth_dataset("multiview"), 0)
+    fitv, held = split_views(frame.views, 2)
+    scene = load_fit_scene(cfg, frame)
+    h0, o0 = _init(cfg, frame, fitv, 0)
+    calls = []
+    path = write_strip(scene, (fitv, held), (h0, o0), (h0, o0), tmp_path / "s.png", on_view=lambda: calls.append(1),
+                       downsample=2)
+    assert len(calls) == 2 * (fitv.num_views + 1)
+    img = np.asarray(Image.open(path))
+    assert img.shape[0] >= 480 and img.shape[1] == img.shape[0] // 3 * (fitv.num_views + 1)
+    H, W = fitv.image_size
+    full = render_views(scene, h0, o0, fitv.K[:1], fitv.cam_to_world()[:1], H, W).rgb
+    half = render_views(scene, h0, o0, downsampled_intrinsics(fitv.K[:1], 2), fitv.cam_to_world()[:1], H // 2, W // 2).rgb
+    pooled = torch.nn.functional.avg_pool2d(full, 2)
+    K_naive = fitv.K[:1].clone()
+    K_naive[:, :2] /= 2  # the principal point not moved to the block centres: a quarter-pixel shift
+    naive = render_views(scene, h0, o0, K_naive, fitv.cam_to_world()[:1], H // 2, W // 2).rgb
+    err, err_naive = (half - pooled).abs().mean().item(), (naive - pooled).abs().mean().item()
+    assert full.std() > 0.05 and err < 0.02 and err < err_naive
+    with pytest.raises(ValueError, match="divide the image size"):
+        write_strip(scene, (fitv, held), (h0, o0), (h0, o0), tmp_path / "t.png", downsample=5)

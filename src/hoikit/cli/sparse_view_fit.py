@@ -29,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, frames=frames, model=args.model, method=args.method,
                        object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
-                       n_fit_views=args.views, contact=not args.no_contact, novel_views=not args.no_novel_views, fit=fit)
+                       n_fit_views=args.views, contact=not args.no_contact, novel_views=not args.no_novel_views,
+                       strip_downsample=args.strip_downsample, fit=fit)
     m = run_fit(args.data, args.out, cfg, progress=not args.no_progress)
     print(f"fitted {m['mode']} {m['frames']} on views {m['fit_views']} in {m['seconds']:.1f} s")
     keys = [k for k in m["after"] if k in m["before"]]
@@ -100,6 +101,8 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--no-contact", action="store_true", help="skip the contact metrics (marching cubes)")
     p.add_argument("--no-novel-views", action="store_true",
                    help="skip rendering the held-out views (no held-out PSNR / SSIM; much faster with neural models)")
+    p.add_argument("--strip-downsample", type=int, default=1, metavar="N",
+                   help="render fit_strip.png's views at 1/N of the image size (N^2 fewer rays; default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the ray draws")
     p.set_defaults(func=run)

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import Tensor
 
 from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
@@ -34,7 +36,7 @@ from .scene import HOIScene, render_views
 from .video import fit_video
 from .views import FrameData, load_frame, load_sequence, sequence_ids, split_views
 
-__all__ = ["FitRunConfig", "run_fit", "load_fit_scene", "write_strip"]
+__all__ = ["FitRunConfig", "run_fit", "load_fit_scene", "write_strip", "downsampled_intrinsics"]
 
 
 @dataclass
@@ -71,6 +73,9 @@ class FitRunConfig:
     """Render the held-out views for PSNR / SSIM before and after (with neural models the slowest
     part of a video fit: every frame's held-out views, twice)."""
     mesh_resolution: int = 48
+    strip_downsample: int = 1
+    """Render the strip's views (``fit_strip.png``) at 1/n of the image size: n² fewer rays, the
+    strip's share of a neural fit's time over n² (the scoring's renders stay full size)."""
     fit: FitConfig = field(default_factory=FitConfig)
 
 
@@ -207,6 +212,10 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
         fitv, held = split_views(fr.views, cfg.n_fit_views, fit_ids)
         fit_ids = [fr.views.view_ids.index(i) for i in fitv.view_ids]
         splits.append((fitv, held))
+    H0, W0 = splits[0][0].image_size  # checked before the fit, not after it
+    if not isinstance(cfg.strip_downsample, int) or cfg.strip_downsample < 1 or H0 % cfg.strip_downsample or W0 % cfg.strip_downsample:
+        raise ValueError(f"strip_downsample must be an integer >= 1 that divides the image size {H0}x{W0}, "
+                         f"got {cfg.strip_downsample!r}")
     scene = load_fit_scene(cfg, frames[0])
     inits = [_init(cfg, fr, fitv, k) for k, (fr, (fitv, _)) in enumerate(zip(frames, splits))]
     on_step = _Progress(cfg.fit.rays_per_step * (min(cfg.fit.window, len(frames)) if cfg.video else 1)) if progress else None
@@ -267,7 +276,10 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
     (out / "poses.json").write_text(json.dumps(poses, indent=1))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     held0 = (kept[0][:1], kept[1][:1]) if len(kept) == 2 else None  # the strip's held-out view, rendered above
-    write_strip(scene, splits[0], inits[0], fitted[0], out / "fit_strip.png", held_renders=held0, on_view=on_view)
+    if on_view is not None:
+        on_view.rays //= cfg.strip_downsample ** 2  # the strip's renders are smaller
+    write_strip(scene, splits[0], inits[0], fitted[0], out / "fit_strip.png", held_renders=held0, on_view=on_view,
+                downsample=cfg.strip_downsample)
     if on_view is not None:
         on_view.close()
     return metrics
@@ -313,27 +325,56 @@ def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
     return metrics_d
 
 
-def write_strip(scene, split, init, fitted, path, held_renders=None, on_view=None) -> Path:
+def downsampled_intrinsics(K: Tensor, n: int) -> Tensor:
+    """Intrinsics of the same camera with images ``n`` times smaller: pixel ``k`` of the small
+    image covers pixels ``n k ... n k + n - 1`` (pixel centres at integer coordinates, as
+    :func:`hoikit.render.volume.camera_rays`), so its centre is ``n k + (n - 1) / 2`` there.
+
+    Args:
+        K: (..., 3, 3) intrinsics.
+        n: the factor (>= 1).
+
+    Returns:
+        (..., 3, 3) ``fx / n``, ``fy / n``, ``(cx - (n - 1) / 2) / n``, ``(cy - (n - 1) / 2) / n``.
+    """
+    K = K.clone()
+    K[..., :2, :2] /= n
+    K[..., :2, 2] = (K[..., :2, 2] - (n - 1) / 2) / n
+    return K
+
+
+def write_strip(scene, split, init, fitted, path, held_renders=None, on_view=None, downsample: int = 1) -> Path:
     """PNG: rows observed / initial render / fitted render, columns the fitting views and the
     first held-out view (marked by a red bar under it).
 
     ``held_renders``: ``(initial, fitted)`` (1, 3, H, W) renders of that held-out view over black,
-    if already made (scoring renders them); ``on_view``: called after each view rendered here.
+    if already made (scoring renders them); ``on_view``: called after each view rendered here;
+    ``downsample``: render at ``(H // n, W // n)`` with :func:`downsampled_intrinsics` (the
+    observed images and ``held_renders`` are averaged over n x n blocks to match).
     """
     from PIL import Image
 
+    n = int(downsample)
+    if n < 1:
+        raise ValueError(f"downsample must be an integer >= 1, got {downsample!r}")
     fitv, held = split
     views = [fitv] + ([held.select([0])] if held is not None else [])
+    H0, W0 = fitv.image_size
+    if H0 % n or W0 % n:
+        raise ValueError(f"downsample {n} does not divide the image size {H0}x{W0}; pick a divisor of both")
+    pool = (lambda x: F.avg_pool2d(x, n)) if n > 1 else (lambda x: x)  # noqa: E731
     cols = []
     for k, v in enumerate(views):
-        H, W = v.image_size
+        H, W = v.image_size[0] // n, v.image_size[1] // n
         if k == 1 and held_renders is not None:
-            r0, r1 = held_renders
+            r0, r1 = (pool(r) for r in held_renders)
         else:
-            r0 = render_views(scene, init[0], init[1], v.K, v.cam_to_world(), H, W, on_view=on_view).rgb
-            r1 = render_views(scene, fitted[0], fitted[1], v.K, v.cam_to_world(), H, W, on_view=on_view).rgb
+            K = downsampled_intrinsics(v.K, n)
+            r0 = render_views(scene, init[0], init[1], K, v.cam_to_world(), H, W, on_view=on_view).rgb
+            r1 = render_views(scene, fitted[0], fitted[1], K, v.cam_to_world(), H, W, on_view=on_view).rgb
+        obs = pool(v.rgb * v.mask)
         for i in range(v.num_views):
-            col = torch.cat([v.rgb[i] * v.mask[i], r0[i], r1[i]], 1)
+            col = torch.cat([obs[i], r0[i], r1[i]], 1)
             if k == 1:
                 col[0, -2:, :], col[1:, -2:, :] = 1.0, 0.0
             cols.append(col)
