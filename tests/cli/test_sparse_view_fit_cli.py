@@ -192,31 +192,11 @@ def test_strip_reuses_the_scored_held_out_renders(synth_dataset, tmp_path):
     assert np.array_equal(np.asarray(Image.open(a)), np.asarray(Image.open(b)))
 
 
-def test_downsampled_intrinsics_maps_block_centres():
-    """Pixel k of the n-times smaller image sees what the block centre n k + (n - 1) / 2 sees."""
-    from hoikit.pipelines.sparse_view.fit_run import downsampled_intrinsics
-    from hoikit.render.volume import camera_rays
-
-    K = torch.tensor([[150.0, 0.0, 31.7], [0.0, 140.0, 30.2], [0.0, 0.0, 1.0]], dtype=torch.float64)
-    X = torch.tensor([[0.03, -0.02, 0.5], [-0.1, 0.07, 0.8]], dtype=torch.float64)
-    for n in (1, 2, 4):
-        Kn = downsampled_intrinsics(K, n)
-        uv = (X @ K.T)[:, :2] / X[:, 2:]
-        uv_n = (X @ Kn.T)[:, :2] / X[:, 2:]
-        assert torch.allclose(uv_n, (uv - (n - 1) / 2) / n, atol=1e-12)
-        # the ray of small pixel (i, j) is the full image's ray through (n i + (n-1)/2, n j + (n-1)/2)
-        _, d_small = camera_rays(Kn, torch.eye(4, dtype=torch.float64), 64 // n, 64 // n)
-        i, j = 3, 5
-        p = torch.tensor([n * i + (n - 1) / 2, n * j + (n - 1) / 2, 1.0], dtype=torch.float64) @ torch.linalg.inv(K).T
-        assert torch.allclose(d_small[j * (64 // n) + i], p / p.norm(), atol=1e-12)
-    assert torch.equal(downsampled_intrinsics(K[None].expand(3, 3, 3), 2)[1], downsampled_intrinsics(K, 2))
-
-
 def test_strip_downsample(synth_dataset, tmp_path):
     """At 1/2 size the strip's renders are the full-size renders' 2x2 averages up to edge
     aliasing, and the PNG's columns stay square."""
-    from hoikit.pipelines.sparse_view.fit_run import (FitRunConfig, _init, downsampled_intrinsics, load_fit_scene,
-                                                      write_strip)
+    from hoikit.geometry import crop_intrinsics
+    from hoikit.pipelines.sparse_view.fit_run import FitRunConfig, _init, load_fit_scene, write_strip
     from hoikit.pipelines.sparse_view.scene import render_views
     from hoikit.pipelines.sparse_view.views import load_frame, split_views
 
@@ -233,7 +213,8 @@ def test_strip_downsample(synth_dataset, tmp_path):
     assert img.shape[0] >= 480 and img.shape[1] == img.shape[0] // 3 * (fitv.num_views + 1)
     H, W = fitv.image_size
     full = render_views(scene, h0, o0, fitv.K[:1], fitv.cam_to_world()[:1], H, W).rgb
-    half = render_views(scene, h0, o0, downsampled_intrinsics(fitv.K[:1], 2), fitv.cam_to_world()[:1], H // 2, W // 2).rgb
+    K_half = crop_intrinsics(fitv.K[:1], torch.tensor([[0.0, 0.0, W, H]], dtype=fitv.K.dtype), (H // 2, W // 2))
+    half = render_views(scene, h0, o0, K_half, fitv.cam_to_world()[:1], H // 2, W // 2).rgb
     pooled = torch.nn.functional.avg_pool2d(full, 2)
     K_naive = fitv.K[:1].clone()
     K_naive[:, :2] /= 2  # the principal point not moved to the block centres: a quarter-pixel shift

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from torch import Tensor
 
+from ...geometry import crop_intrinsics
 from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
 from .fit_eval import (contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors,
@@ -36,7 +36,7 @@ from .scene import HOIScene, render_views
 from .video import fit_video
 from .views import FrameData, load_frame, load_sequence, sequence_ids, split_views
 
-__all__ = ["FitRunConfig", "run_fit", "load_fit_scene", "write_strip", "downsampled_intrinsics"]
+__all__ = ["FitRunConfig", "run_fit", "load_fit_scene", "write_strip"]
 
 
 @dataclass
@@ -325,32 +325,15 @@ def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
     return metrics_d
 
 
-def downsampled_intrinsics(K: Tensor, n: int) -> Tensor:
-    """Intrinsics of the same camera with images ``n`` times smaller: pixel ``k`` of the small
-    image covers pixels ``n k ... n k + n - 1`` (pixel centres at integer coordinates, as
-    :func:`hoikit.render.volume.camera_rays`), so its centre is ``n k + (n - 1) / 2`` there.
-
-    Args:
-        K: (..., 3, 3) intrinsics.
-        n: the factor (>= 1).
-
-    Returns:
-        (..., 3, 3) ``fx / n``, ``fy / n``, ``(cx - (n - 1) / 2) / n``, ``(cy - (n - 1) / 2) / n``.
-    """
-    K = K.clone()
-    K[..., :2, :2] /= n
-    K[..., :2, 2] = (K[..., :2, 2] - (n - 1) / 2) / n
-    return K
-
-
 def write_strip(scene, split, init, fitted, path, held_renders=None, on_view=None, downsample: int = 1) -> Path:
     """PNG: rows observed / initial render / fitted render, columns the fitting views and the
     first held-out view (marked by a red bar under it).
 
     ``held_renders``: ``(initial, fitted)`` (1, 3, H, W) renders of that held-out view over black,
     if already made (scoring renders them); ``on_view``: called after each view rendered here;
-    ``downsample``: render at ``(H // n, W // n)`` with :func:`downsampled_intrinsics` (the
-    observed images and ``held_renders`` are averaged over n x n blocks to match).
+    ``downsample``: render at ``(H // n, W // n)``, the whole image as a crop resized by 1/n
+    (:func:`hoikit.geometry.crop_intrinsics`: small pixel k sees the centre ``n k + (n - 1) / 2`` of
+    its n x n block); the observed images and ``held_renders`` are averaged over those blocks.
     """
     from PIL import Image
 
@@ -369,7 +352,8 @@ def write_strip(scene, split, init, fitted, path, held_renders=None, on_view=Non
         if k == 1 and held_renders is not None:
             r0, r1 = (pool(r) for r in held_renders)
         else:
-            K = downsampled_intrinsics(v.K, n)
+            box = torch.tensor([[0.0, 0.0, W * n, H * n]], dtype=v.K.dtype, device=v.K.device).expand(v.num_views, 4)
+            K = crop_intrinsics(v.K, box, (H, W))
             r0 = render_views(scene, init[0], init[1], K, v.cam_to_world(), H, W, on_view=on_view).rgb
             r1 = render_views(scene, fitted[0], fitted[1], K, v.cam_to_world(), H, W, on_view=on_view).rgb
         obs = pool(v.rgb * v.mask)
