@@ -2,11 +2,14 @@
 refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at the ``cpu`` (128x128)
 and ``paper`` (256x256) presets with random weights.
 
-    .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper] [--silhouette]
+    .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper] [--silhouette] [--twin]
 
 ``--silhouette`` adds, per preset, the training step with the optional silhouette term
 (``w_silhouette=1``) rendered at full and at half resolution, against the step without it in the
-same run.
+same run. ``--twin`` adds the step with the optional twin term (``w_twin=1``: one more g_FPE +
+g_HME forward, without gradient, of the batch's paired twins x_*), against the same step without
+it; the batch cycles hand, HOI, paired, so 2 of 8 samples are paired, about the share in the
+``cpu`` preset's balanced batches (4 of 16).
 
 Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no grad): x -> x' -> x''
 -> p(0) -> 50 steps of Eq. 6 -> z. A training step is what the shared trainer does in the joint
@@ -75,6 +78,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=8, help="training batch (default 8)")
     ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(CONFIG_PRESETS))
     ap.add_argument("--silhouette", action="store_true", help="also time training with the silhouette term")
+    ap.add_argument("--twin", action="store_true", help="also time training with the twin term (w_twin=1)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
@@ -92,6 +96,9 @@ def main() -> None:
                 _, _, ips_s, _ = bench(name, args.batch, args.repeats, w_silhouette=1.0, silhouette_downsample=d)
                 print(f"|   {name} + silhouette term at 1/{d} | | | | | | | {ips_s:.2f} ({ips / ips_s:.2f}x the step time) |",
                       flush=True)
+        if args.twin:
+            _, _, ips_t, _ = bench(name, args.batch, args.repeats, w_twin=1.0)
+            print(f"|   {name} + twin term | | | | | | | {ips_t:.2f} ({ips / ips_t:.2f}x the step time) |", flush=True)
 
 
 if __name__ == "__main__":
