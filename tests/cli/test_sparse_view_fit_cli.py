@@ -221,5 +221,10 @@ def test_strip_downsample(synth_dataset, tmp_path):
     naive = render_views(scene, h0, o0, K_naive, fitv.cam_to_world()[:1], H // 2, W // 2).rgb
     err, err_naive = (half - pooled).abs().mean().item(), (naive - pooled).abs().mean().item()
     assert full.std() > 0.05 and err < 0.02 and err < err_naive
+    # the strip's "initial" row, first column, is that half-size render (the PNG is a nearest-neighbour blow-up)
+    s = img.shape[0] // (3 * (H // 2))
+    cell = img[::s, ::s][H // 2:H, :W // 2].astype(int)
+    want = (half[0].permute(1, 2, 0).numpy() * 255).round().astype(int)
+    assert np.abs(cell - want).max() <= 1
     with pytest.raises(ValueError, match="divide the image size"):
         write_strip(scene, (fitv, held), (h0, o0), (h0, o0), tmp_path / "t.png", downsample=5)
