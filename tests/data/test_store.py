@@ -166,20 +166,28 @@ def test_invalid_sample_rejected_before_writing(tmp_path):
 
 class DyingMaker(Maker):
     """Kills its worker process (as a native crash would) at sample ``die_at``, the first
-    ``times`` times, counted in a file so that the count survives the dead processes."""
+    ``times`` times, counted in a file so that the count survives the dead processes.
 
-    def __init__(self, die_at: int, counter, times: int):
+    With ``wait_for`` (shard files), the worker first waits until they exist, so that which
+    shards the other worker finished before the pool broke does not depend on timing."""
+
+    def __init__(self, die_at: int, counter, times: int, wait_for: tuple = ()):
         super().__init__()
         self.die_at, self.counter, self.times = die_at, str(counter), times
+        self.wait_for = tuple(str(f) for f in wait_for)
 
     def __call__(self, i: int) -> HOISample:
         if i == self.die_at:
             import os
+            import time
             from pathlib import Path
 
             p = Path(self.counter)
             n = int(p.read_text()) if p.exists() else 0
             if n < self.times:
+                deadline = time.monotonic() + 120
+                while not all(Path(f).exists() for f in self.wait_for) and time.monotonic() < deadline:
+                    time.sleep(0.01)
                 p.write_text(str(n + 1))
                 os._exit(3)
         return super().__call__(i)
@@ -208,7 +216,10 @@ def test_a_worker_that_keeps_dying_is_named_and_written_shards_are_kept(tmp_path
 
     root = tmp_path / "d"
     with pytest.raises(RuntimeError, match=r"worker died 3 times .*shards \[2\].*rerun the same command"):
-        write_dataset(root, 8, DyingMaker(5, tmp_path / "count", times=99), shard_size=2, workers=2, progress=False)
+        # shard 2 dies, but only once shard 3 (on the other worker) is written: a break while shard 3
+        # is still being made would kill it too (CI once saw shards [2, 3] unwritten)
+        dying = DyingMaker(5, tmp_path / "count", times=99, wait_for=[root / "shards" / "00003.zip"])
+        write_dataset(root, 8, dying, shard_size=2, workers=2, progress=False)
     assert (tmp_path / "count").read_text() == str(store.POOL_RESTARTS + 1)
     # no temporary file is left behind, not even by the workers killed with the broken pool
     assert sorted(p.name for p in (root / "shards").iterdir()) == ["00000.zip", "00001.zip", "00003.zip"]
