@@ -218,7 +218,11 @@ def test_eval_end_to_end(tmp_path, data, ckpt, capsys):
     gcn = doc["metrics"]["gcn"]
     assert gcn["samples"] == 2 and gcn["table"]["CDh"] > 0 and np.isfinite(gcn["table"]["Eh"])
     assert np.mean(gcn["per_sample"]["hand_joint_error_cm"]) == pytest.approx(gcn["table"]["Eh"])  # per sample, for subsets
-    assert "sdf" in doc["metrics"] and "| gcn meshes |" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "sdf" in doc["metrics"] and "| gcn meshes |" in printed
+    gap = np.median(gcn["per_sample"]["hand_object_gap_cm"]) * 10  # the printed median, mm
+    assert f"gcn: hand-object gap (smallest signed distance of a hand vertex to the object, mm) median {gap:+.1f}" in printed
+    assert gcn["table"]["Pd"] == pytest.approx(np.mean([max(0.0, -g) for g in gcn["per_sample"]["hand_object_gap_cm"]]))
     page = (tmp_path / "report.html").read_text()
     assert "Sample 0" in page and "Sample 1" not in page and "ground truth" in page and page.count("<h2>") == 2
     assert (tmp_path / "contact.png").is_file()

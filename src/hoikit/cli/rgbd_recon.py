@@ -350,6 +350,10 @@ def _eval(args: argparse.Namespace) -> int:
     for m, r in results.items():
         if r.hand_failures or r.object_failures:
             print(f"  {m}: {r.hand_failures} empty hand and {r.object_failures} empty object meshes (left out of CD/F)")
+    gt_gap = _gaps_cm(gts)
+    for m, r in results.items():
+        print(f"  {m}: hand-object gap (smallest signed distance of a hand vertex to the object, mm) "
+              f"{_quartiles(10 * r.per_sample['hand_object_gap_cm'])}; ground truth {_quartiles(10 * gt_gap)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "samples": n, "frame": args.frame,
@@ -362,6 +366,22 @@ def _eval(args: argparse.Namespace) -> int:
     if inputs:
         _write_report(out, inputs, preds, gts, results, args, step, n, t_net / n)
     return 0
+
+
+def _gaps_cm(recs) -> np.ndarray:
+    """Per reconstruction: the smallest signed distance of a hand vertex to the object surface, cm."""
+    from ..metrics.contact import M_TO_CM, signed_distance
+
+    return np.array([signed_distance(r.hand_vertices, r.object_vertices, r.object_faces, allow_open=True).min() * M_TO_CM
+                     for r in recs])
+
+
+def _quartiles(x: np.ndarray) -> str:
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return "n/a"
+    q = np.percentile(x, [25, 50, 75])
+    return f"median {q[1]:+.1f} (quartiles {q[0]:+.1f} / {q[2]:+.1f})"
 
 
 def _write_report(out: Path, inputs, preds, gts, results, args, step: int, n: int, t_net: float) -> None:

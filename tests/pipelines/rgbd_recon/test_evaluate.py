@@ -60,6 +60,19 @@ def test_contact_metrics_analytic_boxes():
     assert m["in_contact"] == 0.0 and m["penetration_depth_cm"] == 0.0 and m["intersection_volume_cm3"] == 0.0
 
 
+def test_hand_object_gap_is_the_signed_clearance():
+    # penetrating (the boxes above): minus Pd; apart by 1 cm along x; touching: 0 and in contact
+    m = E.sample_metrics(make_rec(), make_rec(), n_samples=200)
+    assert m["hand_object_gap_cm"] == pytest.approx(-0.5, abs=1e-9)
+    for hand_hi_x, gap, contact in ((0.0, 1.0, 0.0), (0.007, 0.3, 0.0), (0.01, 0.0, 1.0)):
+        r = make_rec(hand_lo=(-0.02, 0.005, 0.005), hand_hi=(hand_hi_x, 0.015, 0.015))
+        m = E.sample_metrics(r, r, n_samples=200)
+        assert m["hand_object_gap_cm"] == pytest.approx(gap, abs=1e-9)
+        assert m["in_contact"] == contact and m["penetration_depth_cm"] == 0.0
+    agg = E.evaluate_reconstructions([make_rec()], [make_rec()], n_samples=200)
+    assert agg.per_sample["hand_object_gap_cm"][0] == pytest.approx(-0.5, abs=1e-9)
+
+
 def test_hand_root_frame_ignores_a_global_shift_camera_frame_does_not():
     gt = make_rec()
     t = np.array([0.03, -0.04, 0.0])  # 5 cm

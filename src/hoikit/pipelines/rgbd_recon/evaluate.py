@@ -155,14 +155,15 @@ def sample_metrics(pred: Reconstruction, gt: Reconstruction, frame: str = "hand_
             pseudonormal signs either way.
 
     Returns:
-        dict keyed by :class:`ReconMetrics` attribute names, plus ``in_contact`` (0/1) and
-        ``box_corner_error_cm``.
+        dict keyed by :class:`ReconMetrics` attribute names, plus ``in_contact`` (0/1),
+        ``box_corner_error_cm`` and ``hand_object_gap_cm``: the smallest signed distance of a hand
+        vertex to the object surface, cm (> 0: how far the hand is from touching; < 0: minus Pd).
     """
     if gt.hand_empty or gt.object_empty:
         raise ValueError("ground truth: hand and object meshes must both be non-empty")
     p, g = _in_frame(pred, frame), _in_frame(gt, frame)
     nan = float("nan")
-    out = dict.fromkeys([a for _, a in TABLE_COLUMNS] + ["box_corner_error_cm", "in_contact"], nan)
+    out = dict.fromkeys([a for _, a in TABLE_COLUMNS] + ["box_corner_error_cm", "in_contact", "hand_object_gap_cm"], nan)
     if not p.hand_empty:
         s = M.surface_metrics((p.hand_vertices, p.hand_faces), (g.hand_vertices, g.hand_faces),
                               M.HAND_THRESHOLDS_CM, n=n_samples, seed=seed)
@@ -181,8 +182,11 @@ def sample_metrics(pred: Reconstruction, gt: Reconstruction, frame: str = "hand_
             out["in_contact"] = 0.0
         else:
             obj = (p.object_vertices, p.object_faces)
-            out["in_contact"] = float(C.in_contact(p.hand_vertices, obj, allow_open))
-            out["penetration_depth_cm"] = C.penetration_depth_cm(p.hand_vertices, obj, allow_open)
+            # one signed-distance query gives Cr's test (C.in_contact), Pd (C.penetration_depth_cm) and the gap
+            sd = np.asarray(C.signed_distance(p.hand_vertices, *obj, allow_open=allow_open), np.float64)
+            out["hand_object_gap_cm"] = float(sd.min() * C.M_TO_CM)
+            out["in_contact"] = float(sd.min() <= 0.0)
+            out["penetration_depth_cm"] = float(-sd.min() * C.M_TO_CM) if sd.min() < 0 else 0.0
             out["intersection_volume_cm3"] = C.intersection_volume_cm3(
                 (p.hand_vertices, p.hand_faces), obj, voxel_cm=voxel_cm, allow_open=allow_open)
     return out
