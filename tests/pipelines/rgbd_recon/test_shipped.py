@@ -26,12 +26,13 @@ def _joint_errors_cm(net, ds) -> np.ndarray:
 def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     assert SHIPPED.is_file() and SHIPPED.stat().st_size < 40e6
     meta = read_weights(SHIPPED)["meta"]
-    assert "hoikit train rgbd-recon --preset cpu" in meta["command"] and meta["seed"] == 0 and meta["steps"] == 1000
+    assert "hoikit train rgbd-recon --preset cpu" in meta["command"] and meta["seed"] == 0 and meta["steps"] == 6000
     torch.manual_seed(0)
     net, step = load_net("shipped")
-    assert step == 1000 and net.cfg.image_size == 128 and net.scm is not None
+    assert step == 6000 and net.cfg.image_size == 128 and net.scm is not None
     ds = HOIDataset(synth_dataset("rgbd", num=6))  # 64x64 frames, resized to the model's 128 like any input
     trained = _joint_errors_cm(net, ds)
     untrained = _joint_errors_cm(RGBDReconNet(net.cfg).eval(), ds)
-    # measured: 3.2 cm vs 5.8 cm mean joint error (camera frame, no alignment; 3.5 for the model shipped before 2026-12-15)
-    assert trained.mean() < 4.5 and trained.mean() < 0.75 * untrained.mean()
+    # measured: 1.97 cm vs 5.84 cm mean joint error (camera frame, no alignment; 3.2 for the 1000-step
+    # model shipped until 2026-12-23, 3.5 for the one before 2026-12-15)
+    assert trained.mean() < 3.0 and trained.mean() < 0.5 * untrained.mean()

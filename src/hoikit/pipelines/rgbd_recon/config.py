@@ -1,9 +1,9 @@
 """Configuration of the ``rgbd_recon`` pipeline (seed 001) and its named presets.
 
-Presets: ``cpu-tiny`` (64x64 crops, a few channels: the 2-step tests), ``cpu`` (128x128: a CPU run
-of about two hours on two cores), ``paper`` (256x256 crops and the seed's sizes where it gives
-them: Adam 1e-4, batch 32, 1000 SDF points per object; widths chosen so the dense-mesh network
-has about Table 1's 9.59 M parameters; for a GPU).
+Presets: ``cpu-tiny`` (64x64 crops, a few channels: the 2-step tests), ``cpu`` (128x128: its 6000
+steps took 88 min on two cores, two threads, nothing else running; 2026-12-23), ``paper`` (256x256
+crops and the seed's sizes where it gives them: Adam 1e-4, batch 32, 1000 SDF points per object;
+widths chosen so the dense-mesh network has about Table 1's 9.59 M parameters; for a GPU).
 """
 
 from __future__ import annotations
