@@ -279,7 +279,7 @@ def test_rotation_error_deg_recovers_a_known_rotation_and_ignores_translation_an
     pred = 1.7 * np.einsum("bij,bkj->bki", R, gt) + np.array([0.1, -0.2, 0.5])
     err = rotation_error_deg(pred, gt)
     assert isinstance(err, np.ndarray) and err.shape == (4,)
-    np.testing.assert_allclose(err, angles, atol=1e-6)
+    np.testing.assert_allclose(err, angles, atol=1e-9)  # arccos of the trace gave 1.2e-6 deg at 0 (CI)
     t = rotation_error_deg(torch.from_numpy(pred[1]).float(), torch.from_numpy(gt[1]).float())
     assert t.shape == () and abs(float(t) - 30.0) < 1e-2
     # hidden joints do not enter the fit: scrambling them changes nothing

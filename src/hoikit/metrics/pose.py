@@ -243,8 +243,12 @@ def rotation_error_deg(pred: ArrayLike, gt: ArrayLike, visible=None) -> ArrayLik
     D = torch.ones(p.shape[0], 3, dtype=p.dtype, device=p.device)
     D[:, -1] = torch.where(torch.linalg.det(U @ Vh) < 0, -1.0, 1.0).to(p.dtype)
     Q = (U * D[:, None, :]) @ Vh  # pc @ Q ~ gc
-    cos = ((Q.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
-    ang = torch.rad2deg(torch.arccos(cos))
+    # atan2(sin, cos) rather than arccos(cos): arccos loses half the digits near 0 (1e-6 deg for an
+    # exact fit), the sine from the skew part is exact there and the cosine is exact near 180
+    cos = (Q.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0
+    A = Q - Q.transpose(-1, -2)
+    sin = 0.5 * torch.stack([A[:, 2, 1], A[:, 0, 2], A[:, 1, 0]], -1).norm(dim=-1)
+    ang = torch.rad2deg(torch.atan2(sin, cos))
     return _wrap(ang if batched else ang[0], pred)
 
 
