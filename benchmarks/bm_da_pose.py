@@ -3,6 +3,7 @@ refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at th
 and ``paper`` (256x256) presets with random weights.
 
     .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper] [--silhouette] [--twin]
+        [--device cpu|cuda]
 
 ``--silhouette`` adds, per preset, the training step with the optional silhouette term
 (``w_silhouette=1``) rendered at full and at half resolution, against the step without it in the
@@ -16,7 +17,9 @@ Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no gra
 phase, minus data loading and logging: the generator's pass and losses (L_Heat, L_Pos, L_Img),
 backward and AdamW step, then the discriminators' L_d, backward and step, on a pre-collated batch of
 synthetic samples. Each figure is the median of ``--repeats`` timed calls after one warm-up call.
-The seed's paper reports 600 ms per frame on a GTX 1080 Ti (GPU); these are CPU figures.
+The seed's paper reports 600 ms per frame on a GTX 1080 Ti (GPU); the issue's target is under
+60 ms per frame with refinement on an H100 (``--device cuda``; GPU times are read after a CUDA
+synchronisation, see ``_timing.py``).
 """
 
 from __future__ import annotations
@@ -36,15 +39,19 @@ from hoikit.pipelines.da_pose import (  # noqa: E402
 )
 from hoikit.pipelines.da_pose.pipeline import GENERATOR_LOSSES  # noqa: E402
 from hoikit.train import StepContext  # noqa: E402
+from hoikit.train.data import move_to  # noqa: E402
 
 
-def bench(preset: str, batch: int, repeats: int, **changes) -> tuple[float, float, float, int]:
-    """(ms per frame with refinement, without, training images/s, parameters of the generator side);
-    ``changes`` replace fields of the preset's config."""
+def bench(preset: str, batch: int, repeats: int, device: str = "cpu", **changes) -> tuple[float, float, float, int]:
+    """(ms per frame with refinement, without, training images/s, parameters of the generator side)
+    on ``device``; ``changes`` replace fields of the preset's config."""
     torch.manual_seed(0)
+    dev = torch.device(device)
     cfg = CONFIG_PRESETS[preset]().replace(**changes)
     pipe = DAPosePipeline(cfg)
-    data = collate([RandomHOIDataset(batch, cfg.image_size, seed=0)[i] for i in range(batch)])
+    for m in pipe.modules().values():
+        m.to(dev)
+    data = move_to(collate([RandomHOIDataset(batch, cfg.image_size, seed=0)[i] for i in range(batch)]), dev)
     net = pipe.net.eval()
     x, K = data["rgb"][:1], data["K"][:1]
     with_ref = median_seconds(lambda: infer(net, x, K, refine=True), repeats)
@@ -59,7 +66,7 @@ def bench(preset: str, batch: int, repeats: int, **changes) -> tuple[float, floa
     def train_step() -> None:
         step[0] += 1
         for name in ("generator", "discriminator"):
-            ctx = StepContext(step[0], 0, "joint", name, joint, torch.device("cpu"))
+            ctx = StepContext(step[0], 0, "joint", name, joint, dev)
             losses = pipe.training_step(data, ctx)
             loss = sum(v for k, v in losses.items() if k in joint)
             opt[name].zero_grad(set_to_none=True)
@@ -79,25 +86,29 @@ def main() -> None:
     ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(CONFIG_PRESETS))
     ap.add_argument("--silhouette", action="store_true", help="also time training with the silhouette term")
     ap.add_argument("--twin", action="store_true", help="also time training with the twin term (w_twin=1)")
+    ap.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {args.threads}, "
+    dev = torch.device(args.device)
+    where = torch.cuda.get_device_name(dev) if dev.type == "cuda" else (platform.processor() or platform.machine())
+    print(f"machine: {where}, torch {torch.__version__}, device {dev}, threads {args.threads}, "
           f"median of {args.repeats} after 1 warm-up\n")
     print(f"| preset | input | params (M) | inference ms/frame, refined | Eq. 6 steps T | inference ms/frame, no refine | "
           f"refinement share | training images/s (joint step, batch {args.batch}) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for name in args.presets:
-        ref, noref, ips, n_par = bench(name, args.batch, args.repeats)
+        ref, noref, ips, n_par = bench(name, args.batch, args.repeats, args.device)
         c = CONFIG_PRESETS[name]()
         print(f"| {name} | {c.image_size}x{c.image_size} | {n_par / 1e6:.1f} | {ref:.0f} | {c.refine_steps} | {noref:.0f} | "
               f"{(ref - noref) / ref:.0%} | {ips:.2f} |", flush=True)
         if args.silhouette:
             for d in (1, 2):
-                _, _, ips_s, _ = bench(name, args.batch, args.repeats, w_silhouette=1.0, silhouette_downsample=d)
+                _, _, ips_s, _ = bench(name, args.batch, args.repeats, args.device, w_silhouette=1.0,
+                                    silhouette_downsample=d)
                 print(f"|   {name} + silhouette term at 1/{d} | | | | | | | {ips_s:.2f} ({ips / ips_s:.2f}x the step time) |",
                       flush=True)
         if args.twin:
-            _, _, ips_t, _ = bench(name, args.batch, args.repeats, w_twin=1.0)
+            _, _, ips_t, _ = bench(name, args.batch, args.repeats, args.device, w_twin=1.0)
             print(f"|   {name} + twin term | | | | | | | {ips_t:.2f} ({ips / ips_t:.2f}x the step time) |", flush=True)
 
 
