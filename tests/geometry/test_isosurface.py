@@ -136,6 +136,35 @@ def test_coarse_to_fine_equals_dense_on_random_mlp():
     assert d.n_evaluations / c.n_evaluations > 4
 
 
+def test_coarse_to_fine_prunes_a_truncated_sdf():
+    # a decoder trained on clamped SDF values (seed 001's Eq. 12) reads about delta off the
+    # surface; cells up to 2 * delta wide must still be pruned (the half-diagonal test), which
+    # the largest-corner test alone cannot do: it evaluated 5.7x fewer points than dense here
+    delta = 0.005
+    trunc = lambda p: sphere(p).clamp(-delta, delta)  # noqa: E731
+    d = marching_cubes_dense(trunc, BOUNDS, 128)
+    c = marching_cubes_coarse_to_fine(trunc, BOUNDS, 128, base=16)
+    assert np.array_equal(c.vertices, d.vertices) and np.array_equal(c.faces, d.faces)
+    assert d.n_evaluations / c.n_evaluations > 10
+
+
+def test_coarse_to_fine_keeps_a_blob_half_a_diagonal_from_the_corners():
+    # a tiny sphere near a coarse cell's centre: every corner reads a little under half the
+    # diagonal, so the cell must be refined (a rule pruning at a quarter diagonal would lose it).
+    # With band = 0.5 (claiming f is flatter than it is) the guarantee is void and it is lost.
+    axes_n = 33  # stride-1 grid; the base-4 level has cells of 8 spacings
+    b = [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]
+    h = 1.0 / (axes_n - 1)
+    centre = torch.tensor([4 * h, 4 * h, 4 * h], dtype=torch.float64) + 0.3 * h  # inside the first coarse cell
+    blob = lambda p: (p.double() - centre).norm(dim=1) - 0.6 * h  # noqa: E731
+    d = marching_cubes_dense(blob, b, axes_n)
+    assert not d.empty
+    c = marching_cubes_coarse_to_fine(blob, b, axes_n, base=4)
+    assert np.array_equal(c.vertices, d.vertices) and np.array_equal(c.faces, d.faces)
+    lost = marching_cubes_coarse_to_fine(blob, b, axes_n, base=4, band=0.5)
+    assert lost.empty
+
+
 def test_band_covers_a_steeper_function():
     # a 10-Lipschitz function (10x an SDF) with band=10 still gives the dense result
     steep = lambda p: 10.0 * hand_like(p)  # noqa: E731

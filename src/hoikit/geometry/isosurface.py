@@ -188,9 +188,10 @@ _OFFSETS = [(i, j, k) for i in (0, 1) for j in (0, 1) for k in (0, 1)]
 
 
 def _active_cells(vol: np.ndarray, exact: np.ndarray, idx: np.ndarray, spacing: np.ndarray, band: float) -> np.ndarray:
-    """Cells (n-1)^3 of a level to refine: exact corners, and a sign change or max |f| < band * diagonal."""
+    """Cells (n-1)^3 of a level to refine: exact corners, and a sign change, or neither the largest
+    corner |f| reaches band * diagonal nor the smallest band * diagonal / 2."""
     n = len(idx)
-    cmin = cmax = amax = None
+    cmin = cmax = None
     ok = None
     for i, j, k in _OFFSETS:
         c = vol[i:n - 1 + i, j:n - 1 + j, k:n - 1 + k]
@@ -198,11 +199,13 @@ def _active_cells(vol: np.ndarray, exact: np.ndarray, idx: np.ndarray, spacing: 
         cmin = c if cmin is None else np.minimum(cmin, c)
         cmax = c if cmax is None else np.maximum(cmax, c)
         ok = e if ok is None else ok & e
-    amax = np.maximum(cmax, -cmin)
+    amax = np.maximum(cmax, -cmin)  # without a sign change: the largest corner |f|
+    amin = np.minimum(np.abs(cmax), np.abs(cmin))  # and the smallest
     span2 = (np.diff(idx) * 1.0) ** 2
     diag = np.sqrt(span2[:, None, None] * spacing[0] ** 2 + span2[None, :, None] * spacing[1] ** 2
                    + span2[None, None, :] * spacing[2] ** 2)
-    return ok & (((cmax > 0) & (cmin <= 0)) | (amax < band * diag))
+    near = (amax < band * diag) & (amin < 0.5 * band * diag)
+    return ok & (((cmax > 0) & (cmin <= 0)) | near)
 
 
 def marching_cubes_coarse_to_fine(
@@ -214,17 +217,22 @@ def marching_cubes_coarse_to_fine(
     Levels use the grid indices that are multiples of a stride ``s`` (plus the last index), from
     ``s0 = 2^round(log2((resolution - 1) / base))`` down to 1, so each level's cells nest in the
     previous level's. The coarsest grid is evaluated entirely. A cell of a level is refined when
-    its eight corner values are exact and either differ in sign (about ``level``) or the smallest
-    ``|f - level|`` at a corner is below ``band`` times the cell's diagonal; the points of the next
+    its eight corner values are exact and either differ in sign (about ``level``) or the surface
+    may still pass through it (the test below); the points of the next
     level inside refined cells are evaluated, and every other point gets the linear interpolation of
     the coarser level, which has the sign of the cell it lies in. Marching cubes then runs on the
     full-resolution grid, restricted to the refined region.
 
-    Guarantee: if ``f`` is ``band``-Lipschitz (an exact SDF is 1-Lipschitz), a cell left unrefined
-    cannot contain the surface: every point of it is within a diagonal ``D`` of a corner ``c`` with
-    ``|f(c)| >= band * D``. Every full-resolution cell the surface crosses then has its eight
-    corners evaluated exactly and the mesh equals :func:`marching_cubes_dense`'s. For a learned
-    SDF that is not a distance function, raise ``band`` for margin.
+    Guarantee: let ``f`` be ``band``-Lipschitz (an exact SDF is 1-Lipschitz) and ``D`` a cell's
+    diagonal. Every point of the cell lies within ``D`` of each corner and within ``D / 2`` of the
+    nearest one, so the surface cannot cross a cell whose corners share a sign and whose largest
+    ``|f(c)|`` is at least ``band * D`` or whose smallest is at least ``band * D / 2``; such a cell
+    is left unrefined. Every full-resolution cell the surface crosses then has its eight corners
+    evaluated exactly and the mesh equals :func:`marching_cubes_dense`'s. The second test is the
+    one that prunes a truncated SDF: a decoder trained on SDF values clamped at ``delta`` (seed
+    001's Eq. 12, DeepSDF's loss) reads about ``delta`` everywhere off the surface, so the first
+    test never prunes a cell wider than ``delta / band``, the second one twice as wide. For a
+    learned SDF that is not a distance function, raise ``band`` for margin.
 
     Args:
         sdf_fn: (N, 3) tensor of points -> (N,) tensor of signed distances (negative inside).
