@@ -1,6 +1,7 @@
 """Speed of seed 001's test-time meshing and network (pipelines/rgbd_recon) on the CPU (and a GPU).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
+        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--band 1]] [--device cpu|cuda]
 
 Meshing: marching cubes of an SDF on all ``resolution^3`` grid points (:func:`marching_cubes_dense`)
 against the coarse-to-fine extraction that evaluates only cells near the surface
@@ -20,6 +21,16 @@ per preset (peak memory: CUDA max allocated on a GPU; on the CPU the process's p
 size, which includes Python and the libraries, so run it first), and the coarse-to-fine meshing of its own SDF decoders (random weights: the surface
 may be missing or odd; the time per evaluated point is what matters), with the dense cost
 extrapolated from the decoder's measured throughput.
+
+Trained model (``--ckpt``, e.g. ``shipped``): what one image costs with real weights, on the first
+``--frames`` frames of the held-out benchmark (regenerated in a temporary folder: the rgbd preset,
+seed 1, object_seed 1, 128x128, the same frames as ``data/rgbd_eval`` of docs/reproduction.md).
+Per frame: the network's forward (median of 3), then the coarse-to-fine marching cubes of the
+hand and the object SDF at ``--resolution`` (the eval's default mesher), each timed once; the
+per-image total is forward + both meshes, the seed's 3.429 s (RTX 4090) is of the same pipeline.
+``--dense`` also meshes both SDFs on every grid point and reports the speed-up and whether the two
+meshes are the same (identical vertices and faces, and their Chamfer distance): the coarse-to-fine
+guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not be.
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ from __future__ import annotations
 import argparse
 import resource
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -155,17 +167,85 @@ def network(res: int, presets: list[str], device: str) -> None:
               + ("   (no surface: untrained decoder)" if m.empty else ""))
 
 
+def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: float = 1.0) -> None:
+    from hoikit.cli.rgbd_recon import check_inputs, load_net, prepare_inputs
+    from hoikit.data import HOIDataset
+    from hoikit.data.synth.generate import generate
+    from hoikit.pipelines.rgbd_recon.evaluate import sdf_bounds
+
+    dev = torch.device(device)
+    net, step = load_net(ckpt, device)
+    if net.scm is None:
+        raise SystemExit(f"{ckpt} has no SDF decoders (use_scm=False): nothing to mesh")
+    with tempfile.TemporaryDirectory() as d:
+        generate(d, frames, preset="rgbd", seed=1, progress=False, object_seed=1, image_size=128)
+        ds = HOIDataset(d)
+        samples = [ds[i] for i in range(frames)]
+    print(f"trained model {ckpt} (step {step}) on {dev} ({torch.get_num_threads()} thread(s)), held-out frames, "
+          f"meshes at {res}^3, band {band:g}")
+    head = (f"  {'frame':>5} {'forward s':>10} {'hand c2f s':>11} {'obj c2f s':>10} {'image s':>8} {'c2f evals':>10} "
+            f"{'peak MB':>8}")
+    if dense:
+        head += f" {'dense s':>8} {'speed-up':>9} {'same mesh':>10} {'Chamfer cm2':>12}"
+    print(head)
+    for i, smp in enumerate(samples):
+        rgb, depth = np.asarray(smp.rgb), np.asarray(smp.depth, np.float32)
+        K = check_inputs(rgb, depth, smp.K)
+        x, dep, Kc = (t.to(dev) for t in prepare_inputs(rgb, depth, K, net.cfg.image_size))
+        args = (x if net.cfg.uses_rgb else None, dep if net.cfg.uses_depth else None, Kc)
+        if dev.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(dev)
+        with torch.no_grad():
+            t_fwd = median_seconds(lambda: net(*args), 3)
+            out = net(*args)
+        b = sdf_bounds(out.hand_vertices[0], out.object_vertices[0], out.joints[0], out.corners[0])
+        t_c2f, meshes, n_c2f = {}, {}, 0
+        for part in ("hand", "object"):
+            fn = net.sdf_fn(out, 0, part)
+            t0 = time.perf_counter()
+            meshes[part] = marching_cubes_coarse_to_fine(fn, b, res, base=16, band=band, device=dev)
+            t_c2f[part] = time.perf_counter() - t0
+            n_c2f += meshes[part].n_evaluations
+        peak = torch.cuda.max_memory_allocated(dev) / 2**20 if dev.type == "cuda" else _rss_mb()
+        row = (f"  {i:5d} {t_fwd:10.3f} {t_c2f['hand']:11.2f} {t_c2f['object']:10.2f} "
+               f"{t_fwd + t_c2f['hand'] + t_c2f['object']:8.2f} {n_c2f:10,} {peak:8.0f}")
+        if dense:
+            t_dense, same, cds = 0.0, True, []
+            for part in ("hand", "object"):
+                fn = net.sdf_fn(out, 0, part)
+                t0 = time.perf_counter()
+                md = marching_cubes_dense(fn, b, res, device=dev)
+                t_dense += time.perf_counter() - t0
+                mc = meshes[part]
+                same &= (mc.vertices.shape == md.vertices.shape and np.array_equal(mc.vertices, md.vertices)
+                         and np.array_equal(mc.faces, md.faces))
+                cds.append(chamfer_cm2((mc.vertices, mc.faces), (md.vertices, md.faces))
+                           if len(mc.faces) and len(md.faces) else float("nan"))
+            row += (f" {t_dense:8.2f} {t_dense / (t_c2f['hand'] + t_c2f['object']):8.1f}x {'yes' if same else 'NO':>10} "
+                    f"{max(cds):12.2e}")
+        print(row, flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--no-network", action="store_true")
+    ap.add_argument("--no-meshing", action="store_true", help="skip the dense vs coarse-to-fine comparison on the test SDFs")
     ap.add_argument("--presets", default="cpu-tiny,cpu")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--ckpt", help="also time a trained model (a checkpoint, or 'shipped') on held-out frames")
+    ap.add_argument("--frames", type=int, default=3, help="held-out frames for --ckpt (default 3)")
+    ap.add_argument("--dense", action="store_true", help="with --ckpt: also mesh densely and compare")
+    ap.add_argument("--band", type=float, default=1.0,
+                    help="with --ckpt: the coarse-to-fine band, the Lipschitz bound assumed (default 1, the eval's)")
     args = ap.parse_args()
     if not args.no_network:  # first, so that the CPU's peak RSS is the network's
         network(args.resolution, [p for p in args.presets.split(",") if p], args.device)
-    meshing(args.resolution, args.reps)
+    if args.ckpt:
+        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band)
+    if not args.no_meshing:
+        meshing(args.resolution, args.reps)
 
 
 if __name__ == "__main__":
