@@ -1,6 +1,7 @@
 """Cost of the shared training loop on the CPU.
 
     .venv/bin/python benchmarks/bm_train.py [--chunk 100] [--chunks 40] [--ddp-steps 40]
+    .venv/bin/python benchmarks/bm_train.py --loader [--loader-data DIR] [--samples 96] [--workers 2] [--epochs 3]
 
 1. Overhead per step of ``hoikit.train.Trainer`` over a bare PyTorch loop (DataLoader, AdamW,
    zero_grad, forward, MSE, backward, step; no logging) on toy regression MLPs of four sizes. The
@@ -12,6 +13,12 @@
 2. DDP scaling: samples/s of a larger MLP with the same global batch in 1 process (1 and 2
    intra-op threads) and in 2 gloo processes on 127.0.0.1 with 1 thread each, next to the
    machine's ceiling: 2 independent processes, half the batch each, no communication.
+3. ``--loader`` (only this): data loading per epoch with worker processes, on a dataset that caches
+   per-sample work: rgbd_recon's training set, whose ``__getitem__`` shrink-wraps the object
+   template once per sample and keeps the result. ``BatchStream`` keeps its workers for the whole
+   run; the baseline re-creates the loader (and so its workers and their caches) every epoch, as
+   ``BatchStream`` did before 2026-12-23. Without ``--loader-data`` it first generates ``--samples``
+   frames of the ``rgbd`` preset (128x128, seed 0) in a temporary folder.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import statistics
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import torch
 import torch.multiprocessing as mp
@@ -181,12 +189,62 @@ def ddp_scaling(steps: int, dim: int = 64, width: int = 512, batch: int = 1024) 
         print(f"| {name} | {sps:.0f} | {sps / base:.2f}x |")
 
 
+def loader_epochs(data: str | None, samples: int, workers: int, epochs: int, batch: int = 8) -> None:
+    from torch.utils.data import Subset
+
+    from hoikit.pipelines.rgbd_recon.batch import RGBDDataset, collate
+    from hoikit.train.data import BatchStream
+
+    with tempfile.TemporaryDirectory() as tmp:
+        if data is None:
+            from hoikit.data.synth.generate import generate
+
+            t0 = time.perf_counter()
+            data = str(Path(tmp) / "rgbd")
+            generate(data, samples, preset="rgbd", seed=0, progress=False, image_size=128)
+            print(f"generated {samples} rgbd frames in {time.perf_counter() - t0:.0f} s")
+
+        def make() -> Subset:
+            full = RGBDDataset(data)
+            return Subset(full, range(min(samples, len(full))))
+
+        def run_epoch(stream: BatchStream) -> float:
+            t0 = time.perf_counter()
+            for _ in range(stream.batches_per_epoch):
+                stream.next()
+            return time.perf_counter() - t0
+
+        kept = BatchStream(make(), batch, seed=0, num_workers=workers, collate_fn=collate)
+        persistent = [run_epoch(kept) for _ in range(epochs)]
+        recreated = []
+        for e in range(epochs):
+            fresh = BatchStream(make(), batch, seed=0, num_workers=workers, collate_fn=collate)
+            fresh.seek(e, 0)
+            recreated.append(run_epoch(fresh))
+        n = len(make())
+        print(f"\n{n} samples, batch {batch}, {workers} worker(s), {torch.get_num_threads()} main-process thread(s)\n")
+        print("| epoch | workers kept for the run, s | loader re-created each epoch, s | ratio |")
+        print("|---:|---:|---:|---:|")
+        for e, (a, b) in enumerate(zip(persistent, recreated)):
+            print(f"| {e} | {a:.2f} | {b:.2f} | {b / a:.2f}x |")
+        a, b = sum(persistent[1:]), sum(recreated[1:])
+        print(f"| epochs 1-{epochs - 1} | {a:.2f} | {b:.2f} | {b / a:.2f}x |")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chunk", type=int, default=100, help="steps per timed chunk")
     ap.add_argument("--chunks", type=int, default=40, help="alternating chunk pairs of bare / trainer")
     ap.add_argument("--ddp-steps", type=int, default=40, help="timed steps per DDP configuration")
+    ap.add_argument("--loader", action="store_true", help="only time data loading across epochs (section 3)")
+    ap.add_argument("--loader-data", help="an rgbd dataset folder (default: generate --samples frames)")
+    ap.add_argument("--samples", type=int, default=96, help="samples of the loader benchmark's dataset")
+    ap.add_argument("--workers", type=int, default=2, help="loader worker processes")
+    ap.add_argument("--epochs", type=int, default=3, help="epochs timed per loader")
     args = ap.parse_args(argv)
+    if args.loader:
+        loader_epochs(args.loader_data, args.samples, args.workers, args.epochs)
+        return
     # Adam's second moments of a converging toy turn subnormal, and sqrt of subnormals is ~1000x
     # slower on x86: flush them so the figures measure the loop, not that stall (both loops alike).
     torch.set_flush_denormal(True)

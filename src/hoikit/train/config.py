@@ -77,7 +77,8 @@ class TrainConfig:
     shuffle: bool = True
     """Reshuffle the training set every epoch (seeded by ``seed`` and the epoch)."""
     num_workers: int = 0
-    """Data-loader worker processes (exact resume needs 0 or datasets seeded per index)."""
+    """Data-loader worker processes, alive for the whole run so dataset caches outlast an epoch
+    (exact resume needs 0, or datasets that draw no random numbers in ``__getitem__``)."""
     eval_every: int = 0
     """Evaluate every this many steps (0: only at the end of the run)."""
     checkpoint_every: int = 0

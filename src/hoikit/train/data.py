@@ -33,9 +33,15 @@ class ResumableBatchSampler(Sampler[list[int]]):
                  rank: int = 0, world_size: int = 1, shuffle: bool = True):
         self.inner = DistributedSampler(dataset, num_replicas=world_size, rank=rank, shuffle=shuffle,
                                         seed=seed, drop_last=True)
-        self.inner.set_epoch(epoch)
-        self.batch_size, self.start = batch_size, start
+        self.batch_size = batch_size
         self.batches_per_epoch = len(self.inner) // batch_size
+        self.set_position(epoch, start)
+
+    def set_position(self, epoch: int, start: int = 0) -> None:
+        """Make the next iteration batch ``start`` onwards of epoch ``epoch`` (a loader whose workers
+        persist re-iterates the same sampler object, so the position is set on it)."""
+        self.inner.set_epoch(epoch)
+        self.epoch, self.start = epoch, start
 
     def __iter__(self) -> Iterator[list[int]]:
         idx = list(self.inner)
@@ -55,7 +61,11 @@ class BatchStream:
         seed: the run's seed.
         rank, world_size: the DDP layout.
         shuffle: reshuffle every epoch.
-        num_workers: loader worker processes.
+        num_workers: loader worker processes. They persist for the whole stream (one
+            ``DataLoader`` re-iterated every epoch), so what a dataset caches in ``__getitem__``
+            (rgbd_recon's shrink-wrapped object labels, say) is computed once per worker, not once
+            per epoch. A dataset that draws random numbers in ``__getitem__`` is resumed exactly only
+            with 0 workers; hoikit's pipelines draw theirs in the training step instead.
         collate_fn: the loader's collate function (``None``: torch's default).
         pin_memory: pin host memory (for CUDA).
 
@@ -75,6 +85,7 @@ class BatchStream:
             raise ValueError(f"the training set has {len(dataset)} samples, fewer than one global batch "
                              f"({batch_size * world_size}); lower batch_size")
         self._it: Iterator | None = None
+        self._persistent: tuple[DataLoader, ResumableBatchSampler] | None = None
 
     def state(self) -> tuple[int, int]:
         """``(epoch, batch)`` of the next batch (an epoch that is used up counts as the next one's start)."""
@@ -87,13 +98,25 @@ class BatchStream:
         self.epoch, self.position, self._it = epoch, position, None
 
     def _loader(self) -> DataLoader:
+        if self.num_workers > 0:
+            if self._persistent is None:
+                sampler = ResumableBatchSampler(self.dataset, self.batch_size, self.seed, self.epoch, self.position,
+                                                self.rank, self.world_size, self.shuffle)
+                # Worker seeds follow (seed, rank, the epoch the workers started in).
+                g = torch.Generator().manual_seed(self.seed + 7919 * self.epoch + 104729 * self.rank)
+                self._persistent = (DataLoader(self.dataset, batch_sampler=sampler, num_workers=self.num_workers,
+                                               collate_fn=self.collate_fn, pin_memory=self.pin_memory, generator=g,
+                                               persistent_workers=True), sampler)
+            loader, sampler = self._persistent
+            sampler.set_position(self.epoch, self.position)
+            return loader
         sampler = ResumableBatchSampler(self.dataset, self.batch_size, self.seed, self.epoch, self.position,
                                         self.rank, self.world_size, self.shuffle)
         # An own generator: creating the iterator must not draw from the global torch RNG (which
-        # would make a resumed run diverge), and worker seeds follow (seed, epoch, rank).
+        # would make a resumed run diverge).
         g = torch.Generator().manual_seed(self.seed + 7919 * self.epoch + 104729 * self.rank)
-        return DataLoader(self.dataset, batch_sampler=sampler, num_workers=self.num_workers,
-                          collate_fn=self.collate_fn, pin_memory=self.pin_memory, generator=g)
+        return DataLoader(self.dataset, batch_sampler=sampler, num_workers=0, collate_fn=self.collate_fn,
+                          pin_memory=self.pin_memory, generator=g)
 
     def next(self) -> tuple[Any, int]:
         """The next batch and the epoch it belongs to."""

@@ -201,7 +201,8 @@ class Trainer:
             if ds is not None:
                 bs = self.cfg.eval_batch_size or self.cfg.batch_size
                 self._eval_loader = DeviceLoader(DataLoader(ds, batch_size=bs, shuffle=False, collate_fn=self.collate,
-                                                            num_workers=self.cfg.num_workers), self.device)
+                                                            num_workers=self.cfg.num_workers,
+                                                            persistent_workers=self.cfg.num_workers > 0), self.device)
         if callable(ev) and self.dist.is_main and self._eval_loader is not None:
             ctx = StepContext(self.step, self.stream.state()[0], self.plan.at(max(0, self.step - 1)).name, "", None,
                               self.device, self.dist.rank, self.dist.world_size)
