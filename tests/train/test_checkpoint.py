@@ -212,3 +212,38 @@ def test_resume_drops_log_records_past_the_checkpoint(tmp_path):
     recs = read_jsonl(tmp_path / "log.jsonl")
     assert [(r["kind"], r["step"]) for r in recs if r["kind"] != "eval"] == [
         ("start", 0), ("train", 1), ("train", 2), ("start", 2), ("train", 3)]
+
+
+def test_branch_continues_a_checkpoint_under_changed_settings(tmp_path):
+    kw = dict(steps=5, schedule="cosine", warmup_steps=2, p_dropout=0.2, p_jitter=0.05, p_warmup=2)
+    straight = Trainer(toy_config(tmp_path / "a", **kw), make_toy)
+    straight.fit()
+    r = Trainer(toy_config(tmp_path / "base", **kw), make_toy).fit(stop_at=2)
+    ckpt = str(r.checkpoint)
+    # A plain resume under another setting is refused, naming the field.
+    with pytest.raises(CheckpointError, match=r"pipeline.jitter: 0.05 \(checkpoint\) != 0.2 \(now\)"):
+        Trainer(toy_config(tmp_path / "x", resume=ckpt, **{**kw, "p_jitter": 0.2}), make_toy)
+    with pytest.raises(CheckpointError, match="another out_dir"):
+        Trainer(toy_config(tmp_path / "base", resume=ckpt, branch=True, **kw), make_toy)
+    with pytest.raises(ValueError, match="branch=true needs resume"):
+        toy_config(tmp_path / "y", branch=True, **kw)
+    # Branching without a change is a resume: bit-identical to the straight run.
+    same = Trainer(toy_config(tmp_path / "same", resume=ckpt, branch=True, **kw), make_toy)
+    same.fit()
+    a, s = _state(straight), _state(same)
+    assert all(torch.equal(a[k], s[k]) for k in a)
+    # With a change it starts from the same step and state, logs what changed, and diverges.
+    br = Trainer(toy_config(tmp_path / "br", resume=ckpt, branch=True, **{**kw, "p_jitter": 0.2}), make_toy)
+    assert br.step == 2 and br.branched == ["pipeline.jitter: 0.05 (checkpoint) != 0.2 (now)"]
+    br.fit(stop_at=4)
+    log = read_jsonl(tmp_path / "br" / "log.jsonl")
+    assert [x for x in log if x["kind"] == "branch"] == [
+        {"kind": "branch", "step": 2, "from": ckpt, "changes": ["pipeline.jitter: 0.05 (checkpoint) != 0.2 (now)"]}]
+    assert [x["step"] for x in log if x["kind"] == "train"] == [3, 4]
+    # The branch resumes in its own out_dir like any run (its checkpoints carry the new settings),
+    # exactly as a branch that ran straight through.
+    Trainer(toy_config(tmp_path / "br", resume="last", **{**kw, "p_jitter": 0.2}), make_toy).fit()
+    whole = Trainer(toy_config(tmp_path / "br2", resume=ckpt, branch=True, **{**kw, "p_jitter": 0.2}), make_toy)
+    whole.fit()
+    b, w = _state(Trainer(toy_config(tmp_path / "br", resume="last", **{**kw, "p_jitter": 0.2}), make_toy)), _state(whole)
+    assert all(torch.equal(b[k], w[k]) for k in b) and not all(torch.equal(a[k], w[k]) for k in a)

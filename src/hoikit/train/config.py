@@ -95,6 +95,10 @@ class TrainConfig:
     """Output folder: ``log.jsonl``, ``config.json``, ``checkpoints/``, ``tb/``."""
     resume: str = ""
     """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run)."""
+    branch: bool = False
+    """With ``resume``: continue that checkpoint's run (weights, optimisers, data order, RNG) under
+    changed settings, into a fresh ``out_dir``: an ablation branched from a shared warm-up. The
+    changes are printed and logged (a ``branch`` record)."""
     pipeline: Any = None
     """The pipeline's own config dataclass (its fields are ``pipeline.<name>`` on the command line)."""
 
@@ -114,6 +118,8 @@ class TrainConfig:
         if self.lr <= 0 or self.grad_clip < 0 or not 0 <= self.min_lr_ratio <= 1:
             raise ValueError(f"expected lr > 0, grad_clip >= 0 and 0 <= min_lr_ratio <= 1; got lr={self.lr}, "
                              f"grad_clip={self.grad_clip}, min_lr_ratio={self.min_lr_ratio}")
+        if self.branch and not self.resume:
+            raise ValueError("branch=true needs resume=CHECKPOINT (the run to branch from)")
         if self.pipeline is not None and not dataclasses.is_dataclass(self.pipeline):
             raise ValueError(f"pipeline must be a dataclass instance or None, got {type(self.pipeline).__name__}")
 
@@ -122,7 +128,7 @@ class TrainConfig:
 # how long the run goes and what it reports, not the computation of a step.
 RESUME_FREE_FIELDS = frozenset({
     "device", "steps", "epochs", "eval_every", "eval_batch_size", "checkpoint_every", "keep_checkpoints",
-    "log_every", "progress", "tensorboard", "out_dir", "resume", "num_workers", "deterministic",
+    "log_every", "progress", "tensorboard", "out_dir", "resume", "branch", "num_workers", "deterministic",
 })
 
 

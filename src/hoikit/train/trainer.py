@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,6 +119,7 @@ class Trainer:
         self.last_checkpoint: Path | None = None
         self._eval_loader: DeviceLoader | None = None
         self.resumed_from: Path | None = None
+        self.branched: list[str] | None = None  # the config changes of a branched resume
         if cfg.resume:
             self._resume(cfg.resume)
         else:
@@ -162,7 +164,15 @@ class Trainer:
         if self.name and ckpt.get("pipeline_name") and ckpt["pipeline_name"] != self.name:
             raise CheckpointError(f"checkpoint {path} is of pipeline {ckpt['pipeline_name']!r}, not {self.name!r}")
         diffs = config_mismatches(json.loads(ckpt["config"]), config_to_dict(self.cfg))
-        if diffs:
+        if self.cfg.branch:
+            if path.resolve().parent.parent == self.out_dir.resolve():
+                raise CheckpointError(f"branch=true continues {path} into a new run: give another out_dir than "
+                                      f"{self.out_dir} (its own run resumes without branch)")
+            self.branched = diffs
+            if self.dist.is_main:
+                print(f"hoikit: branching from {path} (step {int(ckpt['step'])}) with "
+                      + ("; ".join(diffs) if diffs else "no config change"), file=sys.stderr)
+        elif diffs:
             raise CheckpointError(f"checkpoint {path} was written with another config; resume with the same "
                                   f"settings or start a fresh out_dir:\n  " + "\n  ".join(diffs))
         for kind, mine in (("modules", self.modules), ("optimizers", self.optimizers), ("schedulers", self.schedules)):
@@ -238,6 +248,9 @@ class Trainer:
         self._logger.write({"kind": "start", "step": self.step, "pipeline": self.name, "world_size": self.dist.world_size,
                             "device": str(self.device), "total_steps": self.total_steps,
                             "resumed_from": str(self.resumed_from) if self.resumed_from else None})
+        if self.branched is not None:
+            self._logger.write({"kind": "branch", "step": self.step, "from": str(self.resumed_from),
+                                "changes": self.branched})
 
     def _log(self, record: dict) -> None:
         if self._logger is not None:
