@@ -48,3 +48,38 @@ def test_hand_demo_writes_meshes_and_turntable(tmp_path, capsys):
 def test_bad_model_path_is_a_clear_error(tmp_path, capsys):
     assert main(["hand", "info", "--model", str(tmp_path / "MANO_RIGHT.pkl")]) == 2
     assert "mano.is.tue.mpg.de" in capsys.readouterr().err
+
+
+def _metrics_json(path, per_sample, data="data/rgbd_eval"):
+    path.mkdir(parents=True, exist_ok=True)
+    doc = {"data": data, "samples": len(next(iter(per_sample.values()))), "metrics": {"gcn": {"per_sample": per_sample}}}
+    (path / "metrics.json").write_text(json.dumps(doc))
+    return path
+
+
+def test_eval_compare_prints_paired_differences_and_writes_json(tmp_path, capsys):
+    x = np.linspace(1.0, 3.0, 20)
+    a = _metrics_json(tmp_path / "a", {"cd_hand_cm2": list(x), "fscore_hand_5mm": list(x / 10), "occ": [0.2] * 20})
+    b = _metrics_json(tmp_path / "b", {"cd_hand_cm2": list(x + 0.5), "fscore_hand_5mm": list(x / 10 + 0.01 * np.sin(x * 7)),
+                                       "occ": [0.2] * 20})
+    assert main(["eval", "compare", str(a), str(b / "metrics.json"), "--json", str(tmp_path / "cmp.json")]) == 0
+    out = capsys.readouterr().out
+    assert "| gcn/cd_hand_cm2 | 2.000 | 2.500 | **-0.50** [-0.50, -0.50] | 20 |" in out
+    assert "gcn/fscore_hand_5mm" in out and "Equal in A and B for every sample (left out): gcn/occ" in out
+    rows = json.loads((tmp_path / "cmp.json").read_text())["rows"]
+    assert rows[0]["score"] == "gcn/cd_hand_cm2" and rows[0]["diff"] == pytest.approx(-0.5) and rows[0]["significant"]
+    assert main(["eval", "compare", str(a), str(b), "--key", "fscore"]) == 0
+    assert "cd_hand" not in capsys.readouterr().out
+
+
+def test_eval_compare_errors_are_clear(tmp_path, capsys):
+    a = _metrics_json(tmp_path / "a", {"s": [1.0, 2.0]})
+    other = _metrics_json(tmp_path / "o", {"s": [1.0, 3.0]}, data="data/elsewhere")
+    assert main(["eval", "compare", str(a), str(tmp_path / "missing")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main(["eval", "compare", str(a), str(tmp_path / "bad.json")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+    assert main(["eval", "compare", str(a), str(other)]) == 2
+    assert "different data" in capsys.readouterr().err
+    assert main(["eval", "compare", str(a), str(other), "--ignore-data"]) == 0

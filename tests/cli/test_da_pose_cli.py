@@ -317,3 +317,8 @@ def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, cap
     # the same p(0), a different p(T)
     assert runs["eq6"]["metrics"]["no_refine"] == runs["held"]["metrics"]["no_refine"]
     assert runs["eq6"]["metrics"]["refined"] != runs["held"]["metrics"]["refined"]
+    # `hoikit eval compare` pairs the two per sample: only the refined output differs.
+    assert main(["eval", "compare", str(tmp_path / "eq6"), str(tmp_path / "held")]) == 0
+    out = capsys.readouterr().out
+    assert "| refined/mpjpe_mm |" in out and "| refined/mpjpe_root_mm |" in out
+    assert "no_refine/mpjpe_mm" in out.split("left out")[1] and "init_mesh/mpjpe_mm" in out.split("left out")[1]

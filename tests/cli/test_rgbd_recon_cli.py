@@ -226,6 +226,10 @@ def test_eval_end_to_end(tmp_path, data, ckpt, capsys):
     page = (tmp_path / "report.html").read_text()
     assert "Sample 0" in page and "Sample 1" not in page and "ground truth" in page and page.count("<h2>") == 2
     assert (tmp_path / "contact.png").is_file()
+    # A document compared with itself: every per-sample score of both meshers is found, and equal.
+    from hoikit.metrics import compare_per_sample
+    same = compare_per_sample(doc, doc)
+    assert not same.rows and "gcn/cd_hand_cm2" in same.identical and "sdf/intersection_volume_cm3" in same.identical
     with pytest.raises(ValueError, match="--report"):
         bad = _parser().parse_args(["rgbd-recon", "--ckpt", str(w), "--data", str(data), "--report", "-1"])
         bad.func(bad)

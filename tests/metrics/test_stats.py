@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hoikit.metrics import paired_difference
+from hoikit.metrics import compare_per_sample, paired_difference, per_sample_scores
 
 
 def test_constant_difference_has_a_zero_width_interval():
@@ -44,3 +44,61 @@ def test_non_finite_pairs_are_left_out_and_bad_input_is_named():
         paired_difference([1.0, np.nan], [1.0, 2.0])
     with pytest.raises(ValueError, match="level"):
         paired_difference([1.0, 2.0], [0.0, 0.0], level=95)
+
+
+def _doc(per_sample, data="data/x", samples=None):
+    """A metrics.json of the rgbd_recon shape: metrics -> mesher -> per_sample -> score -> [N]."""
+    n = len(next(iter(per_sample.values())))
+    return {"data": data, "samples": n if samples is None else samples,
+            "metrics": {"gcn": {"table": {"CDh": 1.0}, "cd_hand_cm2": 1.0, "per_sample": per_sample}}}
+
+
+def test_per_sample_scores_finds_score_lists_at_any_depth_by_name():
+    da_pose = {"data": "d", "mpjpe_mm": 70.0, "per_sample": {"init_mesh": {"mpjpe_mm": [1.0, None, 3]},
+                                                             "occlusion": [0.1, 0.2, 0.3]}}
+    assert per_sample_scores(da_pose) == {"init_mesh/mpjpe_mm": [1.0, None, 3], "occlusion": [0.1, 0.2, 0.3]}
+    rgbd = _doc({"cd_hand_cm2": [1.0, 2.0], "flags": [True, False], "names": ["a", "b"]})
+    # Summary numbers outside per_sample and non-numeric lists are no scores.
+    assert per_sample_scores(rgbd) == {"gcn/cd_hand_cm2": [1.0, 2.0]}
+
+
+def test_compare_per_sample_gives_the_paired_difference_of_each_shared_score():
+    rng = np.random.default_rng(3)
+    x = rng.normal(5, 1, 40)
+    a = _doc({"cd_hand_cm2": list(x), "eh": list(x + rng.normal(0, 1, 40)), "occ": [0.5] * 40, "only_a": [1.0] * 40})
+    b = _doc({"cd_hand_cm2": list(x + 1.0), "eh": list(x), "occ": [0.5] * 40, "only_b": [1.0] * 40})
+    c = compare_per_sample(a, b)
+    rows = {r.name: r for r in c.rows}
+    assert set(rows) == {"gcn/cd_hand_cm2", "gcn/eh"}
+    r = rows["gcn/cd_hand_cm2"]
+    assert r.diff.mean == pytest.approx(-1.0) and r.diff.lo == pytest.approx(-1.0) and r.diff.hi == pytest.approx(-1.0)
+    assert r.mean_a == pytest.approx(x.mean()) and r.mean_b == pytest.approx(x.mean() + 1)
+    assert rows["gcn/eh"].diff == paired_difference(a["metrics"]["gcn"]["per_sample"]["eh"], x)
+    assert c.identical == ["gcn/occ"] and c.only_a == ["gcn/only_a"] and c.only_b == ["gcn/only_b"]
+    assert [r.name for r in compare_per_sample(a, b, keys=["eh"]).rows] == ["gcn/eh"]
+
+
+def test_compare_per_sample_means_are_over_the_pairs_both_have():
+    a = _doc({"s": [1.0, 2.0, None, 4.0]})
+    b = _doc({"s": [0.0, None, 10.0, 2.0]})
+    r = compare_per_sample(a, b).rows[0]
+    assert (r.mean_a, r.mean_b, r.diff.n) == (2.5, 1.0, 2) and r.diff.mean == pytest.approx(1.5)
+
+
+def test_compare_per_sample_errors_are_clear():
+    with pytest.raises(ValueError, match="3 samples in A and 2 in B"):
+        compare_per_sample(_doc({"s": [1.0, 2.0, 3.0]}), _doc({"s": [1.0, 2.0]}))
+    with pytest.raises(ValueError, match="share no per-sample score"):
+        compare_per_sample(_doc({"s": [1.0, 2.0]}), _doc({"t": [1.0, 2.0]}))
+    with pytest.raises(ValueError, match=r"matching \['zz'\]"):
+        compare_per_sample(_doc({"s": [1.0, 2.0]}), _doc({"s": [1.0, 3.0]}), keys=["zz"])
+
+
+def test_decimals_follow_the_interval_width():
+    from hoikit.metrics import PairedDifference
+
+    assert PairedDifference(-1.0, -3.45, 0.5, 50, 0.95).decimals() == 2
+    assert PairedDifference(0.049, 0.010, 0.088, 50, 0.95).decimals() == 3
+    assert PairedDifference(0.0, -0.0048, 0.0039, 50, 0.95).decimals() == 4
+    assert PairedDifference(1.0, 1.0, 1.0, 5, 0.95).decimals() == 2
+    assert PairedDifference(0.049, 0.010, 0.088, 50, 0.95).format(3) == "**+0.049** [+0.010, +0.088]"

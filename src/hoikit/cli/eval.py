@@ -48,11 +48,62 @@ def _metrics(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_doc(path: Path) -> dict:
+    path = Path(path)
+    f = path / "metrics.json" if path.is_dir() else path
+    if not f.is_file():
+        raise FileNotFoundError(f"no such file: {f} (give the metrics.json, or its folder, that `hoikit eval da-pose` "
+                                "or `hoikit eval rgbd-recon --out DIR` wrote)")
+    try:
+        doc = json.loads(f.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{f} is not valid JSON ({e}); re-run the evaluation that wrote it") from e
+    if not isinstance(doc, dict):
+        raise ValueError(f"{f} holds a {type(doc).__name__}, not an evaluation's metrics document")
+    return doc
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from ..metrics.stats import compare_per_sample
+
+    a, b = _load_doc(args.a), _load_doc(args.b)
+    for k in ("data", "samples"):
+        if k in a and k in b and a[k] != b[k] and not args.ignore_data:
+            raise ValueError(f"A and B were evaluated on different {k} ({a[k]!r} vs {b[k]!r}); paired differences need "
+                             "the same samples in the same order (pass --ignore-data if they are the same samples under "
+                             "another path)")
+    c = compare_per_sample(a, b, args.key, level=args.level, resamples=args.resamples)
+    pct = f"{100 * args.level:g} %"
+    print(f"A = {args.a}\nB = {args.b}\n")
+    print(f"| score | A | B | A - B [{pct} interval] | pairs |")
+    print("|---|---:|---:|---|---:|")
+    for r in c.rows:
+        d = r.diff.decimals()
+        print(f"| {r.name} | {r.mean_a:.{d + 1}f} | {r.mean_b:.{d + 1}f} | {r.diff.format(d)} | {r.diff.n} |")
+    print(f"\nBold: the paired-bootstrap interval excludes 0 ({args.resamples} resamples).")
+    if c.identical:
+        print(f"Equal in A and B for every sample (left out): {', '.join(c.identical)}")
+    for side, names in (("A", c.only_a), ("B", c.only_b)):
+        if names:
+            print(f"Only in {side}: {', '.join(names)}")
+    if args.json:
+        out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        rows = [{"score": r.name, "mean_a": r.mean_a, "mean_b": r.mean_b, "diff": r.diff.mean, "lo": r.diff.lo,
+                 "hi": r.diff.hi, "pairs": r.diff.n, "significant": r.diff.significant} for r in c.rows]
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps({"a": str(args.a), "b": str(args.b), "level": args.level, "rows": rows,
+                                   "identical": c.identical, "only_a": c.only_a, "only_b": c.only_b}, indent=2))
+        tmp.replace(out)
+        print(f"wrote {out}")
+    return 0
+
+
 def add_parser(sub) -> None:
     from ..metrics.protocols import PROTOCOLS
 
     p = sub.add_parser("eval", help="score predictions with a benchmark protocol", description="Evaluation commands.")
-    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,da-pose,rgbd-recon}")
+    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,compare,da-pose,rgbd-recon}")
     m = es.add_parser("metrics", help="metrics of predictions vs ground truth (npz files)",
                       description="Score predicted joints / meshes against ground truth with a benchmark's protocol; "
                                   "print a table, write metrics.json and a PCK curve PNG.")
@@ -63,6 +114,19 @@ def add_parser(sub) -> None:
     m.add_argument("--allow-open", action="store_true", help="accept open meshes (MANO) in the contact metrics")
     m.add_argument("--samples", type=int, default=30000, help="surface samples per mesh for Chamfer/F-score")
     m.set_defaults(func=_metrics)
+
+    c = es.add_parser("compare", help="paired differences of two evaluations on the same samples",
+                      description="Per-sample paired differences A - B, with percentile-bootstrap intervals, of every "
+                                  "per-sample score two metrics.json files share (hoikit eval da-pose / rgbd-recon on "
+                                  "the same data): a Markdown table, bold where the interval excludes 0.")
+    c.add_argument("a", type=Path, help="metrics.json (or its folder) of model A")
+    c.add_argument("b", type=Path, help="metrics.json (or its folder) of model B")
+    c.add_argument("--key", action="append", default=[], help="keep scores whose name contains this (repeatable)")
+    c.add_argument("--level", type=float, default=0.95, help="interval coverage (default 0.95)")
+    c.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
+    c.add_argument("--ignore-data", action="store_true", help="compare even if the recorded data paths differ")
+    c.add_argument("--json", help="also write the rows to this JSON file")
+    c.set_defaults(func=_compare)
 
     from .da_pose import add_eval_parser
     from .rgbd_recon import add_eval_parser as add_rgbd_recon_eval

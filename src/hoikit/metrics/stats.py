@@ -8,12 +8,13 @@ table can mark which differences exclude zero.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["PairedDifference", "paired_difference"]
+__all__ = ["PairedDifference", "paired_difference", "per_sample_scores", "ScoreComparison", "Comparison",
+           "compare_per_sample"]
 
 
 @dataclass(frozen=True)
@@ -39,8 +40,20 @@ class PairedDifference:
         return self.lo > 0 or self.hi < 0
 
     def __str__(self) -> str:
+        return self.format(2)
+
+    def format(self, decimals: int = 2) -> str:
+        """``mean [lo, hi]`` with ``decimals`` decimals, the mean in Markdown bold when significant."""
         star = "**" if self.significant else ""
-        return f"{star}{self.mean:+.2f}{star} [{self.lo:+.2f}, {self.hi:+.2f}]"
+        d = decimals
+        return f"{star}{self.mean:+.{d}f}{star} [{self.lo:+.{d}f}, {self.hi:+.{d}f}]"
+
+    def decimals(self) -> int:
+        """Decimals that show the interval's two ends apart: 2 for widths from 1, one more per decade below, at most 6."""
+        width = self.hi - self.lo
+        if not np.isfinite(width) or width <= 0:
+            return 2
+        return int(min(6, max(2, 1 - np.floor(np.log10(width)))))
 
 
 def paired_difference(a: Any, b: Any, level: float = 0.95, resamples: int = 4000, seed: int = 0) -> PairedDifference:
@@ -74,3 +87,110 @@ def paired_difference(a: Any, b: Any, level: float = 0.95, resamples: int = 4000
     means = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(1)
     lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
     return PairedDifference(mean=float(d.mean()), lo=float(lo), hi=float(hi), n=int(len(d)), level=float(level))
+
+
+def per_sample_scores(doc: Any) -> dict[str, list]:
+    """Every per-sample score list of an ``hoikit eval ...`` ``metrics.json`` document, by name.
+
+    A score list is a list of numbers (None for a sample without a value) found under a
+    ``per_sample`` key at any depth; its name is its path without the ``metrics`` and
+    ``per_sample`` steps, e.g. ``gcn/cd_hand_cm2`` (rgbd_recon: mesher / score) or
+    ``init_mesh/mpjpe_mm`` (da_pose: variant / score).
+
+    Args:
+        doc: the parsed JSON document.
+
+    Returns:
+        ``{name: [N] list}`` in document order.
+    """
+    out: dict[str, list] = {}
+
+    def numeric(v: Any) -> bool:
+        return isinstance(v, list) and len(v) > 0 and all(x is None or (isinstance(x, (int, float)) and not isinstance(x, bool))
+                                                           for x in v)
+
+    def walk(x: Any, path: tuple[str, ...], inside: bool) -> None:
+        if isinstance(x, dict):
+            for k, v in x.items():
+                walk(v, path + (str(k),), inside or k == "per_sample")
+        elif inside and numeric(x):
+            out["/".join(p for p in path if p not in ("metrics", "per_sample"))] = x
+
+    walk(doc, (), False)
+    return out
+
+
+@dataclass(frozen=True)
+class ScoreComparison:
+    """One per-sample score of two evaluations on the same samples.
+
+    Attributes:
+        name: the score's name (:func:`per_sample_scores`).
+        mean_a, mean_b: means of A and of B over the pairs used (both finite).
+        diff: the paired difference A - B with its interval.
+    """
+
+    name: str
+    mean_a: float
+    mean_b: float
+    diff: PairedDifference
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Result of :func:`compare_per_sample`.
+
+    Attributes:
+        rows: one :class:`ScoreComparison` per score both documents hold with at least two
+            samples where both are finite.
+        identical: scores equal in A and B for every sample (properties of the samples, such as
+            their occlusion, or a part both models share), left out of ``rows``.
+        only_a, only_b: scores one document holds and the other lacks.
+    """
+
+    rows: list[ScoreComparison]
+    identical: list[str] = field(default_factory=list)
+    only_a: list[str] = field(default_factory=list)
+    only_b: list[str] = field(default_factory=list)
+
+
+def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 0.95, resamples: int = 4000,
+                       seed: int = 0) -> Comparison:
+    """Paired differences A - B of every per-sample score two evaluation documents share.
+
+    Args:
+        a, b: parsed ``metrics.json`` documents of the same kind of evaluation, on the same samples
+            in the same order (``hoikit eval da-pose`` / ``rgbd-recon`` with the same ``--data`` and
+            ``--limit``).
+        keys: keep only scores whose name contains one of these substrings (empty: all).
+        level, resamples, seed: as :func:`paired_difference`.
+
+    Returns:
+        :class:`Comparison`.
+
+    Raises:
+        ValueError: no score in common (after ``keys``), or a score with different sample counts.
+    """
+    sa, sb = per_sample_scores(a), per_sample_scores(b)
+    pick = (lambda n: any(k in n for k in keys)) if keys else (lambda n: True)
+    common = [n for n in sa if n in sb and pick(n)]
+    if not common:
+        what = f" matching {list(keys)}" if keys else ""
+        raise ValueError(f"the two documents share no per-sample score{what} (A has {sorted(sa)[:6]}, B has "
+                         f"{sorted(sb)[:6]}); compare the metrics.json of two evaluations of the same kind")
+    rows, identical = [], []
+    for n in common:
+        x = np.array([np.nan if v is None else v for v in sa[n]], np.float64)
+        y = np.array([np.nan if v is None else v for v in sb[n]], np.float64)
+        if x.shape != y.shape:
+            raise ValueError(f"score {n!r} has {len(x)} samples in A and {len(y)} in B; evaluate both on the same "
+                             "data with the same --limit")
+        if np.array_equal(x, y, equal_nan=True):
+            identical.append(n)
+            continue
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.sum() < 2:
+            continue
+        rows.append(ScoreComparison(n, float(x[ok].mean()), float(y[ok].mean()),
+                                    paired_difference(x, y, level=level, resamples=resamples, seed=seed)))
+    return Comparison(rows, identical, [n for n in sa if n not in sb and pick(n)], [n for n in sb if n not in sa and pick(n)])
