@@ -70,6 +70,10 @@ def test_eval_compare_prints_paired_differences_and_writes_json(tmp_path, capsys
     assert rows[0]["score"] == "gcn/cd_hand_cm2" and rows[0]["diff"] == pytest.approx(-0.5) and rows[0]["significant"]
     assert main(["eval", "compare", str(a), str(b), "--key", "fscore"]) == 0
     assert "cd_hand" not in capsys.readouterr().out
+    assert main(["eval", "compare", str(a), str(b), "--where", "gcn/occ>=0.2", "--key", "cd_hand"]) == 0
+    assert "samples where gcn/occ>=0.2" in capsys.readouterr().out
+    assert main(["eval", "compare", str(a), str(b), "--where", "gcn/occ>0.5"]) == 2
+    assert "only 0 sample(s) satisfy" in capsys.readouterr().err
 
 
 def test_eval_compare_errors_are_clear(tmp_path, capsys):

@@ -102,3 +102,26 @@ def test_decimals_follow_the_interval_width():
     assert PairedDifference(0.0, -0.0048, 0.0039, 50, 0.95).decimals() == 4
     assert PairedDifference(1.0, 1.0, 1.0, 5, 0.95).decimals() == 2
     assert PairedDifference(0.049, 0.010, 0.088, 50, 0.95).format(3) == "**+0.049** [+0.010, +0.088]"
+
+
+def test_where_compares_only_the_samples_that_satisfy_it():
+    from hoikit.metrics import sample_mask
+
+    occ = [0.1, 0.7, 0.9, None, 0.6]
+    a = _doc({"s": [1.0, 2.0, 3.0, 4.0, 5.0], "occ": occ})
+    b = _doc({"s": [0.0, 0.0, 0.0, 0.0, 0.0], "occ": occ})
+    assert sample_mask(a, "gcn/occ>=0.6").tolist() == [False, True, True, False, True]
+    assert sample_mask(a, "gcn/occ < 0.6").tolist() == [True, False, False, False, False]
+    c = compare_per_sample(a, b, where=["gcn/occ>=0.6"])
+    assert len(c.rows) == 1 and c.rows[0].diff.n == 3 and c.rows[0].diff.mean == pytest.approx(10 / 3)
+    assert c.identical == ["gcn/occ"]
+    c2 = compare_per_sample(a, b, where=["gcn/occ>=0.6", "gcn/occ<0.8"])
+    assert c2.rows[0].diff.n == 2 and c2.rows[0].diff.mean == pytest.approx(3.5)
+    with pytest.raises(ValueError, match="no per-sample list 'occ'"):
+        sample_mask(a, "occ>=0.6")
+    with pytest.raises(ValueError, match="NAME OP VALUE"):
+        sample_mask(a, "gcn/occ~0.6")
+    with pytest.raises(ValueError, match="not a number"):
+        sample_mask(a, "gcn/occ>=high")
+    with pytest.raises(ValueError, match="only 1 sample"):
+        compare_per_sample(a, b, where=["gcn/occ>0.8"])

@@ -72,9 +72,9 @@ def _compare(args: argparse.Namespace) -> int:
             raise ValueError(f"A and B were evaluated on different {k} ({a[k]!r} vs {b[k]!r}); paired differences need "
                              "the same samples in the same order (pass --ignore-data if they are the same samples under "
                              "another path)")
-    c = compare_per_sample(a, b, args.key, level=args.level, resamples=args.resamples)
+    c = compare_per_sample(a, b, args.key, level=args.level, resamples=args.resamples, where=args.where)
     pct = f"{100 * args.level:g} %"
-    print(f"A = {args.a}\nB = {args.b}\n")
+    print(f"A = {args.a}\nB = {args.b}" + (f"\nsamples where {' and '.join(args.where)}" if args.where else "") + "\n")
     print(f"| score | A | B | A - B [{pct} interval] | pairs |")
     print("|---|---:|---:|---|---:|")
     for r in c.rows:
@@ -92,7 +92,7 @@ def _compare(args: argparse.Namespace) -> int:
         rows = [{"score": r.name, "mean_a": r.mean_a, "mean_b": r.mean_b, "diff": r.diff.mean, "lo": r.diff.lo,
                  "hi": r.diff.hi, "pairs": r.diff.n, "significant": r.diff.significant} for r in c.rows]
         tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps({"a": str(args.a), "b": str(args.b), "level": args.level, "rows": rows,
+        tmp.write_text(json.dumps({"a": str(args.a), "b": str(args.b), "where": args.where, "level": args.level, "rows": rows,
                                    "identical": c.identical, "only_a": c.only_a, "only_b": c.only_b}, indent=2))
         tmp.replace(out)
         print(f"wrote {out}")
@@ -122,6 +122,8 @@ def add_parser(sub) -> None:
     c.add_argument("a", type=Path, help="metrics.json (or its folder) of model A")
     c.add_argument("b", type=Path, help="metrics.json (or its folder) of model B")
     c.add_argument("--key", action="append", default=[], help="keep scores whose name contains this (repeatable)")
+    c.add_argument("--where", action="append", default=[], metavar="NAME OP VALUE",
+                   help="compare only samples where a per-sample list satisfies this, e.g. 'occlusion>=0.6' (repeatable)")
     c.add_argument("--level", type=float, default=0.95, help="interval coverage (default 0.95)")
     c.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
     c.add_argument("--ignore-data", action="store_true", help="compare even if the recorded data paths differ")

@@ -13,7 +13,9 @@ from .pose import (
     auc, mpjpe, pck_curve, per_joint_errors, procrustes_align, rotation_error_deg,
 )
 from .protocols import PROTOCOLS, evaluate
-from .stats import Comparison, PairedDifference, ScoreComparison, compare_per_sample, paired_difference, per_sample_scores
+from .stats import (
+    Comparison, PairedDifference, ScoreComparison, compare_per_sample, paired_difference, per_sample_scores, sample_mask,
+)
 
 __all__ = [
     "contact_ratio", "in_contact", "intersection_volume_cm3", "penetration_depth_cm", "signed_distance",
@@ -23,6 +25,6 @@ __all__ = [
     "object_center_error_cm", "surface_metrics",
     "ALIGNMENTS", "FINGERTIP_JOINTS", "THRESHOLDS_2D_0_30_PX", "THRESHOLDS_3D_0_50_MM", "THRESHOLDS_3D_20_50_MM",
     "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align", "rotation_error_deg",
-    "PROTOCOLS", "evaluate", "PairedDifference", "paired_difference", "per_sample_scores", "ScoreComparison", "Comparison",
-    "compare_per_sample",
+    "PROTOCOLS", "evaluate", "PairedDifference", "paired_difference", "per_sample_scores", "sample_mask",
+    "ScoreComparison", "Comparison", "compare_per_sample",
 ]

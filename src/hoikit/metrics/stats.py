@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["PairedDifference", "paired_difference", "per_sample_scores", "ScoreComparison", "Comparison",
+__all__ = ["PairedDifference", "paired_difference", "per_sample_scores", "sample_mask", "ScoreComparison", "Comparison",
            "compare_per_sample"]
 
 
@@ -154,8 +154,43 @@ class Comparison:
     only_b: list[str] = field(default_factory=list)
 
 
+_OPS = {">=": np.greater_equal, "<=": np.less_equal, ">": np.greater, "<": np.less, "==": np.equal}
+
+
+def sample_mask(doc: Any, where: str) -> np.ndarray:
+    """Which samples of an evaluation document satisfy ``where``, e.g. ``"occlusion>=0.6"``.
+
+    Args:
+        doc: a parsed ``metrics.json`` document.
+        where: ``NAME OP VALUE`` with NAME a per-sample list of ``doc`` (:func:`per_sample_scores`),
+            OP one of ``>= <= > < ==`` and VALUE a number. A sample without a value is left out.
+
+    Returns:
+        (N,) bool.
+
+    Raises:
+        ValueError: a malformed condition or an unknown name (the message lists the names).
+    """
+    for op in (">=", "<=", "==", ">", "<"):
+        name, sep, value = where.partition(op)
+        if sep:
+            break
+    else:
+        raise ValueError(f"--where expects NAME OP VALUE with OP one of >= <= > < ==, got {where!r}")
+    name, value = name.strip(), value.strip()
+    scores = per_sample_scores(doc)
+    if name not in scores:
+        raise ValueError(f"--where: no per-sample list {name!r}; the document has {sorted(scores)}")
+    try:
+        v = float(value)
+    except ValueError as e:
+        raise ValueError(f"--where: {value!r} in {where!r} is not a number") from e
+    x = np.array([np.nan if t is None else t for t in scores[name]], np.float64)
+    return np.isfinite(x) & _OPS[op](x, v)
+
+
 def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 0.95, resamples: int = 4000,
-                       seed: int = 0) -> Comparison:
+                       seed: int = 0, where: Sequence[str] = ()) -> Comparison:
     """Paired differences A - B of every per-sample score two evaluation documents share.
 
     Args:
@@ -164,12 +199,15 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
             ``--limit``).
         keys: keep only scores whose name contains one of these substrings (empty: all).
         level, resamples, seed: as :func:`paired_difference`.
+        where: conditions on per-sample lists (:func:`sample_mask`, e.g. ``"occlusion>=0.6"``);
+            only samples that satisfy all of them in both documents are compared.
 
     Returns:
         :class:`Comparison`.
 
     Raises:
-        ValueError: no score in common (after ``keys``), or a score with different sample counts.
+        ValueError: no score in common (after ``keys``), a score with different sample counts, or
+            fewer than two samples satisfying ``where``.
     """
     sa, sb = per_sample_scores(a), per_sample_scores(b)
     pick = (lambda n: any(k in n for k in keys)) if keys else (lambda n: True)
@@ -178,6 +216,12 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
         what = f" matching {list(keys)}" if keys else ""
         raise ValueError(f"the two documents share no per-sample score{what} (A has {sorted(sa)[:6]}, B has "
                          f"{sorted(sb)[:6]}); compare the metrics.json of two evaluations of the same kind")
+    keep = None
+    for w in where:
+        m = sample_mask(a, w) & sample_mask(b, w)
+        keep = m if keep is None else keep & m
+    if keep is not None and keep.sum() < 2:
+        raise ValueError(f"only {int(keep.sum())} sample(s) satisfy {list(where)}; loosen the condition")
     rows, identical = [], []
     for n in common:
         x = np.array([np.nan if v is None else v for v in sa[n]], np.float64)
@@ -185,6 +229,10 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
         if x.shape != y.shape:
             raise ValueError(f"score {n!r} has {len(x)} samples in A and {len(y)} in B; evaluate both on the same "
                              "data with the same --limit")
+        if keep is not None:
+            if len(keep) != len(x):
+                raise ValueError(f"score {n!r} has {len(x)} samples but the --where list has {len(keep)}")
+            x, y = x[keep], y[keep]
         if np.array_equal(x, y, equal_nan=True):
             identical.append(n)
             continue
