@@ -125,3 +125,13 @@ def test_where_compares_only_the_samples_that_satisfy_it():
         sample_mask(a, "gcn/occ>=high")
     with pytest.raises(ValueError, match="only 1 sample"):
         compare_per_sample(a, b, where=["gcn/occ>0.8"])
+
+
+def test_prefixes_pair_one_documents_meshes_with_anothers():
+    a = {"data": "d", "metrics": {"gcn": {"per_sample": {"pd": [3.0, 3.0, 3.0]}}, "sdf": {"per_sample": {"pd": [1.0, 2.0, 3.0]}}}}
+    b = {"data": "d", "metrics": {"gcn": {"per_sample": {"pd": [2.0, 3.0, 4.0], "iv": [1.0, 1.0, 2.0]}}}}
+    c = compare_per_sample(a, b, a_prefix="sdf", b_prefix="gcn")
+    assert [r.name for r in c.rows] == ["pd"] and c.rows[0].diff.mean == pytest.approx(-1.0) and c.only_b == ["iv"]
+    assert compare_per_sample(a, b, a_prefix="gcn/", b_prefix="gcn").rows[0].diff.mean == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="share no per-sample score"):
+        compare_per_sample(a, b, a_prefix="sdf", b_prefix="sdf")

@@ -72,9 +72,11 @@ def _compare(args: argparse.Namespace) -> int:
             raise ValueError(f"A and B were evaluated on different {k} ({a[k]!r} vs {b[k]!r}); paired differences need "
                              "the same samples in the same order (pass --ignore-data if they are the same samples under "
                              "another path)")
-    c = compare_per_sample(a, b, args.key, level=args.level, resamples=args.resamples, where=args.where)
+    c = compare_per_sample(a, b, args.key, level=args.level, resamples=args.resamples, where=args.where,
+                           a_prefix=args.a_prefix, b_prefix=args.b_prefix)
     pct = f"{100 * args.level:g} %"
-    print(f"A = {args.a}\nB = {args.b}" + (f"\nsamples where {' and '.join(args.where)}" if args.where else "") + "\n")
+    pa, pb = (f" ({p}/...)" if p else "" for p in (args.a_prefix, args.b_prefix))
+    print(f"A = {args.a}{pa}\nB = {args.b}{pb}" + (f"\nsamples where {' and '.join(args.where)}" if args.where else "") + "\n")
     print(f"| score | A | B | A - B [{pct} interval] | pairs |")
     print("|---|---:|---:|---|---:|")
     for r in c.rows:
@@ -124,6 +126,8 @@ def add_parser(sub) -> None:
     c.add_argument("--key", action="append", default=[], help="keep scores whose name contains this (repeatable)")
     c.add_argument("--where", action="append", default=[], metavar="NAME OP VALUE",
                    help="compare only samples where a per-sample list satisfies this, e.g. 'occlusion>=0.6' (repeatable)")
+    c.add_argument("--a-prefix", default="", help="compare A's scores under this prefix (e.g. sdf) ...")
+    c.add_argument("--b-prefix", default="", help="... with B's under this one (e.g. gcn): one model's SDF meshes against another's GCN meshes")
     c.add_argument("--level", type=float, default=0.95, help="interval coverage (default 0.95)")
     c.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
     c.add_argument("--ignore-data", action="store_true", help="compare even if the recorded data paths differ")

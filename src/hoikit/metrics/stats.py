@@ -189,8 +189,15 @@ def sample_mask(doc: Any, where: str) -> np.ndarray:
     return np.isfinite(x) & _OPS[op](x, v)
 
 
+def _under(scores: dict[str, list], prefix: str) -> dict[str, list]:
+    if not prefix:
+        return scores
+    p = prefix.rstrip("/") + "/"
+    return {k[len(p):]: v for k, v in scores.items() if k.startswith(p)}
+
+
 def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 0.95, resamples: int = 4000,
-                       seed: int = 0, where: Sequence[str] = ()) -> Comparison:
+                       seed: int = 0, where: Sequence[str] = (), a_prefix: str = "", b_prefix: str = "") -> Comparison:
     """Paired differences A - B of every per-sample score two evaluation documents share.
 
     Args:
@@ -201,6 +208,9 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
         level, resamples, seed: as :func:`paired_difference`.
         where: conditions on per-sample lists (:func:`sample_mask`, e.g. ``"occlusion>=0.6"``);
             only samples that satisfy all of them in both documents are compared.
+        a_prefix, b_prefix: compare A's scores under ``a_prefix/`` with B's under ``b_prefix/``
+            (named without the prefix), e.g. ``"sdf"`` and ``"gcn"``: one model's SDF meshes
+            against another's GCN meshes. Empty: every score, by its full name.
 
     Returns:
         :class:`Comparison`.
@@ -209,7 +219,7 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
         ValueError: no score in common (after ``keys``), a score with different sample counts, or
             fewer than two samples satisfying ``where``.
     """
-    sa, sb = per_sample_scores(a), per_sample_scores(b)
+    sa, sb = _under(per_sample_scores(a), a_prefix), _under(per_sample_scores(b), b_prefix)
     pick = (lambda n: any(k in n for k in keys)) if keys else (lambda n: True)
     common = [n for n in sa if n in sb and pick(n)]
     if not common:
