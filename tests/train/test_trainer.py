@@ -1,8 +1,10 @@
 """The loop: phases, several optimisers, evaluation, logs, progress, autocast, clipping, checks."""
 
 import io
+import json
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -100,6 +102,21 @@ def test_evaluation_runs_without_grad_in_eval_mode_and_leaves_training_untouched
     quiet = Trainer(toy_config(tmp_path / "b", steps=4, p_dropout=0.3), make_toy)
     quiet.fit()
     assert all(torch.equal(a, b) for a, b in zip(_params(tr).values(), _params(quiet).values()))
+
+
+def test_per_sample_evaluation_scores_go_to_a_file_per_step(tmp_path):
+    tr = Trainer(toy_config(tmp_path, steps=4, eval_every=2, p_per_sample_eval=True), make_toy)
+    tr.fit()
+    files = sorted(p.name for p in (tmp_path / "eval").iterdir())
+    assert files == ["step_00000002.json", "step_00000004.json"] and tr.last_eval_samples == tmp_path / "eval" / files[-1]
+    evals = [r for r in read_jsonl(tmp_path / "log.jsonl") if r["kind"] == "eval"]
+    for r in evals:
+        doc = json.loads((tmp_path / "eval" / f"step_{r['step']:08d}.json").read_text())
+        assert doc["step"] == r["step"] and doc["samples"] == 16 and len(doc["per_sample"]["se_a"]) == 16
+        assert np.mean(doc["per_sample"]["se_a"]) == pytest.approx(r["metrics"]["mse_a"], rel=1e-6)
+        assert "per_sample" not in r["metrics"]  # the log keeps the summary numbers only
+    with pytest.raises(ValueError, match="different lengths"):
+        tr._write_eval_samples({"a": [1.0, 2.0], "b": [1.0]})
 
 
 def test_log_every_averages_and_epochs_set_the_length(tmp_path):

@@ -46,6 +46,8 @@ class ToyConfig:
     """The poisoned value (nan or inf)."""
     nan_rank: int = -1
     """Poison only on this DDP rank (-1: every rank)."""
+    per_sample_eval: bool = False
+    """``evaluate`` also returns each evaluation sample's squared error of head a (``per_sample``)."""
 
 
 class ToyData(torch.utils.data.Dataset):
@@ -127,12 +129,16 @@ class ToyPipeline:
 
     def evaluate(self, loader, ctx):
         self.eval_flags.append((torch.is_grad_enabled(), self.net.training))
-        se, n = 0.0, 0
+        se, n, per = 0.0, 0, []
         for batch in loader:
             pa = self.net.head_a(self.net.trunk(batch["x"])).float()
             se += float(((pa - batch["ya"]) ** 2).sum())
             n += len(pa)
-        return {"mse_a": se / n, "samples": n}
+            per.append(((pa - batch["ya"]) ** 2).sum(-1))
+        out = {"mse_a": se / n, "samples": n}
+        if self.c.per_sample_eval:
+            out["per_sample"] = {"se_a": torch.cat(per), "const": [1.0] * n}
+        return out
 
 
 def make_toy(cfg: TrainConfig) -> ToyPipeline:

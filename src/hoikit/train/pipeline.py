@@ -4,7 +4,9 @@ A pipeline is any object with the methods of :class:`Pipeline` (structural typin
 not import ``hoikit.train``). Optional methods, looked up by name:
 
 - ``phases() -> list[Phase]``: a multi-phase schedule (default: one phase, everything trains).
-- ``eval_dataset() -> Dataset | None`` and ``evaluate(loader, ctx) -> dict[str, float]``.
+- ``eval_dataset() -> Dataset | None`` and ``evaluate(loader, ctx) -> dict[str, float]``. The
+  dict may also hold ``"per_sample": {name: (N,) scores}``: the trainer writes those to
+  ``out_dir/eval/step_XXXXXXXX.json`` (for ``hoikit eval compare``) and logs the rest.
 - ``collate(samples) -> batch``: the data loaders' ``collate_fn``.
 - ``state_dict() -> dict`` / ``load_state_dict(d)``: extra state to checkpoint (an EMA, a memory).
 """

@@ -9,7 +9,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import torch
@@ -120,6 +120,7 @@ class Trainer:
         self._eval_loader: DeviceLoader | None = None
         self.resumed_from: Path | None = None
         self.branched: list[str] | None = None  # the config changes of a branched resume
+        self.last_eval_samples: Path | None = None  # the newest per-sample evaluation file
         if cfg.resume:
             self._resume(cfg.resume)
         else:
@@ -201,7 +202,9 @@ class Trainer:
         """Run the pipeline's ``evaluate`` without gradients, in eval mode, on rank 0 (metrics reach every rank).
 
         The RNG states are restored afterwards, so evaluating never changes the training run.
-        Returns ``{}`` when the pipeline has no evaluation set or method.
+        Returns ``{}`` when the pipeline has no evaluation set or method. Per-sample scores the
+        pipeline returns under ``per_sample`` go to ``out_dir/eval/step_XXXXXXXX.json``
+        (``last_eval_samples``), not into the returned metrics.
         """
         ev = getattr(self.pipeline, "evaluate", None)
         metrics: dict[str, float] = {}
@@ -225,11 +228,33 @@ class Trainer:
             finally:
                 for k, m in self.modules.items():
                     m.train(modes[k])
-            metrics = {k: float(v) for k, v in dict(out or {}).items()}
+            out = dict(out or {})
+            per = out.pop("per_sample", None)
+            metrics = {k: float(v) for k, v in out.items()}
+            if per:
+                self.last_eval_samples = self._write_eval_samples(per)
         if self.dist.distributed:
             metrics = D.broadcast_object(metrics)
         self.metrics = metrics
         return metrics
+
+    def _write_eval_samples(self, per: Mapping[str, Any]) -> Path:
+        """``out_dir/eval/step_XXXXXXXX.json``: the evaluation's per-sample scores (None: no value),
+        written atomically."""
+        rows: dict[str, list] = {}
+        for k, v in per.items():
+            x = np.asarray(v.detach().cpu() if torch.is_tensor(v) else v, np.float64).reshape(-1)
+            rows[str(k)] = [float(t) if np.isfinite(t) else None for t in x]
+        lengths = {len(v) for v in rows.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"evaluate() returned per_sample scores of different lengths: "
+                             f"{ {k: len(v) for k, v in rows.items()} }")
+        path = self.out_dir / "eval" / f"step_{self.step:08d}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps({"step": self.step, "samples": lengths.pop(), "per_sample": rows}))
+        os.replace(tmp, path)
+        return path
 
     # -- the loop ----------------------------------------------------------------------------------
     def _start(self) -> None:

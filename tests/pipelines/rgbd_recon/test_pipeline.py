@@ -1,4 +1,5 @@
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -153,6 +154,12 @@ def test_two_step_training_of_every_preset(preset, tmp_path, rgbd_ds):
     assert m["samples"] == 2 and {"hand_joint_err_cm", "object_center_err_cm", "hand_vertex_err_cm", "occlusion_acc",
                                   "sdf_l1_cm"} <= set(m)
     assert all(np.isfinite(v) for v in m.values())
+    # Each evaluation frame's errors are written beside the log, and average to the logged numbers.
+    doc = json.loads((tmp_path / "eval" / "step_00000002.json").read_text())
+    assert doc["samples"] == 2
+    for k in ("hand_joint_err_cm", "hand_joint_err_rr_cm", "corner_err_cm", "object_center_err_cm", "joints2d_err_px",
+              "hand_vertex_err_cm", "object_vertex_err_cm", "sdf_l1_cm"):
+        assert np.mean(doc["per_sample"][k]) == pytest.approx(m[k], rel=1e-6), k
 
 
 @pytest.mark.parametrize("variant", [dict(input_mode="rgb"), dict(input_mode="depth"), dict(input_mode="rgbd"),

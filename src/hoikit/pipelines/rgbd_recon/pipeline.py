@@ -123,7 +123,7 @@ class RGBDReconPipeline:
         return res
 
     # -- evaluation -------------------------------------------------------------------------------
-    def evaluate(self, loader, ctx: Any = None) -> dict[str, float]:
+    def evaluate(self, loader, ctx: Any = None) -> dict[str, Any]:
         """Sparse metrics and GCN-mesh vertex errors over the evaluation set (no augmentation).
 
         Metrics: ``hand_joint_err_cm`` (Eh, camera frame, no alignment), ``hand_joint_err_rr_cm``
@@ -131,7 +131,9 @@ class RGBDReconPipeline:
         corners), ``joints2d_err_px`` / ``corners2d_err_px``, ``hand_vertex_err_cm`` /
         ``object_vertex_err_cm`` (mean vertex distance of the GCN meshes; the object against its
         shrink-wrapped ground truth), ``occlusion_acc`` and ``rgb_weight`` (adaptive fusion),
-        ``sdf_l1_cm`` (clamped SDF error at the samples, with the SCM), ``samples``.
+        ``sdf_l1_cm`` (clamped SDF error at the samples, with the SCM), ``samples``; and under
+        ``per_sample`` each evaluation frame's value of the errors (NaN where a frame has no
+        label), which the trainer writes to ``out_dir/eval/`` for ``hoikit eval compare``.
         """
         cfg = self.cfg
         acc: dict[str, list[torch.Tensor]] = {}
@@ -147,10 +149,14 @@ class RGBDReconPipeline:
                 add("corners", out.corners), add("corners_gt", b.corners_3d)
                 add("j2d", (out.uv[:, :21] - b.joints_2d).norm(dim=-1).mean(-1))
                 add("c2d", (out.uv[:, 21:] - project(b.corners_3d, b.K)).norm(dim=-1).mean(-1))
+                hv = (out.hand_vertices - b.hand_vertices).norm(dim=-1).mean(-1)
+                ov = (out.object_vertices - b.object_vertices).norm(dim=-1).mean(-1)
+                add("hv_all", torch.where(b.has_hand_mesh, hv, torch.nan))
+                add("ov_all", torch.where(b.has_object_mesh, ov, torch.nan))
                 if b.has_hand_mesh.any():
-                    add("hv", (out.hand_vertices - b.hand_vertices).norm(dim=-1).mean(-1)[b.has_hand_mesh])
+                    add("hv", hv[b.has_hand_mesh])
                 if b.has_object_mesh.any():
-                    add("ov", (out.object_vertices - b.object_vertices).norm(dim=-1).mean(-1)[b.has_object_mesh])
+                    add("ov", ov[b.has_object_mesh])
                 if out.occlusion_logits is not None:
                     add("rgbw", out.rgb_weight)
                     target, labelled = occlusion_target(b, cfg)
@@ -163,6 +169,9 @@ class RGBDReconPipeline:
                     err = ((f.hand.clamp(-d, d) - b.sdf_hand.clamp(-d, d)).abs().mean(-1)
                            + (f.object.clamp(-d, d) - b.sdf_object.clamp(-d, d)).abs().mean(-1)) / 2
                     add("sdf", err[b.has_sdf] * 100)
+                    add("sdf_all", torch.where(b.has_sdf, err * 100, torch.nan))
+                elif self.net.scm is not None:
+                    add("sdf_all", torch.full((len(out.joints),), torch.nan))
         if "joints" not in acc:
             return {"samples": 0.0}
         cat = {k: torch.cat(v) for k, v in acc.items()}
@@ -179,6 +188,15 @@ class RGBDReconPipeline:
                                  ("occ", "occlusion_acc", 1), ("rgbw", "rgb_weight", 1), ("sdf", "sdf_l1_cm", 1)):
             if key in cat:
                 res[name] = float(cat[key].mean() * scale)
+        per = {"hand_joint_err_cm": 100 * (j - jg).norm(dim=-1).mean(-1),
+               "hand_joint_err_rr_cm": 100 * ((j - j[:, :1]) - (jg - jg[:, :1])).norm(dim=-1).mean(-1),
+               "corner_err_cm": 100 * (c - cg).norm(dim=-1).mean(-1),
+               "object_center_err_cm": 100 * (c.mean(1) - cg.mean(1)).norm(dim=-1),
+               "joints2d_err_px": cat["j2d"], "corners2d_err_px": cat["c2d"],
+               "hand_vertex_err_cm": 100 * cat["hv_all"], "object_vertex_err_cm": 100 * cat["ov_all"]}
+        if "sdf_all" in cat:
+            per["sdf_l1_cm"] = cat["sdf_all"]
+        res["per_sample"] = {k: v.tolist() for k, v in per.items()}
         return res
 
 
