@@ -92,7 +92,7 @@ class TrainConfig:
     tensorboard: bool = True
     """Also write TensorBoard events when the ``tensorboard`` package is installed."""
     out_dir: str = "out/train"
-    """Output folder: ``log.jsonl``, ``config.json``, ``checkpoints/``, ``tb/``."""
+    """Output folder: ``log.jsonl``, ``config.json``, ``checkpoints/``, ``tb/``, ``eval/`` (per-sample scores)."""
     resume: str = ""
     """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run)."""
     branch: bool = False
