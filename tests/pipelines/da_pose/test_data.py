@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -62,6 +63,9 @@ def test_two_steps_on_generated_data(tmp_path, folders):
     assert res.finished and res.step == 2
     assert all(np.isfinite(v) for v in res.losses.values())
     assert res.metrics["labelled"] == 3 and 0 < res.metrics["mpjpe_mm"] < 1000
+    per = json.loads((tmp_path / "eval" / "step_00000002.json").read_text())["per_sample"]
+    for k in ("mpjpe_mm", "mpjpe_mm_norefine", "mpjpe_mm_init", "mpjpe_root_mm"):
+        assert len(per[k]) == 3 and np.mean(per[k]) == pytest.approx(res.metrics[k], rel=1e-5), k
 
 
 def test_training_on_a_converted_real_dataset(tmp_path, folders):

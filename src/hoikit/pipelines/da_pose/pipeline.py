@@ -197,13 +197,15 @@ class DAPosePipeline:
         return heat, joints
 
     # -- evaluation -------------------------------------------------------------------------------
-    def evaluate(self, loader, ctx: Any) -> dict[str, float]:
+    def evaluate(self, loader, ctx: Any) -> dict[str, Any]:
         """Sec. 3.5 inference on the evaluation set; errors on every sample with ``has_pose``.
 
         Metrics: ``mpjpe_mm`` (final, refined if ``cfg.eval_refine``), ``mpjpe_mm_norefine``
         (p(0)), ``mpjpe_mm_init`` (the mesh of x), ``mpjpe_root_mm`` (root-relative, final),
         ``auc_20_50`` / ``auc_20_50_norefine`` (3D PCK over 20-50 mm), ``err2d_px`` (final,
-        projected), ``mpjpe_mm_hand`` / ``mpjpe_mm_hoi`` (final, by domain), ``samples``.
+        projected), ``mpjpe_mm_hand`` / ``mpjpe_mm_hoi`` (final, by domain), ``samples``; under
+        ``per_sample`` the four mean joint errors of each labelled sample (the trainer writes them
+        to ``out_dir/eval/`` for ``hoikit eval compare``).
         """
         finals, norefs, inits, gts, j2p, j2g, doms = [], [], [], [], [], [], []
         n = 0
@@ -239,6 +241,9 @@ class DAPosePipeline:
             sel = dom == code
             if sel.any():
                 out[f"mpjpe_mm_{name}"] = float(err["final"][sel].mean())
+        out["per_sample"] = {"mpjpe_mm": err["final"].mean(-1).tolist(), "mpjpe_mm_norefine": err["noref"].mean(-1).tolist(),
+                             "mpjpe_mm_init": err["init"].mean(-1).tolist(),
+                             "mpjpe_root_mm": per_joint_errors(torch.cat(finals), gt, align="root").mean(-1).tolist()}
         return out
 
 
