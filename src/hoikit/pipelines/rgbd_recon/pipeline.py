@@ -149,14 +149,10 @@ class RGBDReconPipeline:
                 add("corners", out.corners), add("corners_gt", b.corners_3d)
                 add("j2d", (out.uv[:, :21] - b.joints_2d).norm(dim=-1).mean(-1))
                 add("c2d", (out.uv[:, 21:] - project(b.corners_3d, b.K)).norm(dim=-1).mean(-1))
-                hv = (out.hand_vertices - b.hand_vertices).norm(dim=-1).mean(-1)
-                ov = (out.object_vertices - b.object_vertices).norm(dim=-1).mean(-1)
-                add("hv_all", torch.where(b.has_hand_mesh, hv, torch.nan))
-                add("ov_all", torch.where(b.has_object_mesh, ov, torch.nan))
-                if b.has_hand_mesh.any():
-                    add("hv", hv[b.has_hand_mesh])
-                if b.has_object_mesh.any():
-                    add("ov", ov[b.has_object_mesh])
+                # per frame, NaN where the frame has no such label
+                add("hv", torch.where(b.has_hand_mesh, (out.hand_vertices - b.hand_vertices).norm(dim=-1).mean(-1), torch.nan))
+                add("ov", torch.where(b.has_object_mesh, (out.object_vertices - b.object_vertices).norm(dim=-1).mean(-1),
+                                      torch.nan))
                 if out.occlusion_logits is not None:
                     add("rgbw", out.rgb_weight)
                     target, labelled = occlusion_target(b, cfg)
@@ -168,10 +164,9 @@ class RGBDReconPipeline:
                     d = cfg.sdf_delta_m
                     err = ((f.hand.clamp(-d, d) - b.sdf_hand.clamp(-d, d)).abs().mean(-1)
                            + (f.object.clamp(-d, d) - b.sdf_object.clamp(-d, d)).abs().mean(-1)) / 2
-                    add("sdf", err[b.has_sdf] * 100)
-                    add("sdf_all", torch.where(b.has_sdf, err * 100, torch.nan))
+                    add("sdf", torch.where(b.has_sdf, err * 100, torch.nan))
                 elif self.net.scm is not None:
-                    add("sdf_all", torch.full((len(out.joints),), torch.nan))
+                    add("sdf", torch.full((len(out.joints),), torch.nan))
         if "joints" not in acc:
             return {"samples": 0.0}
         cat = {k: torch.cat(v) for k, v in acc.items()}
@@ -186,16 +181,16 @@ class RGBDReconPipeline:
         }
         for key, name, scale in (("hv", "hand_vertex_err_cm", 100), ("ov", "object_vertex_err_cm", 100),
                                  ("occ", "occlusion_acc", 1), ("rgbw", "rgb_weight", 1), ("sdf", "sdf_l1_cm", 1)):
-            if key in cat:
-                res[name] = float(cat[key].mean() * scale)
+            if key in cat and not cat[key].isnan().all():
+                res[name] = float(cat[key].nanmean() * scale)
         per = {"hand_joint_err_cm": 100 * (j - jg).norm(dim=-1).mean(-1),
                "hand_joint_err_rr_cm": 100 * ((j - j[:, :1]) - (jg - jg[:, :1])).norm(dim=-1).mean(-1),
                "corner_err_cm": 100 * (c - cg).norm(dim=-1).mean(-1),
                "object_center_err_cm": 100 * (c.mean(1) - cg.mean(1)).norm(dim=-1),
                "joints2d_err_px": cat["j2d"], "corners2d_err_px": cat["c2d"],
-               "hand_vertex_err_cm": 100 * cat["hv_all"], "object_vertex_err_cm": 100 * cat["ov_all"]}
-        if "sdf_all" in cat:
-            per["sdf_l1_cm"] = cat["sdf_all"]
+               "hand_vertex_err_cm": 100 * cat["hv"], "object_vertex_err_cm": 100 * cat["ov"]}
+        if "sdf" in cat:
+            per["sdf_l1_cm"] = cat["sdf"]
         res["per_sample"] = {k: v.tolist() for k, v in per.items()}
         return res
 
