@@ -3,13 +3,13 @@ import torch
 
 from hoikit.pipelines.da_pose import (
     DAPosePipeline, collate, discriminator_losses, generator_adversarial, heatmap_loss, heatmap_targets, masked_mean,
-    prepare_batch, silhouette_terms, twin_loss,
+    ParamLayout, param_prior, prepare_batch, silhouette_terms, twin_loss,
 )
 from hoikit.geometry.camera import project
 from hoikit.pipelines.da_pose.model import DAPoseOutput
 from hoikit.pipelines.da_pose.batch import HAND, HOI, PAIRED
 
-from .helpers import ctx
+from .helpers import JOINT_LOSSES, ctx
 
 
 def test_masked_mean():
@@ -198,3 +198,48 @@ def test_twin_loss_against_hand_computed_values(tiny_cfg, tiny_batch):
     assert torch.isfinite(y.grad).all() and y.grad[~b.has_twin].abs().sum() == 0
     with pytest.raises(ValueError, match="stages"):
         twin_loss(out_with(hgood[:2], good), th, tj, b, tiny_cfg)
+
+
+def test_param_prior_against_hand_computed_values():
+    """Per-entry mean squares of the articulation and shape parts of p, averaged over the batch;
+    the rotation and camera entries are free; zero at p = 0; pca and shapeless layouts."""
+    lay = ParamLayout(45, 10, 3)
+    p = torch.zeros(2, lay.dim)
+    assert [t.item() for t in param_prior(p, lay)] == [0.0, 0.0]
+    p[:, :3] = 5.0
+    p[:, -3:] = 7.0  # rotation and camera: not penalised
+    p[0, 3:48] = 0.2  # sample 0: every articulation entry 0.2 rad
+    p[1, 48] = 3.0  # sample 1: one shape coefficient 3
+    p.requires_grad_(True)
+    pose, shape = param_prior(p, lay)
+    assert pose.item() == pytest.approx(0.04 / 2) and shape.item() == pytest.approx(9.0 / 10 / 2)
+    (pose + shape).backward()
+    assert p.grad[:, :3].abs().sum() == 0 and p.grad[:, -3:].abs().sum() == 0
+    assert p.grad[0, 3].item() == pytest.approx(2 * 0.2 / 45 / 2) and p.grad[1, 48].item() == pytest.approx(2 * 3.0 / 10 / 2)
+    pca = ParamLayout(6, 0, 6)
+    q = torch.zeros(1, pca.dim)
+    q[0, 6:12] = 1.0
+    assert [t.item() for t in param_prior(q, pca)] == [1.0, 0.0]
+
+
+def test_param_prior_weights_the_warm_up_and_joint_passes(tiny_cfg, tiny_batch):
+    """With w_pose_prior / w_shape_prior the pipeline returns a 'prior' loss (the meshes of x and,
+    in a joint pass, of x'); the warm-up phase optimises it; at weight 0 there is none."""
+    torch.manual_seed(0)
+    pl = DAPosePipeline(tiny_cfg)
+    assert "prior" not in pl.training_step(tiny_batch, ctx())
+    assert "prior" in [ph for ph in pl.phases() if ph.name == "pretrain"][0].losses
+    cfg = tiny_cfg.replace(w_pose_prior=0.5, w_shape_prior=0.25)
+    torch.manual_seed(0)
+    pl = DAPosePipeline(cfg)
+    warm = pl.training_step(tiny_batch, ctx(phase="pretrain", losses=("heat", "pos", "prior")))
+    b = prepare_batch(tiny_batch, 64)
+    b = b.select(b.pose | b.pose3d)  # the warm-up runs the labelled samples only
+    with torch.no_grad():
+        fpe = pl.net.fpe(b.rgb)
+        pt, st = param_prior(pl.net.hme(fpe.features, fpe.heatmaps), pl.net.hme.layout)
+    assert warm["prior"].item() == pytest.approx((0.5 * pt + 0.25 * st).item(), rel=1e-5) and warm["prior"] > 0
+    joint = pl.training_step(tiny_batch, ctx(losses=JOINT_LOSSES + ("prior",)))
+    assert joint["prior"] > warm["prior"] * 1.01  # x and x' both counted
+    with pytest.raises(ValueError, match="w_shape_prior"):
+        tiny_cfg.replace(w_shape_prior=-1.0)

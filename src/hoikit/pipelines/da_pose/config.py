@@ -110,6 +110,18 @@ class DAPoseConfig:
     L_Heat of every CPM stage and L_Pos of the mesh of x against them, with their weights
     (``w_heat``, ``w_pos3d``, ``w_pos2d``), times this. No pose label of an HOI image is used; the
     twin is D_Paired's (Table 2), which the paper uses for L_Img only."""
+    w_pose_prior: float = 0.0
+    """Weight of an L2 prior on g_HME's finger articulation (0: off), on every sample a pass runs
+    (the warm-up runs the labelled ones only) and on the meshes of x and x': the mean square
+    of its entries (radians^2 about the mean pose for axis_angle; PCA coefficients for pca). Not one
+    of the paper's losses; the usual regulariser of MANO-parameter regression (Boukhayma et al.,
+    CVPR 2019; Hasson et al., CVPR 2019). Eq. 4 labels only the 21 joints, so without a
+    prior nothing keeps the articulation and shape near a hand: the ``cpu`` preset trained without
+    them predicted articulations of 2.6 rad^2 mean square (the data's: 0.07) and shape
+    coefficients of 26 (the data's: 1) (docs/reproduction.md, seed 000, session 17)."""
+    w_shape_prior: float = 0.0
+    """Weight of an L2 prior on g_HME's shape coefficients beta in every pass (0: off): the mean of
+    beta^2 (the data engine draws beta ~ N(0, 1)). See ``w_pose_prior``."""
 
     # ------------------------------------------------------------------ g_GAN, d1, d2 (Sec. 3.3-3.4)
     gan_base: int = 16
@@ -208,6 +220,9 @@ class DAPoseConfig:
                              f"{self.image_size}, got {self.w_silhouette}, {self.silhouette_downsample}")
         if self.w_twin < 0:
             raise ValueError(f"w_twin must be >= 0, got {self.w_twin}")
+        for name in ("w_pose_prior", "w_shape_prior"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("pretrain_steps", "refine_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

@@ -16,6 +16,8 @@ Every supervised term is computed per sample and averaged over the samples that 
   a binary cross-entropy with logits averaged over patches.
 * The twin term (``w_twin``, not in the paper): L_Heat and L_Pos of x against the model's own,
   detached prediction on the paired hand-only twin x_* (:func:`twin_loss`).
+* The parameter prior (``w_pose_prior``, ``w_shape_prior``, not in the paper): the mean squares of
+  g_HME's articulation and shape entries in p, for x and x', every sample (:func:`param_prior`).
 * Eq. 5: L = L_Heat + L_Pos + L_Img + L_d, each weighted by the config; the generator side steps on
   the first three, the discriminators on L_d.
 """
@@ -33,10 +35,10 @@ from ...geometry.camera import project
 from ...nn.heatmaps import gaussian_heatmaps
 from .batch import DABatch
 from .config import DAPoseConfig
-from .model import DAPoseOutput, HandMesh
+from .model import DAPoseOutput, HandMesh, ParamLayout
 
 __all__ = [
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
     "generator_adversarial", "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
 ]
 
@@ -139,6 +141,24 @@ def twin_loss(out: DAPoseOutput, teacher_stages: Tensor, teacher_joints: Tensor,
     return cfg.w_heat * heat + cfg.w_pos3d * l3 + cfg.w_pos2d * l2
 
 
+def param_prior(params: Tensor, layout: ParamLayout) -> tuple[Tensor, Tensor]:
+    """The L2 prior on a parameter vector's articulation and shape (as Boukhayma et al., CVPR 2019,
+    regularise theta and beta: ``||theta||^2`` and ``||beta||^2``; here per-entry means, so the weights do not scale
+    with the entry counts): ``(articulation term, shape term)``, means over the batch.
+
+    Args:
+        params: (B, P) parameter vectors p of g_HME.
+        layout: where the articulation and shape entries are in p.
+
+    Returns:
+        Two () tensors; the shape term is 0 when the layout has no shape entries.
+    """
+    _, art, beta, _ = layout.split(params)
+    pose = art.pow(2).mean(1).mean()
+    shape = beta.pow(2).mean(1).mean() if beta.shape[1] else params.sum() * 0.0
+    return pose, shape
+
+
 def _bce(logits: Tensor, label: float) -> Tensor:
     """(B,) patch-mean binary cross-entropy of (B, 1, h, w) logits against a constant label."""
     return F.binary_cross_entropy_with_logits(logits, torch.full_like(logits, label), reduction="none").mean((1, 2, 3))
@@ -169,6 +189,8 @@ class GeneratorLosses:
         diagnostics: {name: () detached tensor}, e.g. ``mpjpe_mm`` of y on labelled samples.
         sil: w_silhouette * (IoU loss + outside share), None unless the pass has a silhouette.
         twin: w_twin * :func:`twin_loss`, None unless the pass has the twin's prediction.
+        prior: w_pose_prior and w_shape_prior times :func:`param_prior` of the meshes of x and x',
+            None when both weights are 0.
     """
 
     heat: Tensor
@@ -178,9 +200,10 @@ class GeneratorLosses:
     diagnostics: dict[str, Tensor]
     sil: Tensor | None = None
     twin: Tensor | None = None
+    prior: Tensor | None = None
 
     def as_dict(self) -> dict[str, Tensor]:
-        extra = {k: v for k, v in (("sil", self.sil), ("twin", self.twin)) if v is not None}
+        extra = {k: v for k, v in (("sil", self.sil), ("twin", self.twin), ("prior", self.prior)) if v is not None}
         return {"heat": self.heat, "pos": self.pos, "img_adv": self.img_adv, "img_l1": self.img_l1, **extra, **self.diagnostics}
 
 
@@ -199,10 +222,15 @@ def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn
     target = heatmap_targets(b.joints_2d, cfg)
     fpes = [out.fpe] + [f for f in (out.fpe_prime, out.fpe_dprime) if f is not None]
     heat = sum(heatmap_loss(f.stages, target, b.pose) for f in fpes)
-    pos = []
-    for mesh in [out.mesh] + ([out.mesh_prime] if out.mesh_prime is not None else []):
+    pos, prior = [], None
+    meshes = [out.mesh] + ([out.mesh_prime] if out.mesh_prime is not None else [])
+    for mesh in meshes:
         l3, l2 = pose_loss(mesh, b, cfg)
         pos.append(cfg.w_pos3d * l3 + cfg.w_pos2d * l2)
+    if cfg.w_pose_prior > 0 or cfg.w_shape_prior > 0:
+        layout = ParamLayout.from_config(cfg)
+        terms = [param_prior(m.params, layout) for m in meshes]
+        prior = sum(cfg.w_pose_prior * pt + cfg.w_shape_prior * st for pt, st in terms)
     zero = out.fpe.heatmaps.sum() * 0.0
     adv, l1 = zero, zero
     if out.x_dprime is not None:
@@ -223,7 +251,7 @@ def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn
     if twin is not None:
         tw = cfg.w_twin * twin_loss(out, twin[0], twin[1], b, cfg)
     return GeneratorLosses(heat=cfg.w_heat * heat, pos=sum(pos), img_adv=cfg.w_img_adv * adv,
-                           img_l1=cfg.w_img_l1 * l1, diagnostics=diag, sil=sil, twin=tw)
+                           img_l1=cfg.w_img_l1 * l1, diagnostics=diag, sil=sil, twin=tw, prior=prior)
 
 
 @dataclass

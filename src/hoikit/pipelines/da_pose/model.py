@@ -64,6 +64,12 @@ class ParamLayout:
     shape: int = 10
     rotation: int = 3
 
+    @classmethod
+    def from_config(cls, cfg) -> "ParamLayout":
+        """The layout of :class:`HandMeshEstimator`'s ``p`` under a :class:`DAPoseConfig`."""
+        return cls(45 if cfg.articulation == "axis_angle" else cfg.pca_comps, cfg.num_betas,
+                   6 if cfg.rotation == "6d" else 3)
+
     @property
     def dim(self) -> int:
         """Length of ``p``: rotation + articulation + shape + 3."""
@@ -123,8 +129,7 @@ class HandMeshEstimator(nn.Module):
     def __init__(self, cfg: DAPoseConfig):
         super().__init__()
         self.cfg = cfg
-        art = 45 if cfg.articulation == "axis_angle" else cfg.pca_comps
-        self.layout = ParamLayout(art, cfg.num_betas, 6 if cfg.rotation == "6d" else 3)
+        self.layout = ParamLayout.from_config(cfg)
         self.encoder = ConvEncoder(cfg.feature_channels + NUM_JOINTS, cfg.hme_widths, pool=4, norm=cfg.norm)
         self.mlp = MLP(self.encoder.out_features, cfg.hme_hidden, self.layout.dim, last_scale=0.01)
         self.hand = HandModel(flat_hand_mean=True, num_betas=max(cfg.num_betas, 0))

@@ -33,7 +33,7 @@ from .synthetic import RandomHOIDataset
 
 __all__ = ["DAPosePipeline", "PhaseSpec", "make_pipeline", "resolve_dataset"]
 
-GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1", "sil", "twin")
+GENERATOR_LOSSES = ("heat", "pos", "img_adv", "img_l1", "sil", "twin", "prior")
 
 
 DataSpec = Any  # a Dataset, a zero-argument callable returning one, or a string (see resolve_dataset)
@@ -133,7 +133,7 @@ class DAPosePipeline:
         joint = PhaseSpec("joint", None, ("generator", "discriminator"), GENERATOR_LOSSES + ("d",))
         if not self.cfg.pretrain_steps:
             return [joint]
-        return [PhaseSpec("pretrain", self.cfg.pretrain_steps, ("generator",), ("heat", "pos")), joint]
+        return [PhaseSpec("pretrain", self.cfg.pretrain_steps, ("generator",), ("heat", "pos", "prior")), joint]
 
     def train_dataset(self):
         ds = resolve_dataset(self._train_spec, self.cfg, 0, balanced=self.cfg.balanced_batches)
