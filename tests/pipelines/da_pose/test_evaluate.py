@@ -305,3 +305,32 @@ def test_per_sample_errors_skip_unannotated_joints_and_a_missing_wrist():
     ps = run.per_sample()["refined"]
     assert ps["mpjpe_mm"] == pytest.approx([10 * np.sqrt(3)] * len(j))
     assert ps["mpjpe_root_mm"][0] is None and ps["mpjpe_root_mm"][1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_parameter_spread_by_hand_and_in_a_run(paired):
+    """Mean squares of p's articulation and shape entries; every variant of an evaluation carries
+    them, and the x path's equal those of its parameters recomputed from g_HME(f, h)."""
+    from hoikit.pipelines.da_pose import ParamLayout
+    from hoikit.pipelines.da_pose.evaluate import parameter_spread
+
+    lay = ParamLayout(45, 10, 3)
+    p = np.zeros((2, lay.dim))
+    p[:, :3], p[:, -3:] = 9.0, 9.0  # rotation and camera do not count
+    p[0, 3:48] = 0.3
+    p[1, 48:58] = 2.0
+    got = parameter_spread(p, lay)
+    assert got["param_articulation_ms"] == pytest.approx(0.09 / 2) and got["param_shape_ms"] == pytest.approx(2.0)
+    assert np.isnan(parameter_spread(np.zeros((1, 6 + 6 + 0 + 3)), ParamLayout(6, 0, 6))["param_shape_ms"])
+    torch.manual_seed(0)
+    net = DAPoseNet(DAPoseConfig()).eval()
+    ds = EvalDataset(str(paired), 64)
+    run = run_evaluation(net, ds, batch_size=2, refine=False)
+    assert set(run.evaluation.metrics) == {"no_refine", "init_mesh"}
+    from hoikit.pipelines.da_pose.evaluate import _collate
+
+    x = _collate([ds[i] for i in range(len(ds))])["rgb"]
+    with torch.no_grad():
+        fpe = net.fpe(x)
+        want = parameter_spread(net.hme(fpe.features, fpe.heatmaps).double().numpy(), net.hme.layout)
+    for k, v in want.items():
+        assert run.evaluation.metrics["init_mesh"][k] == pytest.approx(v, rel=1e-5)

@@ -35,7 +35,7 @@ from .refine import infer
 __all__ = [
     "VARIANTS", "OCCLUSION_BINS", "PCK_MM", "PCK_PX", "joint_metrics", "occlusion_levels", "evaluate_predictions",
     "DAPoseEvaluation", "EvalDataset", "EvalRun", "run_evaluation", "config_from_checkpoint", "net_from_checkpoint",
-    "SUMMARY_ROWS", "metric_table", "occlusion_table",
+    "SUMMARY_ROWS", "metric_table", "occlusion_table", "parameter_spread",
 ]
 
 #: Variant names, best expected first.
@@ -418,8 +418,8 @@ class EvalRun:
     Attributes:
         evaluation: the metrics.
         arrays: per-sample arrays (numpy): ``gt3d``, ``gt2d``, ``K``, ``pred3d_<variant>``,
-            ``pred2d_<variant>``, ``occlusion`` (when known), ``energy`` (Eq. 6 energy at the start
-            and the end, (N, 2)).
+            ``pred2d_<variant>``, ``params_<variant>`` (N, P), ``occlusion`` (when known),
+            ``energy`` (Eq. 6 energy at the start and the end, (N, 2)).
         examples: the first ``keep`` samples' inputs and predictions for a report: ``rgb`` (k, 3, S, S)
             and the :class:`~hoikit.pipelines.da_pose.refine.DAPosePrediction` fields as tensors.
         seconds: wall time of the inference calls (data loading excluded).
@@ -460,6 +460,27 @@ class EvalRun:
         return out
 
 
+def parameter_spread(params: Any, layout) -> dict[str, float]:
+    """Plausibility of predicted hands: the mean square of the articulation entries of p (radians^2
+    about the mean pose, for axis_angle) and of its shape coefficients, over samples and entries.
+
+    Joint errors do not show a mesh that is no hand: 21 joints can sit near their labels on a hand
+    stretched by shape coefficients of +-15. For scale, the data engine's grasps have an
+    articulation mean square of about 0.07 rad^2 and its shapes beta ~ N(0, 1), i.e. about 1.
+
+    Args:
+        params: (N, P) parameter vectors.
+        layout: the network's :class:`~hoikit.pipelines.da_pose.model.ParamLayout`.
+
+    Returns:
+        ``{"param_articulation_ms": float, "param_shape_ms": float}`` (NaN for an empty part).
+    """
+    p = torch.as_tensor(np.asarray(params, dtype=np.float64))
+    _, art, beta, _ = layout.split(p)
+    ms = lambda t: float(t.pow(2).mean()) if t.numel() else float("nan")  # noqa: E731
+    return {"param_articulation_ms": ms(art), "param_shape_ms": ms(beta)}
+
+
 def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = True, keep: int = 0,
                    progress=None, **metric_kw) -> EvalRun:
     """Sec. 3.5 inference over ``dataset`` (an :class:`EvalDataset` or any dataset of such dicts),
@@ -495,6 +516,7 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
             torch.cuda.synchronize(dev)
         seconds += time.perf_counter() - t0
         j3 = {"refined": pred.joints, "no_refine": pred.joints_norefine, "init_mesh": pred.joints_x}
+        pv = {"refined": pred.params, "no_refine": pred.params_init, "init_mesh": pred.params_x}
         # 2D metrics in the dataset's own pixels: a crop only changed K (same camera centre and axes)
         K2d = b.get("K_full", b["K"])
         rows = {"gt3d": b["joints_3d"], "gt2d": b.get("joints_2d_full", b["joints_2d"]), "K": K2d,
@@ -502,6 +524,7 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
         for v in variants:
             rows[f"pred3d_{v}"] = j3[v]
             rows[f"pred2d_{v}"] = project(j3[v], K2d.to(j3[v]))
+            rows[f"params_{v}"] = pv[v]
         B = rgb.shape[0]
         rows["occlusion"] = (torch.from_numpy(occlusion_levels(b["mask_hand"], b["mask_hand_full"]))
                              if "mask_hand" in b and "mask_hand_full" in b else torch.full((B,), float("nan")))
@@ -525,6 +548,8 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
     ev = evaluate_predictions(arrays["gt3d"], {v: arrays[f"pred3d_{v}"] for v in variants}, arrays["gt2d"],
                               {v: arrays[f"pred2d_{v}"] for v in variants}, occlusion=arrays.get("occlusion"),
                               valid=arrays.get("valid"), **metric_kw)
+    for v in variants:  # how far p is from any hand the data engine makes (not joint metrics)
+        ev.metrics[v].update(parameter_spread(arrays[f"params_{v}"], net.hme.layout))
     examples = {k: torch.cat(v, 1 if k == "energy" else 0) for k, v in kept.items()}
     return EvalRun(evaluation=ev, arrays=arrays, examples=examples, seconds=seconds)
 
@@ -539,6 +564,8 @@ SUMMARY_ROWS = (
     ("mpjpe_tips_mm", "fingertip error (mm)"), ("mpjpe_root_tips_mm", "fingertip root-rel. error (mm)"),
     ("auc3d_tips_20_50", "fingertip 3D AUC 20-50 mm"), ("err2d_px", "2D error (px)"), ("pck2d_10px", "2D PCK @ 10 px"),
     ("auc2d_0_30", "2D AUC 0-30 px"), ("err2d_tips_px", "fingertip 2D error (px)"), ("auc2d_tips_0_30", "fingertip 2D AUC 0-30 px"),
+    ("param_articulation_ms", "articulation mean square (rad^2; data ~0.07)"),
+    ("param_shape_ms", "shape coefficients mean square (data ~1)"),
 )
 
 

@@ -112,6 +112,7 @@ class DAPosePrediction:
         joints_2d: (B, 21, 2) y projected, pixels.
         joints_norefine: (B, 21, 3) the joints of p(0) ("wo/ test refine." of Fig. 4).
         joints_x: (B, 21, 3) the joints of the mesh m estimated from x ("init. mesh est." of Fig. 4).
+        params_x: (B, P) the parameters of that mesh, g_HME(f, h).
         heatmap_joints: (B, 21, 2) j, the sub-pixel peaks of h'', pixels.
         heatmap_confidence: (B, 21) the peaks' heatmap values.
         energy: (T + 1, B) Eq. 6's energy along the refinement (one row without refinement).
@@ -127,6 +128,7 @@ class DAPosePrediction:
     joints_2d: Tensor
     joints_norefine: Tensor
     joints_x: Tensor
+    params_x: Tensor
     heatmap_joints: Tensor
     heatmap_confidence: Tensor
     energy: Tensor
@@ -170,5 +172,5 @@ def infer(net: DAPoseNet, x: Tensor, K: Tensor, refine: bool = True, steps: int 
     z = net.nr(mesh.vertices, colors, K).rgb
     return DAPosePrediction(
         x_prime=render.rgb, x_dprime=x2, z=z, params=p, params_init=p0, vertices=mesh.vertices, joints=mesh.joints,
-        joints_2d=project(mesh.joints, K), joints_norefine=mesh0.joints, joints_x=mesh_x.joints,
+        joints_2d=project(mesh.joints, K), joints_norefine=mesh0.joints, joints_x=mesh_x.joints, params_x=mesh_x.params,
         heatmap_joints=peaks.points, heatmap_confidence=peaks.confidence, energy=energy)
