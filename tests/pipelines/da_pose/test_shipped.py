@@ -1,0 +1,30 @@
+"""The shipped da_pose weights: they load through ``--ckpt shipped``, carry how they were made, and
+estimate the joints of synthetic HOI crops they never saw far better than the same network untrained."""
+
+import numpy as np
+import torch
+
+from hoikit.cli.da_pose import load_net
+from hoikit.pipelines.da_pose import DAPoseNet
+from hoikit.pipelines.da_pose.evaluate import EvalDataset, run_evaluation
+from hoikit.pipelines.da_pose.weights import SHIPPED, read_weights
+
+
+def _x_path(net, ds) -> dict[str, float]:
+    return run_evaluation(net, ds, batch_size=4, refine=False).evaluation.metrics["init_mesh"]
+
+
+def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
+    assert SHIPPED.is_file() and SHIPPED.stat().st_size < 30e6
+    meta = read_weights(SHIPPED)["meta"]
+    assert "hoikit train da-pose --preset cpu" in meta["trained_with"] and meta["seed"] == 0 and meta["step"] == 4000
+    net, step = load_net("shipped")
+    assert step == 4000 and net.cfg.image_size == 128
+    # 128x128 paired scenes of another seed than the training data's (seed 2), so unseen crops
+    ds = EvalDataset(str(synth_dataset("paired", num=6, seed=7, image_size=128)), 128)
+    trained = _x_path(net, ds)
+    torch.manual_seed(0)
+    untrained = _x_path(DAPoseNet(net.cfg), ds)
+    # measured (x path): 84.7 vs 170.0 mm mean joint error, 22.3 vs 32.7 px in 2D
+    assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.6 * untrained["mpjpe_mm"]
+    assert trained["err2d_px"] < 0.8 * untrained["err2d_px"]
