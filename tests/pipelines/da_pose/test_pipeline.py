@@ -32,7 +32,7 @@ def test_two_step_training_and_exact_resume(tmp_path, tiny_data):
     a = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline, train_data=tiny_data, eval_data=tiny_data), name="da_pose")
     res = a.fit()
     assert res.finished and res.step == 2
-    assert {"heat", "pos", "img_adv", "img_l1", "d", "d1_fake"} <= set(res.losses)
+    assert {"heat", "pos", "prior", "img_adv", "img_l1", "d", "d1_fake"} <= set(res.losses)
     assert all(np.isfinite(v) for v in res.losses.values())
     assert {"mpjpe_mm", "mpjpe_mm_norefine", "mpjpe_mm_init", "auc_20_50", "err2d_px"} <= set(res.metrics)
     assert res.metrics["labelled"] == 8  # evaluation uses every sample's labels, HOI included

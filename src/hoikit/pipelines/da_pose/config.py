@@ -252,23 +252,30 @@ class DAPoseConfig:
 #: preset, 300 warm-up steps on D_Hand: L_Heat 8.65 -> 8.4 with unit weights, -> 7.07 with these,
 #: while the joint error falls 118 -> 85 mm; -> 6.71 with no L_Pos).
 _POS_BALANCE = dict(w_pos3d=0.01, w_pos2d=0.1)
+#: The parameter prior of the trained presets (``w_pose_prior``, ``w_shape_prior``). Measured on the
+#: hand-only estimator (cpu preset, 4000 steps, session 17 of docs/reproduction.md): without it
+#: p's articulation / shape mean squares are 2.5 / 28 (meshes that are no hands); with these 0.29 /
+#: 0.94 (the data's: 0.07 / 1) and Procrustes-aligned error -1.4 mm, at +2.2 mm root-relative;
+#: ten times these (0.02 / 0.1) nearly freezes the mean hand and loses 29 mm root-relative under
+#: severe occlusion.
+_PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 
 
 def _cpu_tiny() -> DAPoseConfig:
-    return DAPoseConfig()
+    return DAPoseConfig(**_PRIOR)  # the trained presets' losses, so the 2-step test runs them all
 
 
 def _cpu() -> DAPoseConfig:
     # balanced batches: the labelled stream is the one a hand-only estimator of the same batch sees
     # (give hand= and hoi= / paired= folders; a hand-only run sets balanced_batches=false);
     # render_geometry_grad=False: better at equal steps on held-out HOI and hand-only images
-    # (docs/reproduction.md, seed 000, second run)
+    # (docs/reproduction.md, seed 000, second run); the parameter prior keeps the meshes hands (session 17)
     return DAPoseConfig(
         image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
         gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
         pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="", balanced_batches=True,
-        render_geometry_grad=False, **_POS_BALANCE,
+        render_geometry_grad=False, **_POS_BALANCE, **_PRIOR,
     )
 
 
@@ -277,7 +284,7 @@ def _paper() -> DAPoseConfig:
         image_size=256, fpe_widths=(64, 128, 256), fpe_convs_per_level=2, feature_channels=128, cpm_stages=3,
         cpm_channels=128, cpm_depth=5, cpm_kernel=7, hme_widths=(256, 256), hme_hidden=(1024, 512),
         tex_widths=(128, 256), tex_hidden=(512,), gan_base=64, gan_down=2, gan_residual=6, disc_base=64,
-        disc_layers=3, heatmap_sigma=1.0, pretrain_steps=20000, train_data="", eval_data="", **_POS_BALANCE,
+        disc_layers=3, heatmap_sigma=1.0, pretrain_steps=20000, train_data="", eval_data="", **_POS_BALANCE, **_PRIOR,
     )
 
 
