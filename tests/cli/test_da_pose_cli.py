@@ -253,8 +253,9 @@ def test_predict_end_to_end(tmp_path, ckpt, photo, capsys):
     assert ov.shape[0] % 150 == 0 and ov.shape[1] % 200 == 0 and ov.shape[0] >= 450
     d = json.loads((out / "hand_joints.json").read_text())
     for k in ("joints_2d", "joints_3d", "joints_3d_no_refine", "K", "K_crop", "crop_box", "bbox", "joint_names",
-              "refine_energy", "files"):
+              "refine_energy", "files", "parameter_spread", "warning"):
         assert k in d, k
+    assert set(d["parameter_spread"]) == {"param_articulation_ms", "param_shape_ms"}
     j3, j2 = np.array(d["joints_3d"]), np.array(d["joints_2d"])
     assert j3.shape == (21, 3) and j2.shape == (21, 2) and np.isfinite(j3).all() and (j3[:, 2] > 0).all()
     Km = np.array(d["K"])
@@ -322,3 +323,14 @@ def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, cap
     out = capsys.readouterr().out
     assert "| refined/mpjpe_mm |" in out and "| refined/mpjpe_root_mm |" in out
     assert "no_refine/mpjpe_mm" in out.split("left out")[1] and "init_mesh/mpjpe_mm" in out.split("left out")[1]
+
+
+def test_implausible_hands_are_named():
+    """The predict warning names the part of p that is out of the training hands' range."""
+    from hoikit.cli.da_pose import implausible_hand
+
+    assert implausible_hand({"param_articulation_ms": 0.3, "param_shape_ms": 0.9}) is None
+    w = implausible_hand({"param_articulation_ms": 2.6, "param_shape_ms": 26.2})
+    assert "articulation mean square 2.60" in w and "mean square 26.2" in w and "prior" in w
+    w = implausible_hand({"param_articulation_ms": 0.1, "param_shape_ms": 12.0})
+    assert "articulation mean square" not in w and "mean square 12.0" in w

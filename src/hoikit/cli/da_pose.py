@@ -177,6 +177,27 @@ def crop_square(rgb, box: tuple[float, float, float], out_size: int):
     return crop_image(rgb, box, out_size)
 
 
+#: Beyond these mean squares of p's articulation (rad^2) and shape coefficients a predicted hand
+#: is far from any the data engine makes (its grasps: ~0.07; its shapes beta ~ N(0, 1): ~1).
+PLAUSIBLE_ARTICULATION_MS = 1.0
+PLAUSIBLE_SHAPE_MS = 9.0
+
+
+def implausible_hand(spread: dict) -> str | None:
+    """A warning when :func:`~hoikit.pipelines.da_pose.evaluate.parameter_spread` of a prediction
+    is outside :data:`PLAUSIBLE_ARTICULATION_MS` / :data:`PLAUSIBLE_SHAPE_MS`, else None."""
+    bad = []
+    if spread["param_articulation_ms"] > PLAUSIBLE_ARTICULATION_MS:
+        bad.append(f"articulation mean square {spread['param_articulation_ms']:.2f} rad^2 (training hands: ~0.07)")
+    if spread["param_shape_ms"] > PLAUSIBLE_SHAPE_MS:
+        bad.append(f"shape coefficients' mean square {spread['param_shape_ms']:.1f} (training hands: ~1)")
+    if not bad:
+        return None
+    return ("the mesh is not a plausible hand: " + "; ".join(bad) + ". Weights trained without the parameter "
+            "prior (w_pose_prior, w_shape_prior; the shipped cpu weights predate it) fit the joints with such "
+            "meshes: trust the joints, not the mesh (docs/reproduction.md, seed 000, session 17)")
+
+
 def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refine: bool = True) -> dict:
     """Crop, run Sec. 3.5 inference, and map the joints back to the photo.
 
@@ -218,6 +239,7 @@ def _predict(args: argparse.Namespace) -> int:
     from ..detect.image import load_image
     from ..detect.reconstruct import DEFAULT_FOV_DEG, default_intrinsics
     from ..hand.joints import KEYPOINT_NAMES
+    from ..pipelines.da_pose.evaluate import parameter_spread
     from ..pipelines.da_pose.report import draw_skeleton, to_uint8
     from .hand import export_mesh
     from .predict import _sidecar_K, parse_bbox, parse_K
@@ -256,6 +278,8 @@ def _predict(args: argparse.Namespace) -> int:
     files["mesh"] = str(export_mesh(pred.vertices[0].detach().cpu().double().numpy(), net.hme.hand.faces.cpu().numpy(),
                                     out / f"{stem}_mesh.obj"))
     e = pred.energy[:, 0]
+    spread = parameter_spread(pred.params.detach().cpu().double().numpy(), net.hme.layout)
+    warning = implausible_hand(spread)
     doc = {
         "image": str(args.image), "image_size": [H, W], "note": img.note, "checkpoint": str(args.ckpt), "step": step,
         "K": K.tolist(), "K_source": K_src, "bbox": list(bbox) if bbox is not None else None,
@@ -267,6 +291,7 @@ def _predict(args: argparse.Namespace) -> int:
         "joints_3d_no_refine": pred.joints_norefine[0].detach().cpu().double().tolist(),
         "joints_2d_crop": pred.joints_2d[0].detach().cpu().double().tolist(),
         "heatmap_confidence": pred.heatmap_confidence[0].detach().cpu().double().tolist(),
+        "parameter_spread": spread, "warning": warning,
         "files": files,
     }
     js = out / f"{stem}_joints.json"
@@ -284,6 +309,8 @@ def _predict(args: argparse.Namespace) -> int:
           f"({'with' if not args.no_refine else 'without'} refinement); K: {K_src}")
     for k, v in files.items():
         print(f"  {k}: {v}")
+    if warning:
+        print(f"  warning: {warning}")
     return 0
 
 
