@@ -142,9 +142,10 @@ def twin_loss(out: DAPoseOutput, teacher_stages: Tensor, teacher_joints: Tensor,
 
 
 def param_prior(params: Tensor, layout: ParamLayout) -> tuple[Tensor, Tensor]:
-    """The L2 prior on a parameter vector's articulation and shape (as Boukhayma et al., CVPR 2019,
-    regularise theta and beta: ``||theta||^2`` and ``||beta||^2``; here per-entry means, so the weights do not scale
-    with the entry counts): ``(articulation term, shape term)``, means over the batch.
+    """The L2 prior on a parameter vector's articulation and shape, ``(articulation term, shape
+    term)``, means over the batch. MANO-parameter regressors regularise ``||theta||^2`` and
+    ``||beta||^2`` (e.g. Boukhayma et al., CVPR 2019); here each is a per-entry mean, so the
+    weights do not scale with the entry counts.
 
     Args:
         params: (B, P) parameter vectors p of g_HME.
