@@ -311,7 +311,7 @@ def test_parameter_spread_by_hand_and_in_a_run(paired):
     """Mean squares of p's articulation and shape entries; every variant of an evaluation carries
     them, and the x path's equal those of its parameters recomputed from g_HME(f, h)."""
     from hoikit.pipelines.da_pose import ParamLayout
-    from hoikit.pipelines.da_pose.evaluate import parameter_spread
+    from hoikit.pipelines.da_pose.evaluate import _collate, parameter_spread
 
     lay = ParamLayout(45, 10, 3)
     p = np.zeros((2, lay.dim))
@@ -326,8 +326,6 @@ def test_parameter_spread_by_hand_and_in_a_run(paired):
     ds = EvalDataset(str(paired), 64)
     run = run_evaluation(net, ds, batch_size=2, refine=False)
     assert set(run.evaluation.metrics) == {"no_refine", "init_mesh"}
-    from hoikit.pipelines.da_pose.evaluate import _collate
-
     x = _collate([ds[i] for i in range(len(ds))])["rgb"]
     with torch.no_grad():
         fpe = net.fpe(x)
