@@ -1,9 +1,13 @@
+from types import SimpleNamespace
+
+import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from hoikit.pipelines.da_pose import (
     DAPosePipeline, collate, discriminator_losses, generator_adversarial, heatmap_loss, heatmap_targets, masked_mean,
-    ParamLayout, param_prior, prepare_batch, silhouette_terms, twin_loss,
+    ParamLayout, aligned_pose_loss, param_prior, prepare_batch, silhouette_terms, twin_loss,
 )
 from hoikit.geometry.camera import project
 from hoikit.pipelines.da_pose.model import DAPoseOutput
@@ -243,3 +247,73 @@ def test_param_prior_weights_the_warm_up_and_joint_passes(tiny_cfg, tiny_batch):
     assert joint["prior"] > warm["prior"] * 1.01  # x and x' both counted
     with pytest.raises(ValueError, match="w_shape_prior"):
         tiny_cfg.replace(w_shape_prior=-1.0)
+
+
+def _aligned_inputs(seed: int, n: int = 3):
+    g = torch.Generator().manual_seed(seed)
+    y = torch.randn(n, 21, 3, generator=g, dtype=torch.float64) * 0.04
+    t = torch.randn(n, 21, 3, generator=g, dtype=torch.float64) * 0.04 + 0.3
+    return y, t
+
+
+def test_aligned_pose_loss_against_scipy_rotation_fit():
+    """The rigidly aligned error equals scipy's optimal rotation fit of the centred point sets
+    (cm^2, mean over joints and the labelled samples); a rigidly moved copy of the label scores 0;
+    unlabelled samples count for nothing."""
+    y, t = _aligned_inputs(0)
+    labelled = torch.tensor([True, True, False])
+    b = SimpleNamespace(joints_3d=t, pose3d=labelled)
+    got = aligned_pose_loss(SimpleNamespace(joints=y), b).item()
+    want = []
+    for i in range(2):
+        yc, tc = (y[i] - y[i].mean(0)).numpy(), (t[i] - t[i].mean(0)).numpy()
+        R, _ = Rotation.align_vectors(tc, yc)  # argmin_R sum |tc - R yc|^2, det R = +1
+        want.append(((100.0 * (R.apply(yc) - tc)) ** 2).sum(-1).mean())
+    assert got == pytest.approx(np.mean(want), rel=1e-9)
+    R = torch.tensor(Rotation.from_rotvec([0.3, -2.0, 1.1]).as_matrix())
+    moved = SimpleNamespace(joints=t @ R.T + torch.tensor([0.1, -0.2, 0.5], dtype=torch.float64))
+    assert aligned_pose_loss(moved, b).item() < 1e-18
+    none = SimpleNamespace(joints_3d=t, pose3d=torch.zeros(3, dtype=torch.bool))
+    assert aligned_pose_loss(SimpleNamespace(joints=y), none).item() == 0.0
+
+
+def test_aligned_pose_loss_gradient_is_the_aligned_errors():
+    """The rotation is solved without gradient, yet the gradient is that of the aligned error
+    itself (the fit is a minimum, so its own derivative drops out): float64 finite differences;
+    rows without labels get none."""
+    y, t = _aligned_inputs(1)
+    b = SimpleNamespace(joints_3d=t, pose3d=torch.tensor([True, False, True]))
+    yy = y.clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda j: aligned_pose_loss(SimpleNamespace(joints=j), b), (yy,), eps=1e-7, atol=1e-6)
+    aligned_pose_loss(SimpleNamespace(joints=yy), b).backward()
+    assert yy.grad[1].abs().sum() == 0 and yy.grad[0].abs().sum() > 0
+
+
+def test_aligned_pose_term_adds_to_pos_for_x_and_x_prime(tiny_cfg, tiny_batch):
+    """With w_pos3d_aligned the pipeline's "pos" grows by that weight times the aligned error of
+    the meshes of x (warm-up) and of x and x' (joint pass)."""
+    w = 0.3
+    cfg = tiny_cfg.replace(w_pos3d_aligned=w)
+    for phase, losses in (("pretrain", ("heat", "pos")), ("joint", JOINT_LOSSES)):
+        torch.manual_seed(0)
+        base = DAPosePipeline(tiny_cfg)
+        torch.manual_seed(0)
+        pl = DAPosePipeline(cfg)
+        c = ctx(phase=phase, losses=losses) if phase == "pretrain" else ctx(losses=losses)
+        torch.manual_seed(1)
+        b0 = base.training_step(tiny_batch, c)
+        torch.manual_seed(1)
+        b1 = pl.training_step(tiny_batch, c)
+        b = prepare_batch(tiny_batch, 64)
+        if phase == "pretrain":
+            b = b.select(b.pose | b.pose3d)
+            with torch.no_grad():
+                fpe = pl.net.fpe(b.rgb)
+                mesh = pl.net.hme.decode(pl.net.hme(fpe.features, fpe.heatmaps), b.K, 64)
+            extra = w * aligned_pose_loss(mesh, b).item()
+            assert b1["pos"].item() - b0["pos"].item() == pytest.approx(extra, rel=1e-4)
+            assert extra > 0
+        else:  # the joint pass adds it too (x and x')
+            assert b1["pos"].item() - b0["pos"].item() > 0
+    with pytest.raises(ValueError, match="w_pos3d_aligned"):
+        tiny_cfg.replace(w_pos3d_aligned=-1.0)

@@ -9,7 +9,7 @@ from .batch import HAND, HOI, PAIRED, DABatch, collate, prepare_batch, to_sample
 from .config import CONFIG_PRESETS, MEAN_ORIENTATION, DAPoseConfig
 from .losses import (
     DiscriminatorLosses, GeneratorLosses, discriminator_losses, discriminator_terms, generator_adversarial,
-    generator_losses, heatmap_loss, heatmap_targets, image_l1, masked_mean, pose_loss, silhouette_terms,
+    aligned_pose_loss, generator_losses, heatmap_loss, heatmap_targets, image_l1, masked_mean, pose_loss, silhouette_terms,
     twin_loss, param_prior,
 )
 from .model import (
@@ -40,7 +40,7 @@ __all__ = [
     "DAPoseNet", "DAPoseOutput", "HandMesh", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer",
     "HandImageGenerator", "ParamLayout", "build_discriminators",
     "HAND", "HOI", "PAIRED", "DABatch", "prepare_batch", "collate", "to_sample",
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "aligned_pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
     "generator_adversarial", "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
     "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult",
     "RandomHOIDataset", "random_hand_params", "DomainDataset", "mixed_dataset", "parse_data_spec",

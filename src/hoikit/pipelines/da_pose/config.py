@@ -146,6 +146,13 @@ class DAPoseConfig:
     """Weight of the 2D part of L_Pos (squared reprojection error in percent of the crop, mean over joints / 100)."""
     pos3d_root_relative: bool = False
     """Compare root-relative joints in the 3D term (Eq. 4 compares absolute camera-frame joints)."""
+    w_pos3d_aligned: float = 0.0
+    """Weight of a rigidly aligned 3D joint term (not in the paper; 0: off): the squared joint error
+    in cm^2, mean over joints, after the rotation and translation that best map the predicted joints
+    onto the label (Kabsch, solved without gradient), for the meshes of x and x' on labelled
+    samples (:func:`~hoikit.pipelines.da_pose.losses.aligned_pose_loss`). Eq. 4 compares
+    camera-frame joints, so while the global rotation is wrong its gradient bends the fingers to
+    make up for it; this term asks only for the articulation (session 18 of docs/reproduction.md)."""
     w_img_adv: float = 0.1
     """Weight of the adversarial terms of L_Img (Eq. 2) for the generator side."""
     w_img_l1: float = 5.0
@@ -220,7 +227,7 @@ class DAPoseConfig:
                              f"{self.image_size}, got {self.w_silhouette}, {self.silhouette_downsample}")
         if self.w_twin < 0:
             raise ValueError(f"w_twin must be >= 0, got {self.w_twin}")
-        for name in ("w_pose_prior", "w_shape_prior"):
+        for name in ("w_pose_prior", "w_shape_prior", "w_pos3d_aligned"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("pretrain_steps", "refine_steps"):

@@ -18,6 +18,8 @@ Every supervised term is computed per sample and averaged over the samples that 
   detached prediction on the paired hand-only twin x_* (:func:`twin_loss`).
 * The parameter prior (``w_pose_prior``, ``w_shape_prior``, not in the paper): the mean squares of
   g_HME's articulation and shape entries in p, for x and x', every sample (:func:`param_prior`).
+* The aligned 3D term (``w_pos3d_aligned``, not in the paper, part of "pos"): Eq. 4's 3D error
+  after the rigid fit of the prediction onto the label (:func:`aligned_pose_loss`).
 * Eq. 5: L = L_Heat + L_Pos + L_Img + L_d, each weighted by the config; the generator side steps on
   the first three, the discriminators on L_d.
 """
@@ -38,7 +40,7 @@ from .config import DAPoseConfig
 from .model import DAPoseOutput, HandMesh, ParamLayout
 
 __all__ = [
-    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
+    "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "aligned_pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
     "generator_adversarial", "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
 ]
 
@@ -81,6 +83,38 @@ def pose_loss(mesh: HandMesh, b: DABatch, cfg: DAPoseConfig) -> tuple[Tensor, Te
     d2 = (uv - t2) * (100.0 / cfg.image_size)
     l2 = masked_mean(d2.pow(2).sum(-1).mean(-1) / 100.0, b.pose)
     return l3, l2
+
+
+def aligned_pose_loss(mesh: HandMesh, b: DABatch) -> Tensor:
+    """The term of ``w_pos3d_aligned``: squared 3D joint error (cm^2, mean over joints) after rigid
+    alignment, masked mean over samples with 3D labels.
+
+    Per sample, the rotation R and translation that best map the predicted joints y onto the
+    label (Kabsch 1976: SVD of the centred cross-covariance, determinant corrected so R is a
+    rotation) are solved without gradient; the loss is ``mean_j |(y_j - mean(y)) R + mean(t) - t_j|^2``.
+    Its gradient moves the joints relative to one another only as far as the aligned error asks,
+    not towards a global rotation that the camera-frame term of Eq. 4 also asks for.
+
+    Args:
+        mesh: ``mesh.joints`` (B, 21, 3), metres.
+        b: the batch (``joints_3d``, ``pose3d``).
+
+    Returns:
+        scalar tensor (0 when no sample has 3D labels).
+    """
+    y = mesh.joints
+    t = torch.where(b.pose3d[:, None, None], b.joints_3d, y.detach())
+    yc = y - y.mean(1, keepdim=True)
+    tc = t - t.mean(1, keepdim=True)
+    with torch.no_grad():
+        M = (yc.transpose(1, 2) @ tc).double()  # (B, 3, 3)
+        U, _, Vh = torch.linalg.svd(M)
+        d = torch.linalg.det(U @ Vh).sign()
+        D = torch.ones(y.shape[0], 3, dtype=M.dtype, device=M.device)
+        D[:, 2] = torch.where(d == 0, torch.ones_like(d), d)
+        R = ((U * D[:, None, :]) @ Vh).to(y.dtype)  # row-vector convention: yc @ R ~ tc
+    d3 = yc @ R - tc
+    return masked_mean((100.0 * d3).pow(2).sum(-1).mean(-1), b.pose3d)
 
 
 def image_l1(x_hat: Tensor, target: Tensor, mask: Tensor) -> Tensor:
@@ -228,6 +262,8 @@ def generator_losses(out: DAPoseOutput, b: DABatch, d1: nn.Module | None, d2: nn
     for mesh in meshes:
         l3, l2 = pose_loss(mesh, b, cfg)
         pos.append(cfg.w_pos3d * l3 + cfg.w_pos2d * l2)
+        if cfg.w_pos3d_aligned > 0:
+            pos.append(cfg.w_pos3d_aligned * aligned_pose_loss(mesh, b))
     if cfg.w_pose_prior > 0 or cfg.w_shape_prior > 0:
         layout = ParamLayout.from_config(cfg)
         terms = [param_prior(m.params, layout) for m in meshes]
