@@ -332,3 +332,35 @@ def test_parameter_spread_by_hand_and_in_a_run(paired):
         want = parameter_spread(net.hme(fpe.features, fpe.heatmaps).double().numpy(), net.hme.layout)
     for k, v in want.items():
         assert run.evaluation.metrics["init_mesh"][k] == pytest.approx(v, rel=1e-5)
+
+
+def test_mean_pose_fingers_reference(paired):
+    """Every variant also scores its own hands with the articulation at 0 (mean-pose fingers, same
+    rotation, shape and camera) after Procrustes; the x path's equals hoikit.metrics' Procrustes
+    error of those hands recomputed from g_HME, and differs from the variant's own error."""
+    from hoikit.metrics import mpjpe
+    from hoikit.pipelines.da_pose import ParamLayout
+    from hoikit.pipelines.da_pose.evaluate import SUMMARY_ROWS, _collate, without_articulation
+
+    lay = ParamLayout(45, 10, 6)
+    p = torch.arange(2 * lay.dim, dtype=torch.float64).reshape(2, lay.dim) + 1
+    q = without_articulation(p, lay)
+    assert (q[:, 6:51] == 0).all() and torch.equal(q[:, :6], p[:, :6]) and torch.equal(q[:, 51:], p[:, 51:])
+    assert (p[:, 6:51] != 0).all()  # the input is not changed in place
+    torch.manual_seed(0)
+    net = DAPoseNet(DAPoseConfig()).eval()
+    last = [m for m in net.hme.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():  # an untrained g_HME's fingers are near the mean pose: bend them
+        last.bias[3:48] += 0.5
+    ds = EvalDataset(str(paired), 64)
+    run = run_evaluation(net, ds, batch_size=2, refine=False)
+    b = _collate([ds[i] for i in range(len(ds))])
+    with torch.no_grad():
+        fpe = net.fpe(b["rgb"])
+        p0 = without_articulation(net.hme(fpe.features, fpe.heatmaps), net.hme.layout)
+        j0 = net.hme.decode(p0, b["K"], 64).joints.double().numpy()
+    m = run.evaluation.metrics["init_mesh"]
+    want = mpjpe(j0, b["joints_3d"].double().numpy(), align="procrustes")
+    assert m["mpjpe_pa_no_articulation_mm"] == pytest.approx(want, rel=1e-5)
+    assert abs(m["mpjpe_pa_no_articulation_mm"] - m["mpjpe_pa_mm"]) > 0.1
+    assert "mpjpe_pa_no_articulation_mm" in [k for k, _ in SUMMARY_ROWS]

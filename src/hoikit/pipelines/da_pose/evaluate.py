@@ -35,7 +35,7 @@ from .refine import infer
 __all__ = [
     "VARIANTS", "OCCLUSION_BINS", "PCK_MM", "PCK_PX", "joint_metrics", "occlusion_levels", "evaluate_predictions",
     "DAPoseEvaluation", "EvalDataset", "EvalRun", "run_evaluation", "config_from_checkpoint", "net_from_checkpoint",
-    "SUMMARY_ROWS", "metric_table", "occlusion_table", "parameter_spread",
+    "SUMMARY_ROWS", "metric_table", "occlusion_table", "parameter_spread", "procrustes_error_mm", "without_articulation",
 ]
 
 #: Variant names, best expected first.
@@ -70,6 +70,21 @@ def _block(err: np.ndarray, thresholds: np.ndarray, points: Sequence[float], uni
     out.update({f"{prefix}_{p:g}{unit}": float(pck_curve(err, np.array([p]), visible=valid)[0]) for p in points})
     out[auc_key] = auc(curve, thresholds)
     return out
+
+
+def procrustes_error_mm(pred3d: np.ndarray, gt3d: np.ndarray, valid: np.ndarray) -> float:
+    """Mean Procrustes-aligned joint error (mm) over the valid joints of the samples with at least
+    three of them (each sample's similarity fit uses its valid joints).
+
+    Args:
+        pred3d, gt3d: (N, 21, 3) joints, metres.
+        valid: (N, 21) bool.
+    """
+    fit = valid.sum(1) >= 3
+    if not fit.any():
+        return math.nan
+    e = per_joint_errors(pred3d[fit], gt3d[fit], align="procrustes", visible=valid[fit])
+    return float(np.nanmean(np.where(valid[fit], e, np.nan)))
 
 
 def joint_metrics(pred3d: Any, gt3d: Any, pred2d: Any = None, gt2d: Any = None, valid: Any = None,
@@ -125,7 +140,7 @@ def joint_metrics(pred3d: Any, gt3d: Any, pred2d: Any = None, gt2d: Any = None, 
     # articulation vs orientation: the error after a similarity fit, and the angle of that fit's rotation
     fit = v.sum(1) >= 3
     if fit.any():
-        out["mpjpe_pa_mm"] = float(np.nanmean(np.where(v[fit], per_joint_errors(p3[fit], g3[fit], align="procrustes", visible=v[fit]), np.nan)))
+        out["mpjpe_pa_mm"] = procrustes_error_mm(p3, g3, v)
         out["rot_err_median_deg"] = float(np.median(rotation_error_deg(p3[fit], g3[fit], visible=v[fit])))
     else:
         out["mpjpe_pa_mm"] = out["rot_err_median_deg"] = math.nan
@@ -418,7 +433,8 @@ class EvalRun:
     Attributes:
         evaluation: the metrics.
         arrays: per-sample arrays (numpy): ``gt3d``, ``gt2d``, ``K``, ``pred3d_<variant>``,
-            ``pred2d_<variant>``, ``params_<variant>`` (N, P), ``occlusion`` (when known),
+            ``pred2d_<variant>``, ``params_<variant>`` (N, P), ``noart3d_<variant>`` (the joints of
+            those parameters with the articulation at 0, :func:`without_articulation`), ``occlusion`` (when known),
             ``energy`` (Eq. 6 energy at the start and the end, (N, 2)).
         examples: the first ``keep`` samples' inputs and predictions for a report: ``rgb`` (k, 3, S, S)
             and the :class:`~hoikit.pipelines.da_pose.refine.DAPosePrediction` fields as tensors.
@@ -481,6 +497,15 @@ def parameter_spread(params: Any, layout) -> dict[str, float]:
     return {"param_articulation_ms": ms(art), "param_shape_ms": ms(beta)}
 
 
+def without_articulation(params: torch.Tensor, layout) -> torch.Tensor:
+    """``params`` (B, P) with the articulation entries set to 0, i.e. the mean pose's fingers on the
+    same rotation, shape and camera: the reference that :data:`SUMMARY_ROWS`' "Procrustes-aligned
+    error, mean-pose fingers" scores, so that a model's articulation can be told from none."""
+    out = params.clone()
+    out[:, layout.rotation: layout.rotation + layout.articulation] = 0
+    return out
+
+
 def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = True, keep: int = 0,
                    progress=None, **metric_kw) -> EvalRun:
     """Sec. 3.5 inference over ``dataset`` (an :class:`EvalDataset` or any dataset of such dicts),
@@ -521,10 +546,13 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
         K2d = b.get("K_full", b["K"])
         rows = {"gt3d": b["joints_3d"], "gt2d": b.get("joints_2d_full", b["joints_2d"]), "K": K2d,
                 "energy": torch.stack([pred.energy[0], pred.energy[-1]], -1)}
-        for v in variants:
-            rows[f"pred3d_{v}"] = j3[v]
-            rows[f"pred2d_{v}"] = project(j3[v], K2d.to(j3[v]))
-            rows[f"params_{v}"] = pv[v]
+        with torch.no_grad():
+            for v in variants:
+                rows[f"pred3d_{v}"] = j3[v]
+                rows[f"pred2d_{v}"] = project(j3[v], K2d.to(j3[v]))
+                rows[f"params_{v}"] = pv[v]
+                rows[f"noart3d_{v}"] = net.hme.decode(without_articulation(pv[v], net.hme.layout), K,
+                                                           net.cfg.image_size).joints
         B = rgb.shape[0]
         rows["occlusion"] = (torch.from_numpy(occlusion_levels(b["mask_hand"], b["mask_hand_full"]))
                              if "mask_hand" in b and "mask_hand_full" in b else torch.full((B,), float("nan")))
@@ -548,8 +576,11 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
     ev = evaluate_predictions(arrays["gt3d"], {v: arrays[f"pred3d_{v}"] for v in variants}, arrays["gt2d"],
                               {v: arrays[f"pred2d_{v}"] for v in variants}, occlusion=arrays.get("occlusion"),
                               valid=arrays.get("valid"), **metric_kw)
+    valid = arrays.get("valid", np.ones(arrays["gt3d"].shape[:2], bool))
     for v in variants:  # how far p is from any hand the data engine makes (not joint metrics)
         ev.metrics[v].update(parameter_spread(arrays[f"params_{v}"], net.hme.layout))
+        # does the articulation help? the same hands with the mean pose's fingers, after Procrustes
+        ev.metrics[v]["mpjpe_pa_no_articulation_mm"] = procrustes_error_mm(arrays[f"noart3d_{v}"], arrays["gt3d"], valid)
     examples = {k: torch.cat(v, 1 if k == "energy" else 0) for k, v in kept.items()}
     return EvalRun(evaluation=ev, arrays=arrays, examples=examples, seconds=seconds)
 
@@ -564,6 +595,7 @@ SUMMARY_ROWS = (
     ("mpjpe_tips_mm", "fingertip error (mm)"), ("mpjpe_root_tips_mm", "fingertip root-rel. error (mm)"),
     ("auc3d_tips_20_50", "fingertip 3D AUC 20-50 mm"), ("err2d_px", "2D error (px)"), ("pck2d_10px", "2D PCK @ 10 px"),
     ("auc2d_0_30", "2D AUC 0-30 px"), ("err2d_tips_px", "fingertip 2D error (px)"), ("auc2d_tips_0_30", "fingertip 2D AUC 0-30 px"),
+    ("mpjpe_pa_no_articulation_mm", "Procrustes-aligned error, mean-pose fingers (mm)"),
     ("param_articulation_ms", "articulation mean square (rad^2; data ~0.07)"),
     ("param_shape_ms", "shape coefficients mean square (data ~1)"),
 )
