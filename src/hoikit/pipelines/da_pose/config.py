@@ -152,7 +152,11 @@ class DAPoseConfig:
     onto the label (Kabsch, solved without gradient), for the meshes of x and x' on labelled
     samples (:func:`~hoikit.pipelines.da_pose.losses.aligned_pose_loss`). Eq. 4 compares
     camera-frame joints, so while the global rotation is wrong its gradient bends the fingers to
-    make up for it; this term asks only for the articulation (session 18 of docs/reproduction.md)."""
+    make up for it; this term asks only for the articulation. Measured on the hand-only estimator
+    (cpu preset with the prior, 4000 steps; session 18 of docs/reproduction.md): at 0.05 the
+    hand-only test images score 14.5 mm after Procrustes (29.2 without it) and 8 mm less
+    root-relative error, but under severe occlusion the global rotation breaks (+27 mm
+    root-relative), so no preset uses it."""
     w_img_adv: float = 0.1
     """Weight of the adversarial terms of L_Img (Eq. 2) for the generator side."""
     w_img_l1: float = 5.0
