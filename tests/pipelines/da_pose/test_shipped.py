@@ -1,10 +1,11 @@
 """The shipped da_pose weights: they load through ``--ckpt shipped``, carry how they were made, and
-estimate the joints of synthetic HOI crops they never saw far better than the same network untrained."""
+estimate the joints of synthetic HOI crops they never saw far better than the same network untrained,
+with meshes that are hands."""
 
 import numpy as np
 import torch
 
-from hoikit.cli.da_pose import load_net
+from hoikit.cli.da_pose import PLAUSIBLE_ARTICULATION_MS, PLAUSIBLE_SHAPE_MS, load_net
 from hoikit.pipelines.da_pose import DAPoseNet
 from hoikit.pipelines.da_pose.evaluate import EvalDataset, run_evaluation
 from hoikit.pipelines.da_pose.weights import SHIPPED, read_weights
@@ -25,6 +26,9 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     trained = _x_path(net, ds)
     torch.manual_seed(0)
     untrained = _x_path(DAPoseNet(net.cfg), ds)
-    # measured (x path): 84.7 vs 170.0 mm mean joint error, 22.3 vs 32.7 px in 2D
+    # measured (x path): 66.2 vs 170.0 mm mean joint error, 20.5 vs 32.7 px in 2D; articulation 0.10, shape 1.06
     assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.6 * untrained["mpjpe_mm"]
     assert trained["err2d_px"] < 0.8 * untrained["err2d_px"]
+    # the meshes are hands (session 17): p's articulation and shape within the CLI's plausible range
+    # (the weights shipped before the parameter prior: 2.6 rad^2 and 26)
+    assert trained["param_articulation_ms"] < PLAUSIBLE_ARTICULATION_MS and trained["param_shape_ms"] < PLAUSIBLE_SHAPE_MS

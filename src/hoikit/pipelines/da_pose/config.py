@@ -272,21 +272,28 @@ _POS_BALANCE = dict(w_pos3d=0.01, w_pos2d=0.1)
 _PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 
 
+#: The twin term of the ``cpu`` preset (session 18 of docs/reproduction.md: at step 4000, against the
+#: same run without it, severe-occlusion root-relative error -5.3 mm, mild -1.2, hand-only level; in
+#: three pairs of runs, two of them before the prior, its gain under severe occlusion replicated).
+_TWIN = dict(w_twin=1.0)
+
+
 def _cpu_tiny() -> DAPoseConfig:
-    return DAPoseConfig(**_PRIOR)  # the trained presets' losses, so the 2-step test runs them all
+    return DAPoseConfig(**_PRIOR, **_TWIN)  # the trained presets' losses, so the 2-step test runs them all
 
 
 def _cpu() -> DAPoseConfig:
     # balanced batches: the labelled stream is the one a hand-only estimator of the same batch sees
     # (give hand= and hoi= / paired= folders; a hand-only run sets balanced_batches=false);
     # render_geometry_grad=False: better at equal steps on held-out HOI and hand-only images
-    # (docs/reproduction.md, seed 000, second run); the parameter prior keeps the meshes hands (session 17)
+    # (docs/reproduction.md, seed 000, second run); the parameter prior keeps the meshes hands (session 17);
+    # the twin term (not in the paper, so not in the paper preset) is better under occlusion (session 18)
     return DAPoseConfig(
         image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
         gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
         pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="", balanced_batches=True,
-        render_geometry_grad=False, **_POS_BALANCE, **_PRIOR,
+        render_geometry_grad=False, **_POS_BALANCE, **_PRIOR, **_TWIN,
     )
 
 
