@@ -2,8 +2,11 @@
 seen from the crop's camera, for the first samples of a dataset folder: docs/figures/da_pose_meshes.png.
 
     .venv/bin/python docs/figures/da_pose_meshes.py --data data/test_paired \
-        --ckpt "no prior (shipped)=shipped" --ckpt "with the prior=runs/da/prior_a/checkpoints/step_00004000.pt" \
-        --out docs/figures/da_pose_meshes.png
+        --ckpt "no prior (shipped until session 17)=OLD_WEIGHTS.pt" \
+        --ckpt "estimator with the prior=runs/da/prior_a/checkpoints/step_00004000.pt" \
+        --ckpt "shipped since session 18 (prior + twin)=shipped" --out docs/figures/da_pose_meshes.png
+
+(OLD_WEIGHTS.pt: ``git show d4c0e04:src/hoikit/pipelines/da_pose/shipped/da_pose_cpu.pt > OLD_WEIGHTS.pt``.)
 """
 
 from __future__ import annotations
