@@ -93,7 +93,7 @@ def test_eval_end_to_end(tmp_path, ckpt, folders, capsys):
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
     d = json.loads((out / "metrics.json").read_text())
     assert d["samples"] == 3 and d["step"] == 2 and d["refine"] is True and d["image_size"] == 64
-    assert set(d["metrics"]) == {"refined", "no_refine", "init_mesh"}
+    assert set(d["metrics"]) == {"refined", "no_refine", "init_mesh", "init_refined"}
     for m in d["metrics"].values():
         _finite_fractions(m)
         for k in ("mpjpe_mm", "mpjpe_root_mm", "auc3d_20_50", "pck3d_20mm", "pck3d_50mm", "mpjpe_tips_mm",
@@ -105,7 +105,7 @@ def test_eval_end_to_end(tmp_path, ckpt, folders, capsys):
     assert d["seconds_per_frame"] > 0
     # per-sample errors (for paired comparisons) average to the table's numbers
     ps = d["per_sample"]
-    assert set(ps) == {"refined", "no_refine", "init_mesh", "occlusion"} and len(ps["occlusion"]) == 3
+    assert set(ps) == {"refined", "no_refine", "init_mesh", "init_refined", "occlusion"} and len(ps["occlusion"]) == 3
     for v in ("refined", "init_mesh"):
         for k in ("mpjpe_mm", "mpjpe_root_mm"):
             assert np.mean(ps[v][k]) == pytest.approx(d["metrics"][v][k], rel=1e-6), (v, k)
@@ -308,13 +308,22 @@ def test_predict_errors_are_clear(tmp_path, ckpt, photo, capsys):
 
 def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, capsys):
     runs = {}
-    for name, extra in (("eq6", []), ("held", ["--refine-hold-depth"])):
+    for name, extra in (("eq6", ["--refinement", "eq6"]), ("held", ["--refinement", "eq6", "--refine-hold-depth"]),
+                        ("adam", ["--refinement", "adam"]), ("own", [])):
         out = tmp_path / name
         assert main(["eval", "da-pose", "--ckpt", str(ckpt), "--data", str(folders["paired"]), "--out", str(out),
                      "--limit", "2", "--report", "0", *extra]) == 0
         runs[name] = json.loads((out / "metrics.json").read_text())
     capsys.readouterr()
     assert runs["eq6"]["refine_depth"] is True and runs["held"]["refine_depth"] is False
+    assert runs["eq6"]["refinement"] == {"refine_optimizer": "gd", "refine_steps": 50, "refine_gamma": 0.01,
+                                         "refine_confidence": False, "refine_depth": True}
+    # the checkpoint's own: the cpu-tiny preset's recipe (adam), with the fixture's 2 steps
+    assert runs["own"]["refinement"] == {**runs["adam"]["refinement"], "refine_steps": 2}
+    assert runs["adam"]["refinement"] == {"refine_optimizer": "adam", "refine_steps": 100, "refine_gamma": 0.02,
+                                          "refine_confidence": True, "refine_depth": False}
+    assert runs["adam"]["metrics"]["no_refine"] == runs["eq6"]["metrics"]["no_refine"]
+    assert runs["adam"]["metrics"]["refined"] != runs["held"]["metrics"]["refined"]
     # the same p(0), a different p(T)
     assert runs["eq6"]["metrics"]["no_refine"] == runs["held"]["metrics"]["no_refine"]
     assert runs["eq6"]["metrics"]["refined"] != runs["held"]["metrics"]["refined"]

@@ -61,6 +61,39 @@ def load_net(path: str | Path, device: str = "cpu"):
     return net_from_checkpoint(ckpt, _device(device)), int(ckpt["step"])
 
 
+# ----------------------------------------------------------------------------- refinement choice
+_REFINE_FIELDS = ("refine_optimizer", "refine_steps", "refine_gamma", "refine_confidence", "refine_depth")
+
+
+def _refinement_fields(cfg) -> dict:
+    return {k: getattr(cfg, k) for k in _REFINE_FIELDS}
+
+
+def _refinement_text(cfg) -> str:
+    return (f"{cfg.refine_optimizer}, T={cfg.refine_steps}, step {cfg.refine_gamma:g}"
+            f"{', confidence weights' if cfg.refine_confidence else ''}{', depth held' if not cfg.refine_depth else ''}")
+
+
+def _apply_refinement(net, args: argparse.Namespace) -> None:
+    """``--refinement NAME`` replaces the checkpoint's refinement fields by a named recipe
+    (:data:`hoikit.pipelines.da_pose.refine.REFINEMENTS`); ``--refine-hold-depth`` then holds the depth."""
+    from ..pipelines.da_pose.refine import REFINEMENTS
+
+    if getattr(args, "refinement", None):
+        net.cfg = net.cfg.replace(**REFINEMENTS[args.refinement])
+    if getattr(args, "refine_hold_depth", False):
+        net.cfg = net.cfg.replace(refine_depth=False)
+
+
+def _add_refinement_arg(p: argparse.ArgumentParser) -> None:
+    from ..pipelines.da_pose.refine import REFINEMENTS
+
+    p.add_argument("--refinement", choices=sorted(REFINEMENTS), default=None,
+                   help="test-time refinement recipe: eq6 (the paper's Eq. 6: steepest descent, T=50, gamma=0.01) "
+                        "or adam (ours: Adam, T=100, lr 0.02, heatmap-confidence weights, depth held); "
+                        "default: the checkpoint's own settings")
+
+
 # ----------------------------------------------------------------------------- eval
 def _eval(args: argparse.Namespace) -> int:
     from ..pipelines.da_pose.evaluate import EvalDataset, metric_table, occlusion_table, run_evaluation
@@ -79,10 +112,11 @@ def _eval(args: argparse.Namespace) -> int:
 
         ds = torch.utils.data.Subset(ds, range(args.limit))
     refine = not args.no_refine
-    if args.refine_hold_depth:
-        net.cfg = net.cfg.replace(refine_depth=False)
+    _apply_refinement(net, args)
     print(f"hoikit eval da-pose: {len(ds)} samples of {args.data}, checkpoint step {step} "
-          f"({net.cfg.image_size}x{net.cfg.image_size}), {'with' if refine else 'without'} test-time refinement", flush=True)
+          f"({net.cfg.image_size}x{net.cfg.image_size}), "
+          f"{'with test-time refinement (' + _refinement_text(net.cfg) + ')' if refine else 'without test-time refinement'}",
+          flush=True)
 
     def progress(done: int, total: int) -> None:
         if sys.stderr.isatty():
@@ -103,7 +137,7 @@ def _eval(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "refine": refine,
-           "refine_depth": net.cfg.refine_depth,
+           "refine_depth": net.cfg.refine_depth, "refinement": _refinement_fields(net.cfg),
            "image_size": net.cfg.image_size, "seconds": run.seconds, "seconds_per_frame": run.seconds / ev.samples,
            **ev.to_dict(), "per_sample": run.per_sample()}
     if args.protocol:  # a benchmark's official alignment and units on the final predictions
@@ -158,6 +192,7 @@ def add_eval_parser(sub) -> None:
                    help="crop side over the joints' box's longer side (default 1.8, the training crops' framing)")
     p.add_argument("--out", type=Path, default=Path("out/eval_da_pose"), help="output folder (default: out/eval_da_pose)")
     p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement (faster; no 'refined' column)")
+    _add_refinement_arg(p)
     p.add_argument("--refine-hold-depth", action="store_true",
                    help="hold the camera depth of p fixed during Eq. 6 (pipeline.refine_depth=false; not in the paper)")
     p.add_argument("--batch-size", type=int, default=8, help="crops per forward pass (default 8)")
@@ -262,6 +297,7 @@ def _predict(args: argparse.Namespace) -> int:
         K_src = "--K" if K_arg is not None else f"default: {fov:g} deg horizontal field of view"
     K = np.asarray(K_arg, np.float64) if K_arg is not None else default_intrinsics((H, W), fov).numpy()
     net, step = load_net(args.ckpt, args.device)
+    _apply_refinement(net, args)
     r = predict_photo(net, rgb, K, bbox, args.context, refine=not args.no_refine)
     pred = r["pred"]
     out = Path(args.out)
@@ -285,6 +321,7 @@ def _predict(args: argparse.Namespace) -> int:
         "K": K.tolist(), "K_source": K_src, "bbox": list(bbox) if bbox is not None else None,
         "crop_box": [x0, y0, side, side], "context": args.context if bbox is not None else None,
         "K_crop": r["K_crop"].tolist(), "model_input_size": net.cfg.image_size, "refined": not args.no_refine,
+        "refinement": _refinement_fields(net.cfg) if not args.no_refine else None,
         "refine_energy": [float(e[0]), float(e[-1])], "seconds": r["seconds"],
         "joint_names": list(KEYPOINT_NAMES), "frame": "camera (OpenCV: x right, y down, z forward), metres",
         "joints_2d": r["joints_2d"].tolist(), "joints_3d": pred.joints[0].detach().cpu().double().tolist(),
@@ -327,6 +364,7 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
                         "image); default: a centred camera with --fov")
     p.add_argument("--fov", type=float, default=None, help="horizontal field of view (degrees) without --K (default 65)")
     p.add_argument("--no-refine", action="store_true", help="skip Eq. 6's test-time refinement")
+    _add_refinement_arg(p)
     p.add_argument("--report", action="store_true", help="also write <stem>_report.html (images, 3D mesh view)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
     p.add_argument("--out", type=Path, required=True, help="output folder")

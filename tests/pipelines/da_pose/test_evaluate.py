@@ -228,6 +228,21 @@ def test_run_on_a_folder_matches_the_pipelines_evaluate(paired):
     assert ev.metrics["refined"]["mpjpe_root_mm"] == pytest.approx(ref["mpjpe_root_mm"], rel=1e-5)
     assert ev.metrics["refined"]["auc3d_20_50"] == pytest.approx(ref["auc_20_50"], abs=1e-9)
     assert ev.metrics["refined"]["err2d_px"] == pytest.approx(ref["err2d_px"], rel=1e-5)
+    # init_refined: the x path's p descended on the peaks of g_FPE(x)'s heatmaps, by hand
+    from hoikit.nn.heatmaps import heatmap_argmax
+    from hoikit.pipelines.da_pose import refine_params
+
+    from hoikit.pipelines.da_pose.evaluate import _collate
+
+    b = _collate([ds[i] for i in range(3)])
+    x, K = b["rgb"], b["K"]
+    with torch.no_grad():
+        f = net.fpe(x)
+        px = net.hme(f.features, f.heatmaps)
+        pk = heatmap_argmax(f.heatmaps, cfg.downsample)
+        want = net.hme.decode(refine_params(net.hme, px, pk.points, K, 64, 2, cfg.refine_gamma).params, K, 64).joints
+    assert np.allclose(run.arrays["pred3d_init_refined"], want.double().numpy(), atol=1e-6)
+    assert not np.allclose(run.arrays["pred3d_init_refined"], run.arrays["pred3d_init_mesh"], atol=1e-6)
     # without refinement: no refined column, the others unchanged
     run2 = run_evaluation(net, ds, batch_size=3, refine=False)
     assert list(run2.evaluation.metrics) == ["no_refine", "init_mesh"]

@@ -3,15 +3,14 @@ import torch
 
 from hoikit.geometry import intrinsics_from_fov, project
 from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, infer, refine_params, reprojection_energy
+from hoikit.pipelines.da_pose.refine import REFINEMENTS, refine_weights
 
 
-def test_refinement_reduces_reprojection_error_to_known_truth():
-    """Eq. 6 (T = 50, gamma = 0.01) from a perturbed p towards 2D joints of a known hand."""
+def _known_hand(B=4, S=64, seed=1):
     cfg = DAPoseConfig()
     hme = DAPoseNet(cfg).hme
-    B, S = 4, 64
     K = intrinsics_from_fov(40.0, (S, S)).repeat(B, 1, 1)
-    g = torch.Generator().manual_seed(1)
+    g = torch.Generator().manual_seed(seed)
     truth = torch.zeros(B, 61)
     truth[:, :3] = 0.3 * torch.randn(B, 3, generator=g)
     truth[:, 3:48] = 0.1 * torch.randn(B, 45, generator=g)
@@ -22,6 +21,14 @@ def test_refinement_reduces_reprojection_error_to_known_truth():
     p0[:, :3] += 0.15 * torch.randn(B, 3, generator=g)
     p0[:, 3:48] += 0.1 * torch.randn(B, 45, generator=g)
     p0[:, 58:] += 0.05 * torch.randn(B, 3, generator=g)
+    return hme, p0, target, K, S
+
+
+def test_refinement_reduces_reprojection_error_to_known_truth():
+    """Eq. 6 (T = 50, gamma = 0.01) from a perturbed p towards 2D joints of a known hand."""
+    cfg = DAPoseConfig()
+    hme, p0, target, K, S = _known_hand()
+    B = 4
     with torch.no_grad():  # refinement runs with gradients enabled inside
         res = refine_params(hme, p0, target, K, S, steps=cfg.refine_steps, gamma=cfg.refine_gamma)
     assert res.energy.shape == (51, B) and res.params.shape == (B, 61)
@@ -54,6 +61,73 @@ def test_refinement_reduces_reprojection_error_to_known_truth():
     assert torch.allclose(three.params, p, atol=1e-7, rtol=0)
 
 
+def test_adam_refinement_matches_torch_adam_and_reaches_further():
+    """optimizer="adam": torch's Adam on Eq. 6's energy, per sample independent, depth held to the bit."""
+    hme, p0, target, K, S = _known_hand()
+    d = hme.layout.depth_index
+
+    def px(p):
+        return (project(hme.decode(p, K, S).joints, K) - target).norm(dim=-1).mean(-1)
+
+    # three steps against a hand-written loop over torch.optim.Adam with the depth gradient zeroed
+    p = p0.clone().requires_grad_(True)
+    opt = torch.optim.Adam([p], lr=0.02)
+    for _ in range(3):
+        with torch.enable_grad():
+            (gr,) = torch.autograd.grad(reprojection_energy(hme, p, target, K, S).sum(), p)
+        gr[:, d] = 0.0
+        p.grad = gr
+        opt.step()
+    three = refine_params(hme, p0, target, K, S, steps=3, gamma=0.02, hold_depth=True, optimizer="adam")
+    assert torch.allclose(three.params, p.detach(), atol=1e-7, rtol=0)
+    assert torch.equal(three.params[:, d], p0[:, d])
+    # Adam's moments are per entry: one sample refined alone follows the same path as in the batch
+    alone = refine_params(hme, p0[1:2], target[1:2], K[1:2], S, steps=3, gamma=0.02, hold_depth=True, optimizer="adam")
+    assert torch.allclose(alone.params, three.params[1:2], atol=1e-6, rtol=0)
+    # at the recipe's T and step it reaches much closer to the known 2D joints than Eq. 6 does
+    rec = REFINEMENTS["adam"]
+    adam = refine_params(hme, p0, target, K, S, steps=rec["refine_steps"], gamma=rec["refine_gamma"],
+                         hold_depth=True, optimizer="adam")
+    eq6 = refine_params(hme, p0, target, K, S, steps=50, gamma=0.01, hold_depth=True)
+    before, a, e = px(p0), px(adam.params), px(eq6.params)
+    assert adam.energy.shape == (101, 4) and (adam.energy[-1] < adam.energy[0]).all()
+    assert (a < 0.5 * e).all() and (a < 0.3 * before).all(), (before, e, a)
+    with pytest.raises(ValueError, match="optimizer"):
+        refine_params(hme, p0, target, K, S, optimizer="lbfgs")
+
+
+def test_confidence_weights():
+    c = torch.tensor([[2.0, 1.0, 0.0] + [1.0] * 18, [-1.0] * 21, [0.5] * 20 + [-3.0]])
+    w = refine_weights(c)
+    assert torch.allclose(w.mean(-1), torch.ones(3))
+    assert torch.allclose(w[0, :3], torch.tensor([2.0, 1.0, 0.0]) * 21 / 21.0)
+    assert torch.equal(w[1], torch.ones(21))  # no positive peak: uniform
+    assert w[2, -1] == 0 and torch.allclose(w[2, :20], torch.full((20,), 21 / 20))
+    hme, p0, target, K, S = _known_hand(B=2)
+    # weights scale each joint's term of the energy
+    ww = torch.rand(2, 21, generator=torch.Generator().manual_seed(0))
+    uv = project(hme.decode(p0, K, S).joints, K)
+    want = (ww * ((uv - target) / S).pow(2).sum(-1)).sum(-1)
+    assert torch.allclose(reprojection_energy(hme, p0, target, K, S, ww), want, atol=1e-7)
+    for bad in (ww[:, :20], ww.clone().fill_(float("nan")), -ww):
+        with pytest.raises(ValueError, match="weights"):
+            refine_params(hme, p0, target, K, S, steps=1, weights=bad)
+
+
+def test_refinement_settings_are_validated():
+    with pytest.raises(ValueError, match="refine_optimizer"):
+        DAPoseConfig(refine_optimizer="sgd")
+    assert DAPoseConfig().refine_optimizer == "gd" and not DAPoseConfig().refine_confidence  # the paper's Eq. 6
+    for rec in REFINEMENTS.values():
+        DAPoseConfig(**rec)  # every recipe is a valid config
+    from hoikit.pipelines.da_pose import CONFIG_PRESETS
+
+    # the trained cpu preset refines with Adam; the paper preset keeps Eq. 6
+    cpu, paper = CONFIG_PRESETS["cpu"](), CONFIG_PRESETS["paper"]()
+    assert all(getattr(cpu, k) == v for k, v in REFINEMENTS["adam"].items())
+    assert all(getattr(paper, k) == v for k, v in REFINEMENTS["eq6"].items())
+
+
 def test_infer_outputs(tiny_batch):
     cfg = DAPoseConfig(refine_steps=3)
     net = DAPoseNet(cfg).eval()
@@ -68,6 +142,10 @@ def test_infer_outputs(tiny_batch):
     held = infer(net, x, K)
     d = net.hme.layout.depth_index
     assert torch.equal(held.params[:, d], held.params_init[:, d]) and not torch.equal(held.params, held.params_init)
+    net.cfg = cfg.replace(**{**REFINEMENTS["adam"], "refine_steps": 3})
+    adam = infer(net, x, K)
+    assert torch.equal(adam.params[:, d], adam.params_init[:, d]) and adam.energy.shape == (4, 2)
+    assert torch.allclose(adam.params_init, pred.params_init) and not torch.allclose(adam.params, held.params)
     net.cfg = cfg
     plain = infer(net, x, K, refine=False)
     assert torch.equal(plain.params, plain.params_init) and plain.energy.shape == (1, 2)

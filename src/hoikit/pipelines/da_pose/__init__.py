@@ -17,7 +17,10 @@ from .model import (
     TextureEstimator, build_discriminators,
 )
 from .pipeline import DAPosePipeline, PhaseSpec, make_pipeline, resolve_dataset
-from .refine import DAPosePrediction, RefineResult, infer, refine_params, reprojection_energy
+from .refine import (
+    REFINE_OPTIMIZERS, REFINEMENTS, DAPosePrediction, RefineResult, infer, refine_params, refine_to_heatmaps, refine_weights,
+    reprojection_energy,
+)
 from .synthetic import RandomHOIDataset, random_hand_params
 from .data import DomainDataset, fit_hand_extent, implied_hand_extent, mixed_dataset, parse_data_spec
 from .evaluate import evaluate_predictions, joint_metrics, run_evaluation
@@ -42,7 +45,8 @@ __all__ = [
     "HAND", "HOI", "PAIRED", "DABatch", "prepare_batch", "collate", "to_sample",
     "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "aligned_pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
     "generator_adversarial", "discriminator_terms", "discriminator_losses", "generator_losses", "GeneratorLosses", "DiscriminatorLosses",
-    "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult",
+    "infer", "refine_params", "reprojection_energy", "DAPosePrediction", "RefineResult", "REFINE_OPTIMIZERS", "REFINEMENTS",
+    "refine_to_heatmaps", "refine_weights",
     "RandomHOIDataset", "random_hand_params", "DomainDataset", "mixed_dataset", "parse_data_spec",
     "implied_hand_extent", "fit_hand_extent",
     "evaluate_predictions", "joint_metrics", "run_evaluation",

@@ -192,6 +192,15 @@ class DAPoseConfig:
     at p(0)'s: a 2D energy barely constrains depth, and with a wrong hand shape the descent trades
     depth for a better 2D fit (the shipped model, 300 severe-occlusion images: p(T) - p(0) +6.1 mm
     absolute error with it, +0.4 mm with it held; root-relative -0.7 mm either way; docs/reproduction.md)."""
+    refine_optimizer: str = "gd"
+    """"gd": Eq. 6's steepest descent (the paper). "adam": Adam on the same energy, ``refine_gamma``
+    its learning rate (not in the paper; the ``"adam"`` recipe of :data:`REFINEMENTS`, T = 100,
+    gamma = 0.02, confidence weights, the depth held, lowers the shipped model's root-relative error
+    on held-out HOI images by 10.5 mm, Eq. 6 by 1.6; docs/reproduction.md, seed 000, session 19)."""
+    refine_confidence: bool = False
+    """Weight each joint of Eq. 6's energy by its heatmap peak value, normalised to mean 1 per
+    sample (:func:`~hoikit.pipelines.da_pose.refine.refine_weights`; not in the paper: Eq. 6 has
+    unit weights)."""
     eval_refine: bool = True
     """Evaluate with the refinement (the metrics without it are reported as well)."""
 
@@ -234,6 +243,8 @@ class DAPoseConfig:
         for name in ("w_pose_prior", "w_shape_prior", "w_pos3d_aligned"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.refine_optimizer not in ("gd", "adam"):
+            raise ValueError(f"refine_optimizer must be 'gd' (Eq. 6) or 'adam', got {self.refine_optimizer!r}")
         for name in ("pretrain_steps", "refine_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -277,9 +288,21 @@ _PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 #: three pairs of runs, two of them before the prior, its gain under severe occlusion replicated).
 _TWIN = dict(w_twin=1.0)
 
+#: Named test-time refinements (``DAPoseConfig`` fields; ``hoikit eval|predict da-pose --refinement``):
+#: "eq6" is the paper's (Sec. 3.5: steepest descent, T = 50, gamma = 0.01, unit weights, every entry
+#: of p moves); "adam" is ours, the ``cpu`` preset's (not in the paper; chosen on 96 + 96 validation
+#: images, never the test sets; on the held-out HOI test set it lowers the shipped model's
+#: root-relative error by 10.5 mm where Eq. 6 lowers it by 1.6: docs/reproduction.md, seed 000, session 19).
+REFINEMENTS = {
+    "eq6": dict(refine_optimizer="gd", refine_steps=50, refine_gamma=0.01, refine_confidence=False, refine_depth=True),
+    "adam": dict(refine_optimizer="adam", refine_steps=100, refine_gamma=0.02, refine_confidence=True,
+                 refine_depth=False),
+}
+
 
 def _cpu_tiny() -> DAPoseConfig:
-    return DAPoseConfig(**_PRIOR, **_TWIN)  # the trained presets' losses, so the 2-step test runs them all
+    # the trained presets' losses and refinement, so the 2-step test runs them all
+    return DAPoseConfig(**_PRIOR, **_TWIN, **REFINEMENTS["adam"])
 
 
 def _cpu() -> DAPoseConfig:
@@ -287,13 +310,14 @@ def _cpu() -> DAPoseConfig:
     # (give hand= and hoi= / paired= folders; a hand-only run sets balanced_batches=false);
     # render_geometry_grad=False: better at equal steps on held-out HOI and hand-only images
     # (docs/reproduction.md, seed 000, second run); the parameter prior keeps the meshes hands (session 17);
-    # the twin term (not in the paper, so not in the paper preset) is better under occlusion (session 18)
+    # the twin term (not in the paper, so not in the paper preset) is better under occlusion (session 18);
+    # the Adam refinement (not in the paper either) lowers root-relative errors 4-11 mm (session 19)
     return DAPoseConfig(
         image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
         gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
         pretrain_steps=1500, disc_lr=2e-4, train_data="", eval_data="", balanced_batches=True,
-        render_geometry_grad=False, **_POS_BALANCE, **_PRIOR, **_TWIN,
+        render_geometry_grad=False, **_POS_BALANCE, **_PRIOR, **_TWIN, **REFINEMENTS["adam"],
     )
 
 

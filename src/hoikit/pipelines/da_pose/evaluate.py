@@ -9,7 +9,10 @@ inference over a dataset and calls it; :func:`net_from_checkpoint` rebuilds the 
 ``hoikit.train.load_checkpoint`` returns).
 
 Variants (the legend of Fig. 4): ``refined`` (the full model, Eq. 6 refinement), ``no_refine``
-(p(0), "wo/ test refine."), ``init_mesh`` (the mesh m estimated from x, "init. mesh est.").
+(p(0), "wo/ test refine."), ``init_mesh`` (the mesh m estimated from x, "init. mesh est."); and,
+not in the paper, ``init_refined``: the x path's p refined (the same recipe) on the heatmaps of x,
+without the GAN. Every estimator has that output, the hand-only baseline included, so it is the
+fair baseline for a comparison of refined outputs.
 """
 
 from __future__ import annotations
@@ -30,16 +33,18 @@ from ...metrics.pose import (
 from .._config import config_from_dict
 from .config import DAPoseConfig
 from .model import DAPoseNet
-from .refine import infer
+from .refine import infer, refine_to_heatmaps
 
 __all__ = [
-    "VARIANTS", "OCCLUSION_BINS", "PCK_MM", "PCK_PX", "joint_metrics", "occlusion_levels", "evaluate_predictions",
+    "VARIANTS", "UNREFINED_VARIANTS", "OCCLUSION_BINS", "PCK_MM", "PCK_PX", "joint_metrics", "occlusion_levels", "evaluate_predictions",
     "DAPoseEvaluation", "EvalDataset", "EvalRun", "run_evaluation", "config_from_checkpoint", "net_from_checkpoint",
     "SUMMARY_ROWS", "metric_table", "occlusion_table", "parameter_spread", "procrustes_error_mm", "without_articulation",
 ]
 
 #: Variant names, best expected first.
-VARIANTS = ("refined", "no_refine", "init_mesh")
+VARIANTS = ("refined", "no_refine", "init_mesh", "init_refined")
+#: Variants without the refinement.
+UNREFINED_VARIANTS = ("no_refine", "init_mesh")
 #: Occlusion bin edges (fraction of the hand's silhouette hidden): [0, .1), [.1, .3), [.3, .6), [.6, 1].
 OCCLUSION_BINS = (0.0, 0.1, 0.3, 0.6, 1.0)
 #: 3D PCK thresholds reported as single numbers, mm.
@@ -515,7 +520,7 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
         net: the network (put in eval mode here).
         dataset: samples with rgb, K, joints_2d, joints_3d and optionally mask_hand / mask_hand_full / joints_valid.
         batch_size: crops per forward pass.
-        refine: run Eq. 6 (the ``refined`` variant); without it only ``no_refine`` and ``init_mesh``.
+        refine: run the refinement (the ``refined`` and ``init_refined`` variants); without it only ``no_refine`` and ``init_mesh``.
         keep: number of leading samples whose inputs and predictions are returned for a report.
         progress: optional callable ``progress(done, total)``.
         **metric_kw: passed to :func:`joint_metrics`.
@@ -529,7 +534,7 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
     net.eval()
     dev = next(net.parameters()).device
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=_collate)
-    variants = VARIANTS if refine else VARIANTS[1:]
+    variants = VARIANTS if refine else UNREFINED_VARIANTS
     acc: dict[str, list] = {}
     kept: dict[str, list] = {}
     n_kept, done, seconds = 0, 0, 0.0
@@ -542,6 +547,10 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
         seconds += time.perf_counter() - t0
         j3 = {"refined": pred.joints, "no_refine": pred.joints_norefine, "init_mesh": pred.joints_x}
         pv = {"refined": pred.params, "no_refine": pred.params_init, "init_mesh": pred.params_x}
+        if refine:
+            px = refine_to_heatmaps(net, pred.params_x, pred.heatmap_joints_x, pred.heatmap_confidence_x, K).params
+            with torch.no_grad():
+                j3["init_refined"], pv["init_refined"] = net.hme.decode(px, K, net.cfg.image_size).joints, px
         # 2D metrics in the dataset's own pixels: a crop only changed K (same camera centre and axes)
         K2d = b.get("K_full", b["K"])
         rows = {"gt3d": b["joints_3d"], "gt2d": b.get("joints_2d_full", b["joints_2d"]), "K": K2d,

@@ -16,6 +16,12 @@ hand model's raw pose, shape and metric translation: Eq. 6 is a descent on p its
 step's meaning depends on that parametrisation. Every sample descends independently (batched).
 ``DAPoseConfig.refine_depth = False`` holds p's depth entry fixed during the descent (not in the
 paper; see that field for why).
+
+Not in the paper: ``DAPoseConfig.refine_optimizer = "adam"`` runs the same energy with Adam
+(Kingma & Ba 2015; gamma is then its learning rate), and ``refine_confidence`` weights each joint
+by its heatmap peak (normalised to mean 1 per sample). Steepest descent with a step that is
+stable for every sample moves p little in 50 steps; Adam's per-entry step sizes reach the heatmap
+peaks' 2D positions much further (docs/reproduction.md, seed 000, session 19).
 """
 
 from __future__ import annotations
@@ -27,9 +33,11 @@ from torch import Tensor
 
 from ...geometry.camera import project
 from ...nn.heatmaps import heatmap_argmax
+from .config import REFINEMENTS
 from .model import DAPoseNet, HandMeshEstimator, check_inputs
 
-__all__ = ["RefineResult", "refine_params", "DAPosePrediction", "infer"]
+__all__ = ["REFINE_OPTIMIZERS", "REFINEMENTS", "RefineResult", "refine_params", "refine_weights", "refine_to_heatmaps",
+           "DAPosePrediction", "infer"]
 
 
 @dataclass
@@ -55,9 +63,17 @@ def reprojection_energy(hme: HandMeshEstimator, p: Tensor, target: Tensor, K: Te
     return e.sum(-1)
 
 
+#: Optimisers of :func:`refine_params`: "gd" is Eq. 6's steepest descent, "adam" the same energy under Adam.
+REFINE_OPTIMIZERS = ("gd", "adam")
+
+
+
 def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
-                  gamma: float = 0.01, weights: Tensor | None = None, hold_depth: bool = False) -> RefineResult:
-    """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``.
+                  gamma: float = 0.01, weights: Tensor | None = None, hold_depth: bool = False,
+                  optimizer: str = "gd") -> RefineResult:
+    """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``
+    (``optimizer="gd"``), or ``steps`` Adam updates of learning rate ``gamma`` on the same energy
+    (``"adam"``, default betas; not in the paper).
 
     Args:
         hme: the mesh estimator whose :meth:`~HandMeshEstimator.decode` maps p to joints.
@@ -70,6 +86,8 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         weights: optional (B, 21) per-joint weights (Eq. 6 has none).
         hold_depth: keep the camera's log-depth offset (``hme.layout.depth_index``) at p0's; Eq. 6
             moves every entry (``DAPoseConfig.refine_depth``).
+        optimizer: one of :data:`REFINE_OPTIMIZERS`. Every sample's descent is independent of the
+            others' under both (Adam's moments are per entry).
 
     Returns:
         :class:`RefineResult`. Runs with gradients enabled even under ``torch.no_grad()``; the
@@ -80,21 +98,40 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         raise ValueError(f"expected target (B, 21, 2) and K (B, 3, 3) with B={B}, got {tuple(target.shape)}, {tuple(K.shape)}")
     if steps < 0 or gamma < 0:
         raise ValueError(f"need steps >= 0 and gamma >= 0, got {steps}, {gamma}")
+    if optimizer not in REFINE_OPTIMIZERS:
+        raise ValueError(f"optimizer must be one of {REFINE_OPTIMIZERS}, got {optimizer!r}")
+    if weights is not None and (weights.shape != (B, 21) or not torch.isfinite(weights).all() or (weights < 0).any()):
+        raise ValueError(f"weights must be (B, 21) = ({B}, 21), finite and >= 0, got {tuple(weights.shape)}")
     target, K = target.detach(), K.detach()
-    step = torch.full((p0.shape[1],), gamma, dtype=p0.dtype, device=p0.device)
+    moves = torch.ones((p0.shape[1],), dtype=p0.dtype, device=p0.device)
     if hold_depth:
-        step[hme.layout.depth_index] = 0.0
+        moves[hme.layout.depth_index] = 0.0
     history = []
     with torch.enable_grad():
         p = p0.detach().clone().requires_grad_(True)
+        opt = torch.optim.Adam([p], lr=gamma) if optimizer == "adam" else None
         for _ in range(steps):
             e = reprojection_energy(hme, p, target, K, image_size, weights)
             (g,) = torch.autograd.grad(e.sum(), p)
             history.append(e.detach())
-            p = (p - step * g).detach().requires_grad_(True)
+            if opt is None:
+                p = (p - gamma * moves * g).detach().requires_grad_(True)
+            else:  # a held entry's gradient is 0, so its Adam moments and updates stay 0
+                p.grad = g * moves
+                opt.step()
+        p = p.detach()
         with torch.no_grad():
             history.append(reprojection_energy(hme, p, target, K, image_size, weights))
     return RefineResult(params=p.detach(), energy=torch.stack(history))
+
+
+def refine_weights(confidence: Tensor) -> Tensor:
+    """(B, 21) heatmap peak values -> (B, 21) per-joint weights of mean 1 per sample (negative peaks
+    count 0; a sample whose peaks are all <= 0 gets uniform weights). Not in the paper."""
+    c = confidence.clamp(min=0)
+    total = c.sum(-1, keepdim=True)
+    uniform = torch.ones_like(c)
+    return torch.where(total > 0, c * c.shape[-1] / total.clamp(min=torch.finfo(c.dtype).tiny), uniform)
 
 
 @dataclass
@@ -115,6 +152,8 @@ class DAPosePrediction:
         params_x: (B, P) the parameters of that mesh, g_HME(f, h).
         heatmap_joints: (B, 21, 2) j, the sub-pixel peaks of h'', pixels.
         heatmap_confidence: (B, 21) the peaks' heatmap values.
+        heatmap_joints_x: (B, 21, 2) the sub-pixel peaks of h (g_FPE on x), pixels.
+        heatmap_confidence_x: (B, 21) their heatmap values.
         energy: (T + 1, B) Eq. 6's energy along the refinement (one row without refinement).
     """
 
@@ -131,6 +170,8 @@ class DAPosePrediction:
     params_x: Tensor
     heatmap_joints: Tensor
     heatmap_confidence: Tensor
+    heatmap_joints_x: Tensor
+    heatmap_confidence_x: Tensor
     energy: Tensor
 
 
@@ -143,7 +184,8 @@ def infer(net: DAPoseNet, x: Tensor, K: Tensor, refine: bool = True, steps: int 
         net: the trained generator side.
         x: (B, 3, S, S) input crops in [0, 1].
         K: (B, 3, 3) intrinsics of the crops.
-        refine: run Eq. 6.
+        refine: run Eq. 6 (``cfg.refine_optimizer``, ``refine_confidence`` and ``refine_depth`` choose
+            the variant).
         steps, gamma: override the config's T and gamma.
 
     Returns:
@@ -159,18 +201,33 @@ def infer(net: DAPoseNet, x: Tensor, K: Tensor, refine: bool = True, steps: int 
     fpe_pp = net.fpe(x2)
     p0 = net.hme(fpe_pp.features, fpe_pp.heatmaps)
     peaks = heatmap_argmax(fpe_pp.heatmaps, cfg.downsample)
+    peaks_x = heatmap_argmax(fpe.heatmaps, cfg.downsample)
     mesh0 = net.hme.decode(p0, K, S)
     if refine and (steps if steps is not None else cfg.refine_steps) > 0:
-        res = refine_params(net.hme, p0, peaks.points, K, S, cfg.refine_steps if steps is None else steps,
-                            cfg.refine_gamma if gamma is None else gamma, hold_depth=not cfg.refine_depth)
+        res = refine_to_heatmaps(net, p0, peaks.points, peaks.confidence, K, steps, gamma)
         p, energy = res.params, res.energy
         mesh = net.hme.decode(p, K, S)
     else:
         p, mesh = p0, mesh0
-        energy = reprojection_energy(net.hme, p0, peaks.points, K, S)[None]
+        weights = refine_weights(peaks.confidence) if cfg.refine_confidence else None
+        energy = reprojection_energy(net.hme, p0, peaks.points, K, S, weights)[None]
     colors = net.tex(fpe_pp.features, fpe_pp.heatmaps)
     z = net.nr(mesh.vertices, colors, K).rgb
     return DAPosePrediction(
         x_prime=render.rgb, x_dprime=x2, z=z, params=p, params_init=p0, vertices=mesh.vertices, joints=mesh.joints,
         joints_2d=project(mesh.joints, K), joints_norefine=mesh0.joints, joints_x=mesh_x.joints, params_x=mesh_x.params,
-        heatmap_joints=peaks.points, heatmap_confidence=peaks.confidence, energy=energy)
+        heatmap_joints=peaks.points, heatmap_confidence=peaks.confidence, heatmap_joints_x=peaks_x.points,
+        heatmap_confidence_x=peaks_x.confidence, energy=energy)
+
+
+def refine_to_heatmaps(net: DAPoseNet, p0: Tensor, points: Tensor, confidence: Tensor, K: Tensor,
+                       steps: int | None = None, gamma: float | None = None) -> RefineResult:
+    """The configured refinement (``net.cfg``'s optimiser, T, step, weights, depth rule) of ``p0`` (B, P)
+    towards heatmap peaks ``points`` (B, 21, 2, pixels) of values ``confidence`` (B, 21); ``steps`` and
+    ``gamma`` override T and the step. :func:`infer` refines p(0) on the peaks of h''; the evaluation
+    also refines the x path's p on the peaks of h (``init_refined``), which any estimator has."""
+    cfg = net.cfg
+    weights = refine_weights(confidence) if cfg.refine_confidence else None
+    return refine_params(net.hme, p0, points, K, cfg.image_size, cfg.refine_steps if steps is None else steps,
+                         cfg.refine_gamma if gamma is None else gamma, weights=weights,
+                         hold_depth=not cfg.refine_depth, optimizer=cfg.refine_optimizer)

@@ -131,7 +131,7 @@ def da_pose_sections(rgb: torch.Tensor, pred: Any, metrics: Any = None, faces: A
     if metrics is not None:
         header, rows = metric_table(metrics)
         items = [Table(rows, header, "Fig. 4 metrics (refined: full model; no_refine: without Eq. 6; init_mesh: the mesh "
-                                     "estimated from x)")]
+                                     "estimated from x; init_refined: that mesh refined on the heatmaps of x)")]
         d = metrics.to_dict() if hasattr(metrics, "to_dict") else metrics
         if d.get("by_occlusion"):
             for key in ("mpjpe_mm", "auc3d_20_50"):
