@@ -3,9 +3,11 @@ refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at th
 and ``paper`` (256x256) presets with random weights.
 
     .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper] [--silhouette] [--twin]
-        [--device cpu|cuda]
+        [--refinements eq6 adam] [--device cpu|cuda]
 
-``--silhouette`` adds, per preset, the training step with the optional silhouette term
+``--refinements eq6 adam`` times the inference under each named refinement recipe
+(:data:`hoikit.pipelines.da_pose.REFINEMENTS`: the paper's Eq. 6, T = 50; ours, Adam, T = 100) in
+the same run; by default each preset's own recipe. ``--silhouette`` adds, per preset, the training step with the optional silhouette term
 (``w_silhouette=1``) rendered at full and at half resolution, against the step without it in the
 same run. ``--twin`` adds the step with the optional twin term (``w_twin=1``: one more g_FPE +
 g_HME forward, without gradient, of the batch's paired twins x_*), against the same step without
@@ -13,7 +15,7 @@ it; the batch cycles hand, HOI, paired, so 2 of 8 samples are paired, about the 
 ``cpu`` preset's balanced batches (4 of 16).
 
 Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no grad): x -> x' -> x''
--> p(0) -> 50 steps of Eq. 6 -> z. A training step is what the shared trainer does in the joint
+-> p(0) -> the refinement -> z. A training step is what the shared trainer does in the joint
 phase, minus data loading and logging: the generator's pass and losses (L_Heat, L_Pos, L_Img),
 backward and AdamW step, then the discriminators' L_d, backward and step, on a pre-collated batch of
 synthetic samples. Each figure is the median of ``--repeats`` timed calls after one warm-up call.
@@ -35,16 +37,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import median_seconds  # noqa: E402
 
 from hoikit.pipelines.da_pose import (  # noqa: E402
-    CONFIG_PRESETS, DAPosePipeline, RandomHOIDataset, collate, infer,
+    CONFIG_PRESETS, REFINEMENTS, DAPosePipeline, RandomHOIDataset, collate, infer,
 )
 from hoikit.pipelines.da_pose.pipeline import GENERATOR_LOSSES  # noqa: E402
 from hoikit.train import StepContext  # noqa: E402
 from hoikit.train.data import move_to  # noqa: E402
 
 
-def bench(preset: str, batch: int, repeats: int, device: str = "cpu", **changes) -> tuple[float, float, float, int]:
-    """(ms per frame with refinement, without, training images/s, parameters of the generator side)
-    on ``device``; ``changes`` replace fields of the preset's config."""
+def bench(preset: str, batch: int, repeats: int, device: str = "cpu", train: bool = True,
+          **changes) -> tuple[float, float, float, int]:
+    """(ms per frame with refinement, without, training images/s (nan without ``train``), parameters
+    of the generator side) on ``device``; ``changes`` replace fields of the preset's config."""
     torch.manual_seed(0)
     dev = torch.device(device)
     cfg = CONFIG_PRESETS[preset]().replace(**changes)
@@ -56,6 +59,9 @@ def bench(preset: str, batch: int, repeats: int, device: str = "cpu", **changes)
     x, K = data["rgb"][:1], data["K"][:1]
     with_ref = median_seconds(lambda: infer(net, x, K, refine=True), repeats)
     without = median_seconds(lambda: infer(net, x, K, refine=False), repeats)
+    n_par = sum(p.numel() for p in net.parameters())
+    if not train:
+        return with_ref * 1e3, without * 1e3, float("nan"), n_par
 
     net.train()
     groups = pipe.optimizers()
@@ -74,7 +80,6 @@ def bench(preset: str, batch: int, repeats: int, device: str = "cpu", **changes)
             opt[name].step()
 
     t = median_seconds(train_step, repeats)
-    n_par = sum(p.numel() for p in net.parameters())
     return with_ref * 1e3, without * 1e3, batch / t, n_par
 
 
@@ -86,6 +91,8 @@ def main() -> None:
     ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(CONFIG_PRESETS))
     ap.add_argument("--silhouette", action="store_true", help="also time training with the silhouette term")
     ap.add_argument("--twin", action="store_true", help="also time training with the twin term (w_twin=1)")
+    ap.add_argument("--refinements", nargs="+", default=None, choices=sorted(REFINEMENTS),
+                    help="time inference under these refinement recipes (default: each preset's own)")
     ap.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -93,7 +100,7 @@ def main() -> None:
     where = torch.cuda.get_device_name(dev) if dev.type == "cuda" else (platform.processor() or platform.machine())
     print(f"machine: {where}, torch {torch.__version__}, device {dev}, threads {args.threads}, "
           f"median of {args.repeats} after 1 warm-up\n")
-    print(f"| preset | input | params (M) | inference ms/frame, refined | Eq. 6 steps T | inference ms/frame, no refine | "
+    print(f"| preset | input | params (M) | inference ms/frame, refined | refinement steps T | inference ms/frame, no refine | "
           f"refinement share | training images/s (joint step, batch {args.batch}) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for name in args.presets:
@@ -101,6 +108,10 @@ def main() -> None:
         c = CONFIG_PRESETS[name]()
         print(f"| {name} | {c.image_size}x{c.image_size} | {n_par / 1e6:.1f} | {ref:.0f} | {c.refine_steps} | {noref:.0f} | "
               f"{(ref - noref) / ref:.0%} | {ips:.2f} |", flush=True)
+        for r in args.refinements or ():
+            ref_r, noref_r, _, _ = bench(name, args.batch, args.repeats, args.device, train=False, **REFINEMENTS[r])
+            print(f"|   {name}, refinement {r} | | | {ref_r:.0f} | {REFINEMENTS[r]['refine_steps']} | {noref_r:.0f} | "
+                  f"{(ref_r - noref_r) / ref_r:.0%} | |", flush=True)
         if args.silhouette:
             for d in (1, 2):
                 _, _, ips_s, _ = bench(name, args.batch, args.repeats, args.device, w_silhouette=1.0,
