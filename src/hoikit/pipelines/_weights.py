@@ -14,7 +14,8 @@ __all__ = ["export_weights", "read_weights", "resolve_shipped"]
 
 
 def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: Sequence[str] = ("net",),
-                   meta: dict | None = None, command: str = "hoikit train") -> Path:
+                   meta: dict | None = None, command: str = "hoikit train",
+                   pipeline_changes: dict | None = None) -> Path:
     """Write the weights file of a training checkpoint (atomically) and return its path.
 
     Args:
@@ -24,9 +25,12 @@ def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: S
         modules: the checkpoint's modules to keep.
         meta: extra JSON-able facts to store (data, seed, metrics).
         command: the training command named in the error for a checkpoint lacking a module.
+        pipeline_changes: fields of the stored pipeline config to replace, e.g. a test-time setting
+            that differs from the training run's; each must already be in the config.
 
     Raises:
-        ValueError: the checkpoint lacks one of ``modules``.
+        ValueError: the checkpoint lacks one of ``modules``, or ``pipeline_changes`` names a field
+            its pipeline config does not have.
     """
     from ..train import load_checkpoint
 
@@ -35,7 +39,22 @@ def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: S
     lacking = [m for m in modules if m not in have]
     if lacking:
         raise ValueError(f"{checkpoint} has no {lacking} module(s) (it has {sorted(have)}): not a checkpoint of `{command}`")
-    doc = {"format": fmt, "config": ck["config"], "step": int(ck["step"]),
+    config = ck["config"]
+    if pipeline_changes:
+        import json
+
+        cfg = json.loads(config) if isinstance(config, str) else dict(config)
+        pc = dict(cfg.get("pipeline") or {})
+        # configs saved before a field existed lack it: only fields the pipeline class has are allowed
+        known = set(pc) | _config_fields(pc.get("_class", ""))
+        unknown = sorted(set(pipeline_changes) - known)
+        if unknown:
+            raise ValueError(f"pipeline_changes names {unknown}, which the checkpoint's pipeline config "
+                             f"({pc.get('_class', '?')}) does not have")
+        pc.update(pipeline_changes)
+        cfg["pipeline"] = pc
+        config = json.dumps(cfg) if isinstance(config, str) else cfg
+    doc = {"format": fmt, "config": config, "step": int(ck["step"]),
            "modules": {m: have[m] for m in modules}, "meta": dict(meta or {})}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -43,6 +62,19 @@ def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: S
     torch.save(doc, tmp)
     os.replace(tmp, out)
     return out
+
+
+def _config_fields(class_path: str) -> set[str]:
+    """The dataclass fields of the config class named ``module.Class`` (empty when it cannot be imported)."""
+    import dataclasses
+    import importlib
+
+    mod, _, name = class_path.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(mod), name)
+    except (ImportError, AttributeError, ValueError):
+        return set()
+    return {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
 
 
 def read_weights(path: str | Path, fmt: str) -> dict[str, Any] | None:

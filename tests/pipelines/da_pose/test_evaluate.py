@@ -291,6 +291,19 @@ def test_exported_weights_load_like_the_checkpoint(tmp_path, synth_dataset):
     for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
         assert ka == kb and torch.equal(va, vb)
     assert resolve_checkpoint(tmp_path / "x.pt") == tmp_path / "x.pt"
+    # pipeline_changes: a test-time recipe stored instead of the run's, the weights untouched
+    from hoikit.pipelines.da_pose import REFINEMENTS
+
+    w2 = export_weights(res.checkpoint, tmp_path / "w2.pt", pipeline_changes=REFINEMENTS["eq6"])
+    c, _ = load_net(w2)
+    assert a.cfg.refine_optimizer == "adam" and a.cfg.refine_steps == 1  # the run's (cpu-tiny, shortened)
+    assert all(getattr(c.cfg, k) == v for k, v in REFINEMENTS["eq6"].items())
+    assert c.cfg.replace(**{k: getattr(a.cfg, k) for k in REFINEMENTS["eq6"]}) == a.cfg
+    for (ka, va), (kc, vc) in zip(a.state_dict().items(), c.state_dict().items()):
+        assert ka == kc and torch.equal(va, vc)
+    with pytest.raises(ValueError, match="no_such_field"):
+        export_weights(res.checkpoint, tmp_path / "w3.pt", pipeline_changes={"no_such_field": 1})
+    assert not (tmp_path / "w3.pt").exists()
 
 
 def test_procrustes_and_rotation_errors_split_articulation_from_orientation():

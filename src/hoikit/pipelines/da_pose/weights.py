@@ -20,15 +20,19 @@ WEIGHTS_FORMAT = "hoikit-da-pose-weights-1"
 SHIPPED = Path(__file__).with_name("shipped") / "da_pose_cpu.pt"
 
 
-def export_weights(checkpoint: str | Path, out: str | Path, meta: dict | None = None) -> Path:
+def export_weights(checkpoint: str | Path, out: str | Path, meta: dict | None = None,
+                   pipeline_changes: dict | None = None) -> Path:
     """Write the slim weights file of a ``hoikit train da-pose`` checkpoint (atomically).
 
     Args:
         checkpoint: the training checkpoint.
         out: the weights file to write.
         meta: extra JSON-able facts to store (data, seed, metrics).
+        pipeline_changes: :class:`DAPoseConfig` fields to store instead of the run's, e.g.
+            ``REFINEMENTS["adam"]`` for a run trained before that recipe existed.
     """
-    return _weights.export_weights(checkpoint, out, WEIGHTS_FORMAT, ("net",), meta, "hoikit train da-pose")
+    return _weights.export_weights(checkpoint, out, WEIGHTS_FORMAT, ("net",), meta, "hoikit train da-pose",
+                                   pipeline_changes)
 
 
 def read_weights(path: str | Path) -> dict[str, Any] | None:
