@@ -243,8 +243,8 @@ class DAPoseConfig:
         for name in ("w_pose_prior", "w_shape_prior", "w_pos3d_aligned"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.refine_optimizer not in ("gd", "adam"):
-            raise ValueError(f"refine_optimizer must be 'gd' (Eq. 6) or 'adam', got {self.refine_optimizer!r}")
+        if self.refine_optimizer not in REFINE_OPTIMIZERS:
+            raise ValueError(f"refine_optimizer must be one of {REFINE_OPTIMIZERS} ('gd': Eq. 6), got {self.refine_optimizer!r}")
         for name in ("pretrain_steps", "refine_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -287,6 +287,9 @@ _PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 #: same run without it, severe-occlusion root-relative error -5.3 mm, mild -1.2, hand-only level; in
 #: three pairs of runs, two of them before the prior, its gain under severe occlusion replicated).
 _TWIN = dict(w_twin=1.0)
+
+#: Optimisers of the test-time refinement: "gd" is Eq. 6's steepest descent, "adam" the same energy under Adam.
+REFINE_OPTIMIZERS = ("gd", "adam")
 
 #: Named test-time refinements (``DAPoseConfig`` fields; ``hoikit eval|predict da-pose --refinement``):
 #: "eq6" is the paper's (Sec. 3.5: steepest descent, T = 50, gamma = 0.01, unit weights, every entry

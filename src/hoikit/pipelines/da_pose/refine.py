@@ -33,7 +33,7 @@ from torch import Tensor
 
 from ...geometry.camera import project
 from ...nn.heatmaps import heatmap_argmax
-from .config import REFINEMENTS
+from .config import REFINE_OPTIMIZERS, REFINEMENTS
 from .model import DAPoseNet, HandMeshEstimator, check_inputs
 
 __all__ = ["REFINE_OPTIMIZERS", "REFINEMENTS", "RefineResult", "refine_params", "refine_weights", "refine_to_heatmaps",
@@ -61,11 +61,6 @@ def reprojection_energy(hme: HandMeshEstimator, p: Tensor, target: Tensor, K: Te
     if weights is not None:
         e = e * weights
     return e.sum(-1)
-
-
-#: Optimisers of :func:`refine_params`: "gd" is Eq. 6's steepest descent, "adam" the same energy under Adam.
-REFINE_OPTIMIZERS = ("gd", "adam")
-
 
 
 def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
