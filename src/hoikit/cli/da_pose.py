@@ -62,11 +62,11 @@ def load_net(path: str | Path, device: str = "cpu"):
 
 
 # ----------------------------------------------------------------------------- refinement choice
-_REFINE_FIELDS = ("refine_optimizer", "refine_steps", "refine_gamma", "refine_confidence", "refine_depth")
-
-
 def _refinement_fields(cfg) -> dict:
-    return {k: getattr(cfg, k) for k in _REFINE_FIELDS}
+    """The config's values of the fields a refinement recipe sets (those of ``REFINEMENTS["eq6"]``)."""
+    from ..pipelines.da_pose.refine import REFINEMENTS
+
+    return {k: getattr(cfg, k) for k in REFINEMENTS["eq6"]}
 
 
 def _refinement_text(cfg) -> str:
