@@ -6,7 +6,7 @@ import torch
 from torch.autograd import gradcheck
 
 from hoikit.geometry import (
-    axis_angle_to_matrix, axis_angle_to_quaternion, matrix_to_axis_angle, matrix_to_quaternion,
+    axis_angle_to_matrix, axis_angle_to_quaternion, cube_rotations, matrix_to_axis_angle, matrix_to_quaternion,
     matrix_to_rotation_6d, quaternion_to_axis_angle, quaternion_to_matrix, rotation_6d_to_matrix, skew,
 )
 
@@ -103,3 +103,19 @@ def test_bad_shapes_raise_clear_errors():
         rotation_6d_to_matrix(torch.zeros(4, 5))
     with pytest.raises(TypeError):
         axis_angle_to_matrix(np.zeros(3))
+
+
+def test_cube_rotations_are_the_24_element_group_sorted_by_angle():
+    Q = cube_rotations(torch.float64)
+    assert Q.shape == (24, 3, 3)
+    eye = torch.eye(3, dtype=torch.float64)
+    assert torch.allclose(Q @ Q.transpose(1, 2), eye.expand(24, 3, 3), atol=0) and (torch.det(Q) > 0).all()
+    flat = {tuple(M.flatten().tolist()) for M in Q}
+    assert len(flat) == 24
+    # closed under products and inverses: a group (the rotation group of the cube)
+    assert all(tuple((A @ B).flatten().tolist()) in flat for A in Q for B in Q)
+    angles = torch.rad2deg(matrix_to_axis_angle(Q).norm(dim=-1))
+    counts = [int(((angles - a).abs() < 1e-6).sum()) for a in (0.0, 90.0, 120.0, 180.0)]
+    assert counts == [1, 6, 8, 9] and torch.equal(Q[0], eye)
+    assert (angles[1:] - angles[:-1] >= -1e-6).all()
+    assert torch.equal(cube_rotations(torch.float64), Q) and cube_rotations().dtype == torch.float32

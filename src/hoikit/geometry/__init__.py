@@ -17,6 +17,7 @@ from .optim import levenberg_marquardt
 from .rotations import (
     axis_angle_to_matrix,
     axis_angle_to_quaternion,
+    cube_rotations,
     matrix_to_axis_angle,
     matrix_to_quaternion,
     matrix_to_rotation_6d,
@@ -28,7 +29,8 @@ from .rotations import (
 from .transforms import compose_transforms, invert_transform, make_transform, transform_points
 
 __all__ = [
-    "axis_angle_to_matrix", "axis_angle_to_quaternion", "matrix_to_axis_angle", "matrix_to_quaternion",
+    "axis_angle_to_matrix", "cube_rotations",
+    "axis_angle_to_quaternion", "matrix_to_axis_angle", "matrix_to_quaternion",
     "matrix_to_rotation_6d", "quaternion_to_axis_angle", "quaternion_to_matrix", "rotation_6d_to_matrix", "skew",
     "compose_transforms", "invert_transform", "make_transform", "transform_points",
     "crop_intrinsics", "intrinsics_from_fov", "project", "unproject",

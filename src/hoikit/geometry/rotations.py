@@ -21,6 +21,7 @@ __all__ = [
     "rotation_6d_to_matrix",
     "matrix_to_rotation_6d",
     "skew",
+    "cube_rotations",
 ]
 
 
@@ -212,3 +213,25 @@ def matrix_to_rotation_6d(R: Tensor) -> Tensor:
     """
     _check_last(R, (3, 3), "R")
     return torch.cat([R[..., :, 0], R[..., :, 1]], dim=-1)
+
+
+def cube_rotations(dtype: torch.dtype = torch.float32, device: torch.device | str | None = None) -> Tensor:
+    """The 24 rotations of the cube (the signed permutation matrices of determinant +1), a group.
+
+    Ordered by rotation angle (identity, then the six 90° turns about the axes, the eight 120° turns
+    about the body diagonals, the nine 180° turns), ties in a fixed order, so that the first ``n`` are
+    a deterministic, well-spread set of starting orientations for a multi-start fit.
+
+    Returns:
+        (24, 3, 3) rotation matrices.
+    """
+    mats = []
+    for perm in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
+        for signs in range(8):
+            M = torch.zeros(3, 3, dtype=torch.float64)
+            for row, col in enumerate(perm):
+                M[row, col] = -1.0 if (signs >> row) & 1 else 1.0
+            if torch.det(M) > 0:
+                mats.append(M)
+    mats.sort(key=lambda M: -float(torch.trace(M)))  # trace = 1 + 2 cos(angle); sort is stable
+    return torch.stack(mats).to(dtype=dtype, device=device)
