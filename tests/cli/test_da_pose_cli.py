@@ -309,7 +309,7 @@ def test_predict_errors_are_clear(tmp_path, ckpt, photo, capsys):
 def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, capsys):
     runs = {}
     for name, extra in (("eq6", ["--refinement", "eq6"]), ("held", ["--refinement", "eq6", "--refine-hold-depth"]),
-                        ("adam", ["--refinement", "adam"]), ("own", [])):
+                        ("adam", ["--refinement", "adam"]), ("adam24", ["--refinement", "adam24"]), ("own", [])):
         out = tmp_path / name
         assert main(["eval", "da-pose", "--ckpt", str(ckpt), "--data", str(folders["paired"]), "--out", str(out),
                      "--limit", "2", "--report", "0", *extra]) == 0
@@ -317,11 +317,13 @@ def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, cap
     capsys.readouterr()
     assert runs["eq6"]["refine_depth"] is True and runs["held"]["refine_depth"] is False
     assert runs["eq6"]["refinement"] == {"refine_optimizer": "gd", "refine_steps": 50, "refine_gamma": 0.01,
-                                         "refine_confidence": False, "refine_depth": True}
+                                         "refine_confidence": False, "refine_depth": True, "refine_starts": 1}
     # the checkpoint's own: the cpu-tiny preset's recipe (adam), with the fixture's 2 steps
     assert runs["own"]["refinement"] == {**runs["adam"]["refinement"], "refine_steps": 2}
     assert runs["adam"]["refinement"] == {"refine_optimizer": "adam", "refine_steps": 100, "refine_gamma": 0.02,
-                                          "refine_confidence": True, "refine_depth": False}
+                                          "refine_confidence": True, "refine_depth": False, "refine_starts": 1}
+    assert runs["adam24"]["refinement"] == {**runs["adam"]["refinement"], "refine_starts": 24}
+    assert runs["adam24"]["metrics"]["no_refine"] == runs["adam"]["metrics"]["no_refine"]
     assert runs["adam"]["metrics"]["no_refine"] == runs["eq6"]["metrics"]["no_refine"]
     assert runs["adam"]["metrics"]["refined"] != runs["held"]["metrics"]["refined"]
     # the same p(0), a different p(T)

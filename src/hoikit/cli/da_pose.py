@@ -71,7 +71,8 @@ def _refinement_fields(cfg) -> dict:
 
 def _refinement_text(cfg) -> str:
     return (f"{cfg.refine_optimizer}, T={cfg.refine_steps}, step {cfg.refine_gamma:g}"
-            f"{', confidence weights' if cfg.refine_confidence else ''}{', depth held' if not cfg.refine_depth else ''}")
+            f"{', confidence weights' if cfg.refine_confidence else ''}{', depth held' if not cfg.refine_depth else ''}"
+            f"{f', {cfg.refine_starts} starts' if cfg.refine_starts > 1 else ''}")
 
 
 def _apply_refinement(net, args: argparse.Namespace) -> None:
@@ -90,7 +91,9 @@ def _add_refinement_arg(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--refinement", choices=sorted(REFINEMENTS), default=None,
                    help="test-time refinement recipe: eq6 (the paper's Eq. 6: steepest descent, T=50, gamma=0.01) "
-                        "or adam (ours: Adam, T=100, lr 0.02, heatmap-confidence weights, depth held); "
+                        "or adam (ours: Adam, T=100, lr 0.02, heatmap-confidence weights, depth held) "
+                        "or adam24 (adam from 24 starting rotations, the least-energy one kept: better "
+                        "Procrustes error, worse root-relative error under severe occlusion); "
                         "default: the checkpoint's own settings")
 
 

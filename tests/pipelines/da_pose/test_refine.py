@@ -1,9 +1,10 @@
 import pytest
 import torch
 
-from hoikit.geometry import intrinsics_from_fov, project
+from hoikit.geometry import cube_rotations, intrinsics_from_fov, matrix_to_axis_angle, project
 from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, infer, refine_params, reprojection_energy
-from hoikit.pipelines.da_pose.refine import REFINEMENTS, refine_weights
+from hoikit.pipelines.da_pose.model import ANCHOR_JOINT
+from hoikit.pipelines.da_pose.refine import REFINEMENTS, refine_weights, rotated_starts
 
 
 def _known_hand(B=4, S=64, seed=1):
@@ -114,7 +115,61 @@ def test_confidence_weights():
             refine_params(hme, p0, target, K, S, steps=1, weights=bad)
 
 
+@pytest.mark.parametrize("rotation", ["axis_angle", "6d"])
+def test_rotated_starts_turn_the_hand_about_the_anchor_joint(rotation):
+    cfg = DAPoseConfig(rotation=rotation)
+    hme = DAPoseNet(cfg).hme
+    B, S = 3, 64
+    K = intrinsics_from_fov(40.0, (S, S)).repeat(B, 1, 1)
+    g = torch.Generator().manual_seed(3)
+    p = 0.3 * torch.randn(B, hme.layout.dim, generator=g, dtype=torch.float64)
+    hme = hme.double()
+    Q = cube_rotations(torch.float64)
+    starts = rotated_starts(hme, p, Q)
+    assert starts.shape == (B, 24, hme.layout.dim)
+    n = hme.layout.rotation
+    assert torch.equal(starts[..., n:], p[:, None, n:].expand(B, 24, -1))  # articulation, shape, camera kept
+    with torch.no_grad():
+        J = hme.decode(p, K, S).joints
+        for h in (0, 1, 9, 23):
+            Jh = hme.decode(starts[:, h], K, S).joints
+            anchor = J[:, ANCHOR_JOINT:ANCHOR_JOINT + 1]
+            want = anchor + (J - anchor) @ Q[h].T
+            assert torch.allclose(Jh, want, atol=1e-9), (h, (Jh - want).abs().max())
+    with pytest.raises(ValueError, match="rotations"):
+        rotated_starts(hme, p, Q[:, :2])
+
+
+def test_multistart_refinement_undoes_a_flipped_rotation():
+    """A start 180 degrees off: one start stays in a wrong minimum; 24 starts include the turn that undoes
+    it (its own inverse) and keep it, with the least final energy, on the same path as refined alone."""
+    hme, p0, target, K, S = _known_hand(B=3)
+    Q = cube_rotations(torch.float64)
+    flip = 20  # a 180-degree turn
+    assert torch.allclose(matrix_to_axis_angle(Q[flip]).norm(), torch.tensor(torch.pi, dtype=torch.float64))
+    bad = rotated_starts(hme, p0, Q[flip:flip + 1])[:, 0]
+    rec = dict(steps=100, gamma=0.02, hold_depth=True, optimizer="adam")
+    one = refine_params(hme, bad, target, K, S, **rec)
+    many = refine_params(hme, bad, target, K, S, starts=24, **rec)
+    assert torch.equal(one.start, torch.zeros(3, dtype=torch.long)) and many.params.shape == (3, 61)
+    assert torch.equal(many.start, torch.full((3,), flip)), many.start
+    assert many.energy.shape == (101, 3) and (many.energy[-1] < 0.1 * one.energy[-1]).all(), (one.energy[-1], many.energy[-1])
+    undone = rotated_starts(hme, bad, Q[flip:flip + 1])[:, 0]
+    alone = refine_params(hme, undone, target, K, S, **rec)
+    assert torch.allclose(many.params, alone.params, atol=1e-5, rtol=0)
+    assert torch.allclose(many.energy, alone.energy, atol=1e-7, rtol=1e-4)
+    # kept: the least final energy of all 24 (here, every start refined on its own)
+    all24 = rotated_starts(hme, bad, Q).reshape(72, -1)
+    each = refine_params(hme, all24, target.repeat_interleave(24, 0), K.repeat_interleave(24, 0), S, **rec)
+    assert torch.equal(each.energy[-1].view(3, 24).argmin(1), many.start)
+    for bad_n in (0, 25):
+        with pytest.raises(ValueError, match="starts"):
+            refine_params(hme, p0, target, K, S, starts=bad_n)
+
+
 def test_refinement_settings_are_validated():
+    with pytest.raises(ValueError, match="refine_starts"):
+        DAPoseConfig(refine_starts=0)
     with pytest.raises(ValueError, match="refine_optimizer"):
         DAPoseConfig(refine_optimizer="sgd")
     assert DAPoseConfig().refine_optimizer == "gd" and not DAPoseConfig().refine_confidence  # the paper's Eq. 6
@@ -146,6 +201,9 @@ def test_infer_outputs(tiny_batch):
     adam = infer(net, x, K)
     assert torch.equal(adam.params[:, d], adam.params_init[:, d]) and adam.energy.shape == (4, 2)
     assert torch.allclose(adam.params_init, pred.params_init) and not torch.allclose(adam.params, held.params)
+    net.cfg = cfg.replace(**{**REFINEMENTS["adam24"], "refine_steps": 3})
+    many = infer(net, x, K)  # start 0 is adam's own path, so the kept start ends no higher
+    assert many.energy.shape == (4, 2) and (many.energy[-1] <= adam.energy[-1] * (1 + 1e-5)).all()
     net.cfg = cfg
     plain = infer(net, x, K, refine=False)
     assert torch.equal(plain.params, plain.params_init) and plain.energy.shape == (1, 2)

@@ -201,6 +201,16 @@ class DAPoseConfig:
     """Weight each joint of Eq. 6's energy by its heatmap peak value, normalised to mean 1 per
     sample (:func:`~hoikit.pipelines.da_pose.refine.refine_weights`; not in the paper: Eq. 6 has
     unit weights)."""
+    refine_starts: int = 1
+    """Starts of the refinement (1: from p(0) alone, the paper). With n > 1, p(0)'s global rotation
+    is also turned by the first n - 1 non-identity rotations of the cube
+    (:func:`hoikit.geometry.cube_rotations`; camera frame, about the anchor joint), every start is
+    refined alike and the one of least final energy is kept (not in the paper: a 2D energy cannot
+    undo a wrong initial rotation, and the estimators' rotations are off by 40-100 degrees). Measured
+    on the shipped model with the ``adam`` recipe (docs/reproduction.md, seed 000, session 20), 24
+    starts lower the Procrustes error on every test set (-1.5 to -3.4 mm) but not the root-relative
+    error (held-out HOI -2.0, hand-only -2.7, both within their intervals; severe occlusion +5.9
+    worse), at 2.8-3.3 times the evaluation time: not a preset's default."""
     eval_refine: bool = True
     """Evaluate with the refinement (the metrics without it are reported as well)."""
 
@@ -245,6 +255,8 @@ class DAPoseConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.refine_optimizer not in REFINE_OPTIMIZERS:
             raise ValueError(f"refine_optimizer must be one of {REFINE_OPTIMIZERS} ('gd': Eq. 6), got {self.refine_optimizer!r}")
+        if not 1 <= self.refine_starts <= 24:
+            raise ValueError(f"refine_starts must be in 1..24 (the rotations of the cube), got {self.refine_starts}")
         for name in ("pretrain_steps", "refine_steps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -295,12 +307,16 @@ REFINE_OPTIMIZERS = ("gd", "adam")
 #: "eq6" is the paper's (Sec. 3.5: steepest descent, T = 50, gamma = 0.01, unit weights, every entry
 #: of p moves); "adam" is ours, the ``cpu`` preset's (not in the paper; chosen on 96 + 96 validation
 #: images, never the test sets; on the held-out HOI test set it lowers the shipped model's
-#: root-relative error by 10.5 mm where Eq. 6 lowers it by 1.6: docs/reproduction.md, seed 000, session 19).
+#: root-relative error by 10.5 mm where Eq. 6 lowers it by 1.6: docs/reproduction.md, seed 000, session 19);
+#: "adam24" is "adam" from 24 starting rotations (``refine_starts``; session 20: better Procrustes
+#: error, worse root-relative error under severe occlusion; no preset uses it).
 REFINEMENTS = {
-    "eq6": dict(refine_optimizer="gd", refine_steps=50, refine_gamma=0.01, refine_confidence=False, refine_depth=True),
+    "eq6": dict(refine_optimizer="gd", refine_steps=50, refine_gamma=0.01, refine_confidence=False, refine_depth=True,
+                refine_starts=1),
     "adam": dict(refine_optimizer="adam", refine_steps=100, refine_gamma=0.02, refine_confidence=True,
-                 refine_depth=False),
+                 refine_depth=False, refine_starts=1),
 }
+REFINEMENTS["adam24"] = dict(REFINEMENTS["adam"], refine_starts=24)
 
 
 def _cpu_tiny() -> DAPoseConfig:

@@ -22,6 +22,9 @@ Not in the paper: ``DAPoseConfig.refine_optimizer = "adam"`` runs the same energ
 by its heatmap peak (normalised to mean 1 per sample). Steepest descent with a step that is
 stable for every sample moves p little in 50 steps; Adam's per-entry step sizes reach the heatmap
 peaks' 2D positions much further (docs/reproduction.md, seed 000, session 19).
+``refine_starts = n > 1`` (not in the paper) also starts the same refinement from p(0) with its
+global rotation turned by the first n - 1 non-identity rotations of the cube
+(:func:`rotated_starts`) and keeps, per sample, the start of least final energy.
 """
 
 from __future__ import annotations
@@ -32,12 +35,14 @@ import torch
 from torch import Tensor
 
 from ...geometry.camera import project
+from ...geometry.rotations import (axis_angle_to_matrix, cube_rotations, matrix_to_axis_angle,
+                                   matrix_to_rotation_6d, rotation_6d_to_matrix)
 from ...nn.heatmaps import heatmap_argmax
 from .config import REFINE_OPTIMIZERS, REFINEMENTS
 from .model import DAPoseNet, HandMeshEstimator, check_inputs
 
-__all__ = ["REFINE_OPTIMIZERS", "REFINEMENTS", "RefineResult", "refine_params", "refine_weights", "refine_to_heatmaps",
-           "DAPosePrediction", "infer"]
+__all__ = ["REFINE_OPTIMIZERS", "REFINEMENTS", "RefineResult", "refine_params", "rotated_starts", "refine_weights",
+           "refine_to_heatmaps", "DAPosePrediction", "infer"]
 
 
 @dataclass
@@ -46,11 +51,15 @@ class RefineResult:
 
     Attributes:
         params: (B, P) p(T).
-        energy: (T + 1, B) E(p(t)) per step, crop-side units squared (``energy[0]`` at p(0)).
+        energy: (T + 1, B) E(p(t)) per step, crop-side units squared (``energy[0]`` at p(0), or at
+            the kept start's p).
+        start: (B,) long, the kept start (an index into :func:`hoikit.geometry.cube_rotations`;
+            0 is p(0) itself, and every entry is 0 with a single start).
     """
 
     params: Tensor
     energy: Tensor
+    start: Tensor | None = None
 
 
 def reprojection_energy(hme: HandMeshEstimator, p: Tensor, target: Tensor, K: Tensor, image_size: int,
@@ -63,9 +72,30 @@ def reprojection_energy(hme: HandMeshEstimator, p: Tensor, target: Tensor, K: Te
     return e.sum(-1)
 
 
+def rotated_starts(hme: HandMeshEstimator, p: Tensor, rotations: Tensor) -> Tensor:
+    """(B, P) parameters, (H, 3, 3) rotations Q -> (B, H, P): ``p`` with its global rotation R
+    replaced by ``Q_h R``, which turns the decoded hand by ``Q_h`` in the camera frame about the anchor
+    joint (the camera entries place that joint; articulation and shape are kept). Works for the
+    axis-angle and the 6D rotation entries of :class:`ParamLayout`."""
+    B, H = p.shape[0], rotations.shape[0]
+    if rotations.shape[1:] != (3, 3):
+        raise ValueError(f"rotations must be (H, 3, 3), got {tuple(rotations.shape)}")
+    n = hme.layout.rotation
+    rot = p[:, :n].to(torch.float64)
+    Q = rotations.to(torch.float64)
+    if n == 6:
+        eye6 = torch.tensor([1.0, 0, 0, 0, 1.0, 0], dtype=torch.float64, device=p.device)
+        turned = matrix_to_rotation_6d(Q[None] @ rotation_6d_to_matrix(rot + eye6)[:, None]) - eye6
+    else:
+        turned = matrix_to_axis_angle(Q[None] @ axis_angle_to_matrix(rot)[:, None])
+    out = p[:, None].expand(B, H, p.shape[1]).clone()
+    out[..., :n] = turned.to(p.dtype)
+    return out
+
+
 def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
                   gamma: float = 0.01, weights: Tensor | None = None, hold_depth: bool = False,
-                  optimizer: str = "gd") -> RefineResult:
+                  optimizer: str = "gd", starts: int = 1) -> RefineResult:
     """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``
     (``optimizer="gd"``), or ``steps`` Adam updates of learning rate ``gamma`` on the same energy
     (``"adam"``, default betas; not in the paper).
@@ -83,6 +113,10 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
             moves every entry (``DAPoseConfig.refine_depth``).
         optimizer: one of :data:`REFINE_OPTIMIZERS`. Every sample's descent is independent of the
             others' under both (Adam's moments are per entry).
+        starts: 1 (from p0 alone), or up to 24: also from p0 turned by the next ``starts - 1``
+            rotations of :func:`~hoikit.geometry.cube_rotations` (:func:`rotated_starts`); every start
+            is refined alike, and per sample the one of least final energy is kept (ties: the
+            earlier start, p0 first; a start whose energy is not finite is never kept unless all are).
 
     Returns:
         :class:`RefineResult`. Runs with gradients enabled even under ``torch.no_grad()``; the
@@ -97,6 +131,17 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         raise ValueError(f"optimizer must be one of {REFINE_OPTIMIZERS}, got {optimizer!r}")
     if weights is not None and (weights.shape != (B, 21) or not torch.isfinite(weights).all() or (weights < 0).any()):
         raise ValueError(f"weights must be (B, 21) = ({B}, 21), finite and >= 0, got {tuple(weights.shape)}")
+    if not 1 <= starts <= 24:
+        raise ValueError(f"starts must be in 1..24 (the rotations of the cube), got {starts}")
+    if starts > 1:
+        starts_p = rotated_starts(hme, p0.detach(), cube_rotations(torch.float64, p0.device)[:starts])
+        rep = lambda t: None if t is None else t.repeat_interleave(starts, 0)  # noqa: E731
+        res = refine_params(hme, starts_p.reshape(B * starts, -1), rep(target), rep(K), image_size, steps, gamma,
+                            rep(weights), hold_depth, optimizer)
+        final = torch.nan_to_num(res.energy[-1].view(B, starts), nan=float("inf"))
+        best = final.argmin(1)  # the first minimum: the earlier start wins ties
+        pick = torch.arange(B, device=p0.device) * starts + best
+        return RefineResult(params=res.params[pick], energy=res.energy[:, pick], start=best)
     target, K = target.detach(), K.detach()
     moves = torch.ones((p0.shape[1],), dtype=p0.dtype, device=p0.device)
     if hold_depth:
@@ -117,7 +162,8 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         p = p.detach()
         with torch.no_grad():
             history.append(reprojection_energy(hme, p, target, K, image_size, weights))
-    return RefineResult(params=p.detach(), energy=torch.stack(history))
+    return RefineResult(params=p.detach(), energy=torch.stack(history),
+                        start=torch.zeros(B, dtype=torch.long, device=p0.device))
 
 
 def refine_weights(confidence: Tensor) -> Tensor:
@@ -225,4 +271,4 @@ def refine_to_heatmaps(net: DAPoseNet, p0: Tensor, points: Tensor, confidence: T
     weights = refine_weights(confidence) if cfg.refine_confidence else None
     return refine_params(net.hme, p0, points, K, cfg.image_size, cfg.refine_steps if steps is None else steps,
                          cfg.refine_gamma if gamma is None else gamma, weights=weights,
-                         hold_depth=not cfg.refine_depth, optimizer=cfg.refine_optimizer)
+                         hold_depth=not cfg.refine_depth, optimizer=cfg.refine_optimizer, starts=cfg.refine_starts)
