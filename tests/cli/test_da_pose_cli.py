@@ -107,7 +107,7 @@ def test_eval_end_to_end(tmp_path, ckpt, folders, capsys):
     ps = d["per_sample"]
     assert set(ps) == {"refined", "no_refine", "init_mesh", "init_refined", "occlusion"} and len(ps["occlusion"]) == 3
     for v in ("refined", "init_mesh"):
-        for k in ("mpjpe_mm", "mpjpe_root_mm"):
+        for k in ("mpjpe_mm", "mpjpe_root_mm", "mpjpe_pa_mm"):
             assert np.mean(ps[v][k]) == pytest.approx(d["metrics"][v][k], rel=1e-6), (v, k)
     png = np.asarray(Image.open(out / "pck.png"))
     assert png.shape[0] > 200 and png.std() > 5

@@ -14,7 +14,7 @@ from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, DAPosePipeline, co
 from hoikit.pipelines.da_pose.data import DomainDataset
 from hoikit.pipelines.da_pose.evaluate import (
     OCCLUSION_BINS, VARIANTS, EvalDataset, config_from_checkpoint, evaluate_predictions, joint_metrics, metric_table,
-    net_from_checkpoint, occlusion_levels, occlusion_table, run_evaluation,
+    net_from_checkpoint, occlusion_levels, occlusion_table, procrustes_error_mm, run_evaluation,
 )
 from hoikit.metrics.pose import mpjpe
 from hoikit.train import TrainConfig, config_to_dict
@@ -329,10 +329,18 @@ def test_per_sample_errors_skip_unannotated_joints_and_a_missing_wrist():
     valid = np.ones(j.shape[:2], bool)
     valid[0, 0] = False  # sample 0 has no wrist label: no root-relative error for it
     valid[1, 5:] = False
+    valid[2, 2:] = False  # two joints: no similarity fit
     run = EvalRun(evaluation=None, arrays={"gt3d": j, "pred3d_refined": pred, "valid": valid}, examples={}, seconds=0.0)
     ps = run.per_sample()["refined"]
     assert ps["mpjpe_mm"] == pytest.approx([10 * np.sqrt(3)] * len(j))
     assert ps["mpjpe_root_mm"][0] is None and ps["mpjpe_root_mm"][1] == pytest.approx(0.0, abs=1e-9)
+    # a translated hand is undone by the similarity fit; the samples with >= 3 joints average to the metric's
+    assert ps["mpjpe_pa_mm"][2] is None and ps["mpjpe_pa_mm"][0] == pytest.approx(0.0, abs=1e-4)  # the fit's 1e-8 guard
+    scale = j.copy()
+    scale[:, :, 0] *= 1.3  # not a similarity: a per-sample Procrustes error that the mean must reproduce
+    ps2 = EvalRun(evaluation=None, arrays={"gt3d": j, "pred3d_refined": scale}, examples={}, seconds=0.0).per_sample()
+    assert np.mean(ps2["refined"]["mpjpe_pa_mm"]) == pytest.approx(procrustes_error_mm(scale, j, np.ones(j.shape[:2], bool)))
+    assert min(ps2["refined"]["mpjpe_pa_mm"]) > 0.1
 
 
 def test_parameter_spread_by_hand_and_in_a_run(paired):

@@ -454,8 +454,9 @@ class EvalRun:
     def per_sample(self) -> dict[str, Any]:
         """Per-sample scores for paired comparisons of two models on the same set
         (:func:`hoikit.metrics.paired_difference`): ``{variant: {"mpjpe_mm": [N], "mpjpe_root_mm":
-        [N]}}`` (mean over the sample's annotated joints; None where it has none) and ``occlusion``
-        ([N] hidden fraction, None where unknown)."""
+        [N], "mpjpe_pa_mm": [N]}}`` (mean over the sample's annotated joints; None where it has none,
+        root-relative needs the wrist, Procrustes three joints) and ``occlusion`` ([N] hidden
+        fraction, None where unknown)."""
         a = self.arrays
         valid = a.get("valid")
         out: dict[str, Any] = {}
@@ -466,8 +467,9 @@ class EvalRun:
             row = {}
             n = len(a[k])
             vis = np.ones((n, 21), bool) if valid is None else np.asarray(valid, bool)
-            for name, align in (("mpjpe_mm", "none"), ("mpjpe_root_mm", "root")):
-                keep = vis[:, 0] if align == "root" else np.ones(n, bool)  # root-relative needs the wrist
+            for name, align in (("mpjpe_mm", "none"), ("mpjpe_root_mm", "root"), ("mpjpe_pa_mm", "procrustes")):
+                # root-relative needs the wrist; a similarity fit needs three joints
+                keep = {"root": vis[:, 0], "procrustes": vis.sum(1) >= 3}.get(align, np.ones(n, bool))
                 e = np.full((n, 21), np.nan)
                 if keep.any():
                     e[keep] = per_joint_errors(a[k][keep], a["gt3d"][keep], align, visible=vis[keep])
