@@ -158,7 +158,7 @@ def test_multistart_refinement_undoes_a_flipped_rotation():
     alone = refine_params(hme, undone, target, K, S, **rec)
     assert torch.allclose(many.params, alone.params, atol=1e-5, rtol=0)
     assert torch.allclose(many.energy, alone.energy, atol=1e-7, rtol=1e-4)
-    # kept: the least final energy of all 24 (here, every start refined on its own)
+    # kept: the least final energy of the 24 (refined here outside refine_params, as one batch)
     all24 = rotated_starts(hme, bad, Q).reshape(72, -1)
     each = refine_params(hme, all24, target.repeat_interleave(24, 0), K.repeat_interleave(24, 0), S, **rec)
     assert torch.equal(each.energy[-1].view(3, 24).argmin(1), many.start)
