@@ -76,6 +76,27 @@ def test_eval_compare_prints_paired_differences_and_writes_json(tmp_path, capsys
     assert "only 0 sample(s) satisfy" in capsys.readouterr().err
 
 
+def test_eval_ablation_tabulates_variants_against_the_base(tmp_path, capsys):
+    x = np.linspace(1.0, 3.0, 20)
+    full = _metrics_json(tmp_path / "full", {"cd_hand_cm2": list(x), "eh_cm": list(x / 2)})
+    nomam = _metrics_json(tmp_path / "nomam", {"cd_hand_cm2": list(x + 0.5), "eh_cm": list(x / 2 + np.sin(x * 7))})
+    rgb = _metrics_json(tmp_path / "rgb", {"cd_hand_cm2": list(x + 4.0), "eh_cm": list(x / 2 + 1.0)})
+    argv = ["eval", "ablation", f"full={full}", f"w/o MAM={nomam / 'metrics.json'}", str(rgb), "--key", "eh", "--key", "cd_hand",
+            "--json", str(tmp_path / "ab.json")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "| variant | gcn/eh_cm | gcn/cd_hand_cm2 |" in out and "| full (means) | 1.000 | 2.000 |" in out
+    assert "| w/o MAM | " in out and "| rgb | **+1.00** [+1.00, +1.00] | **+4.00** [+4.00, +4.00] |" in out
+    doc = json.loads((tmp_path / "ab.json").read_text())
+    assert doc["scores"] == ["gcn/eh_cm", "gcn/cd_hand_cm2"] and doc["base"] == "full"
+    assert doc["rows"][1]["cells"]["gcn/cd_hand_cm2"]["diff"] == pytest.approx(4.0)
+    other = _metrics_json(tmp_path / "o", {"cd_hand_cm2": list(x), "eh_cm": list(x)}, data="data/elsewhere")
+    assert main(["eval", "ablation", str(full), str(other)]) == 2
+    assert "o and the base full were evaluated on different data" in capsys.readouterr().err
+    assert main(["eval", "ablation", str(full), str(tmp_path / "missing")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
 def test_eval_compare_errors_are_clear(tmp_path, capsys):
     a = _metrics_json(tmp_path / "a", {"s": [1.0, 2.0]})
     other = _metrics_json(tmp_path / "o", {"s": [1.0, 3.0]}, data="data/elsewhere")

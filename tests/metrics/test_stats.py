@@ -1,9 +1,9 @@
-"""Paired bootstrap differences: analytic limits, coverage of a known mean, NaN handling, errors."""
+"""Paired bootstrap differences: analytic limits, coverage of a known mean, NaN handling, errors; ablation tables."""
 
 import numpy as np
 import pytest
 
-from hoikit.metrics import compare_per_sample, paired_difference, per_sample_scores
+from hoikit.metrics import ablation_table, compare_per_sample, paired_difference, per_sample_scores
 
 
 def test_constant_difference_has_a_zero_width_interval():
@@ -135,3 +135,49 @@ def test_prefixes_pair_one_documents_meshes_with_anothers():
     assert compare_per_sample(a, b, a_prefix="gcn/", b_prefix="gcn").rows[0].diff.mean == pytest.approx(0.0)
     with pytest.raises(ValueError, match="share no per-sample score"):
         compare_per_sample(a, b, a_prefix="sdf", b_prefix="sdf")
+
+
+def test_ablation_table_cells_are_each_variants_paired_difference_to_the_base():
+    rng = np.random.default_rng(5)
+    x = rng.normal(5, 1, 30)
+    occ = list(np.linspace(0, 1, 30))
+    base = _doc({"cd_hand_cm2": list(x), "eh": list(x / 2), "occ": occ})
+    v1 = _doc({"cd_hand_cm2": list(x + 2.0), "eh": list(x / 2 + rng.normal(0, 0.1, 30)), "occ": occ})
+    v2 = _doc({"cd_hand_cm2": list(x), "occ": occ, "extra": [1.0] * 30})  # the hand Chamfer equal to the base's, no eh
+    t = ablation_table(base, [("v1", v1), ("v2", v2)], base_name="full")
+    # occ is a property of the samples (equal everywhere), extra a score the base lacks: no columns.
+    assert t.scores == ["gcn/cd_hand_cm2", "gcn/eh"] and [r.name for r in t.rows] == ["v1", "v2"]
+    assert t.base_means == pytest.approx({"gcn/cd_hand_cm2": x.mean(), "gcn/eh": x.mean() / 2})
+    c1 = {r.name: r.diff for r in compare_per_sample(v1, base).rows}
+    assert t.rows[0].cells == c1
+    d = t.rows[0].cells["gcn/cd_hand_cm2"]
+    assert (d.mean, d.lo, d.hi, d.n) == (pytest.approx(2.0), pytest.approx(2.0), pytest.approx(2.0), 30) and d.significant
+    same = t.rows[1].cells["gcn/cd_hand_cm2"]  # equal in every sample: a zero difference, not a missing cell
+    assert (same.mean, same.lo, same.hi, same.n, same.significant) == (0.0, 0.0, 0.0, 30, False)
+    assert t.rows[1].cells["gcn/eh"] is None
+    md = t.markdown().splitlines()
+    assert md[0] == "| variant | gcn/cd_hand_cm2 | gcn/eh |"
+    assert md[2].startswith(f"| full (means) | {x.mean():.3f} | ")
+    assert md[3].startswith("| v1 | **+2.00** [+2.00, +2.00] | ") and md[4].endswith(" | – |")
+    assert md[4].startswith("| v2 | +0.00 [+0.00, +0.00] | ")
+
+
+def test_ablation_table_keys_order_the_columns_and_where_selects_samples():
+    x = np.arange(20, dtype=float)
+    occ = list(np.linspace(0, 1, 20))
+    base = _doc({"a_cm": list(x), "b_cm": list(x), "occ": occ})
+    var = _doc({"a_cm": list(x + np.where(x >= 10, 1.0, 0.0)), "b_cm": list(x + 3.0), "occ": occ})
+    assert ablation_table(base, [("v", var)], keys=["b_", "a_"]).scores == ["gcn/b_cm", "gcn/a_cm"]
+    t = ablation_table(base, [("v", var)], keys=["a_"], where=["gcn/occ>=0.5"])
+    assert t.base_means["gcn/a_cm"] == pytest.approx(x[10:].mean())
+    assert t.rows[0].cells["gcn/a_cm"].mean == pytest.approx(1.0) and t.rows[0].cells["gcn/a_cm"].n == 10
+
+
+def test_ablation_table_errors_are_clear():
+    base = _doc({"s": [1.0, 2.0, 3.0]})
+    with pytest.raises(ValueError, match="at least one variant"):
+        ablation_table(base, [])
+    with pytest.raises(ValueError, match="variant 'v' against the base .* 2 samples in A and 3 in B"):
+        ablation_table(base, [("v", _doc({"s": [1.0, 2.0]}))])
+    with pytest.raises(ValueError, match="nothing to tabulate"):
+        ablation_table(base, [("v", _doc({"s": [1.0, 2.0, 3.0]}))])

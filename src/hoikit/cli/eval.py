@@ -63,15 +63,20 @@ def _load_doc(path: Path) -> dict:
     return doc
 
 
+def _check_same_samples(a: dict, b: dict, what: str) -> None:
+    for k in ("data", "samples"):
+        if k in a and k in b and a[k] != b[k]:
+            raise ValueError(f"{what} were evaluated on different {k} ({a[k]!r} vs {b[k]!r}); paired differences need "
+                             "the same samples in the same order (pass --ignore-data if they are the same samples under "
+                             "another path)")
+
+
 def _compare(args: argparse.Namespace) -> int:
     from ..metrics.stats import compare_per_sample
 
     a, b = _load_doc(args.a), _load_doc(args.b)
-    for k in ("data", "samples"):
-        if k in a and k in b and a[k] != b[k] and not args.ignore_data:
-            raise ValueError(f"A and B were evaluated on different {k} ({a[k]!r} vs {b[k]!r}); paired differences need "
-                             "the same samples in the same order (pass --ignore-data if they are the same samples under "
-                             "another path)")
+    if not args.ignore_data:
+        _check_same_samples(a, b, "A and B")
     c = compare_per_sample(a, b, args.key, level=args.level, resamples=args.resamples, where=args.where,
                            a_prefix=args.a_prefix, b_prefix=args.b_prefix)
     pct = f"{100 * args.level:g} %"
@@ -101,11 +106,53 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _named(arg: str) -> tuple[str, Path]:
+    """``NAME=PATH`` or ``PATH`` (named by its folder: the folder of a metrics.json, or the folder itself)."""
+    name, sep, path = arg.partition("=")
+    if sep and name and path:
+        return name, Path(path)
+    p = Path(arg)
+    return (p.parent.name if p.suffix == ".json" else p.name) or str(p), p
+
+
+def _ablation(args: argparse.Namespace) -> int:
+    from ..metrics.stats import ablation_table
+
+    base_name, base_path = _named(args.base)
+    base = _load_doc(base_path)
+    variants = []
+    for v in args.variants:
+        name, path = _named(v)
+        doc = _load_doc(path)
+        if not args.ignore_data:
+            _check_same_samples(doc, base, f"{name} and the base {base_name}")
+        variants.append((name, doc))
+    t = ablation_table(base, variants, args.key, level=args.level, resamples=args.resamples, where=args.where,
+                       base_name=base_name)
+    pct = f"{100 * args.level:g} %"
+    print(f"variant - {base_name} ({base_path}), mean [{pct} paired-bootstrap interval]"
+          + (f", samples where {' and '.join(args.where)}" if args.where else "") + "\n")
+    print(t.markdown())
+    print(f"\nBold: the interval excludes 0 ({args.resamples} resamples). –: the variant lacks the score.")
+    if args.json:
+        out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        rows = [{"variant": r.name, "cells": {s: None if c is None else {"diff": c.mean, "lo": c.lo, "hi": c.hi, "pairs": c.n,
+                                                                       "significant": c.significant}
+                                              for s, c in r.cells.items()}} for r in t.rows]
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps({"base": base_name, "base_path": str(base_path), "where": args.where, "level": args.level,
+                                   "scores": t.scores, "base_means": t.base_means, "rows": rows}, indent=2))
+        tmp.replace(out)
+        print(f"wrote {out}")
+    return 0
+
+
 def add_parser(sub) -> None:
     from ..metrics.protocols import PROTOCOLS
 
     p = sub.add_parser("eval", help="score predictions with a benchmark protocol", description="Evaluation commands.")
-    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,compare,da-pose,rgbd-recon}")
+    es = p.add_subparsers(dest="eval_cmd", required=True, metavar="{metrics,compare,ablation,da-pose,rgbd-recon}")
     m = es.add_parser("metrics", help="metrics of predictions vs ground truth (npz files)",
                       description="Score predicted joints / meshes against ground truth with a benchmark's protocol; "
                                   "print a table, write metrics.json and a PCK curve PNG.")
@@ -133,6 +180,23 @@ def add_parser(sub) -> None:
     c.add_argument("--ignore-data", action="store_true", help="compare even if the recorded data paths differ")
     c.add_argument("--json", help="also write the rows to this JSON file")
     c.set_defaults(func=_compare)
+
+    ab = es.add_parser("ablation", help="an ablation table: several variants against one base model",
+                       description="Rows are variants, columns per-sample scores; each cell is the paired difference "
+                                   "variant - base over the same samples with a percentile-bootstrap interval, bold "
+                                   "where it excludes 0 (the layout of seed 001's Tables 5-7). Name a model with "
+                                   "NAME=PATH, else it is named by its folder.")
+    ab.add_argument("base", help="metrics.json (or its folder) of the base model, e.g. the full model: [NAME=]PATH")
+    ab.add_argument("variants", nargs="+", help="metrics.json (or folder) of each variant: [NAME=]PATH")
+    ab.add_argument("--key", action="append", default=[],
+                    help="keep scores whose name contains this (repeatable; the columns follow the keys' order)")
+    ab.add_argument("--where", action="append", default=[], metavar="NAME OP VALUE",
+                    help="only samples where a per-sample list satisfies this, e.g. 'occlusion>=0.6' (repeatable)")
+    ab.add_argument("--level", type=float, default=0.95, help="interval coverage (default 0.95)")
+    ab.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
+    ab.add_argument("--ignore-data", action="store_true", help="tabulate even if the recorded data paths differ")
+    ab.add_argument("--json", help="also write the table to this JSON file")
+    ab.set_defaults(func=_ablation)
 
     from .da_pose import add_eval_parser
     from .rgbd_recon import add_eval_parser as add_rgbd_recon_eval

@@ -14,7 +14,8 @@ from .pose import (
 )
 from .protocols import PROTOCOLS, evaluate
 from .stats import (
-    Comparison, PairedDifference, ScoreComparison, compare_per_sample, paired_difference, per_sample_scores, sample_mask,
+    AblationRow, AblationTable, Comparison, PairedDifference, ScoreComparison, ablation_table, compare_per_sample,
+    paired_difference, per_sample_scores, sample_mask,
 )
 
 __all__ = [
@@ -26,5 +27,5 @@ __all__ = [
     "ALIGNMENTS", "FINGERTIP_JOINTS", "THRESHOLDS_2D_0_30_PX", "THRESHOLDS_3D_0_50_MM", "THRESHOLDS_3D_20_50_MM",
     "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align", "rotation_error_deg",
     "PROTOCOLS", "evaluate", "PairedDifference", "paired_difference", "per_sample_scores", "sample_mask",
-    "ScoreComparison", "Comparison", "compare_per_sample",
+    "ScoreComparison", "Comparison", "compare_per_sample", "AblationRow", "AblationTable", "ablation_table",
 ]

@@ -3,7 +3,8 @@
 Ablation tables at a small budget differ by amounts comparable to the sample-to-sample spread;
 :func:`paired_difference` gives the mean per-sample difference with a percentile-bootstrap
 confidence interval (Efron and Tibshirani, "An Introduction to the Bootstrap", 1993, ch. 13), so a
-table can mark which differences exclude zero.
+table can mark which differences exclude zero. :func:`compare_per_sample` does it for every score
+two evaluations share, :func:`ablation_table` for several variants against one base model.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["PairedDifference", "paired_difference", "per_sample_scores", "sample_mask", "ScoreComparison", "Comparison",
-           "compare_per_sample"]
+           "compare_per_sample", "AblationRow", "AblationTable", "ablation_table"]
 
 
 @dataclass(frozen=True)
@@ -252,3 +253,117 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
         rows.append(ScoreComparison(n, float(x[ok].mean()), float(y[ok].mean()),
                                     paired_difference(x, y, level=level, resamples=resamples, seed=seed)))
     return Comparison(rows, identical, [n for n in sa if n not in sb and pick(n)], [n for n in sb if n not in sa and pick(n)])
+
+
+@dataclass(frozen=True)
+class AblationRow:
+    """One variant of an :class:`AblationTable`.
+
+    Attributes:
+        name: the variant's name.
+        cells: ``{score: variant - base}`` for every column; None where the variant lacks the score
+            or has fewer than two samples where both values are finite.
+    """
+
+    name: str
+    cells: dict[str, PairedDifference | None]
+
+
+@dataclass(frozen=True)
+class AblationTable:
+    """Result of :func:`ablation_table`: every variant against one base model, score by score.
+
+    Attributes:
+        base: the base model's name.
+        scores: the columns, in order.
+        base_means: ``{score: mean}`` of the base over its own finite samples (those the
+            ``where`` conditions keep).
+        rows: one :class:`AblationRow` per variant, in the order given.
+    """
+
+    base: str
+    scores: list[str]
+    base_means: dict[str, float]
+    rows: list[AblationRow]
+
+    def markdown(self) -> str:
+        """The table in Markdown: a row of the base's means, then ``mean [lo, hi]`` per variant,
+        bold where the interval excludes 0, with one number of decimals per column
+        (:meth:`PairedDifference.decimals` of the column's widest need); "–" for a missing cell."""
+        dec = {s: max([c.decimals() for r in self.rows if (c := r.cells[s]) is not None] or [2]) for s in self.scores}
+        lines = ["| variant | " + " | ".join(self.scores) + " |", "|---|" + "---|" * len(self.scores),
+                 f"| {self.base} (means) | " + " | ".join(f"{self.base_means[s]:.{dec[s] + 1}f}" for s in self.scores) + " |"]
+        for r in self.rows:
+            cells = ["–" if (c := r.cells[s]) is None else c.format(dec[s]) for s in self.scores]
+            lines.append(f"| {r.name} | " + " | ".join(cells) + " |")
+        return "\n".join(lines)
+
+
+def ablation_table(base: Any, variants: Sequence[tuple[str, Any]], keys: Sequence[str] = (), level: float = 0.95,
+                   resamples: int = 4000, seed: int = 0, where: Sequence[str] = (), base_name: str = "base") -> AblationTable:
+    """An ablation table: each variant's paired difference to one base model, for every shared score.
+
+    The layout of seed 001's Tables 5-7 and seed 000's Fig. 4, with an interval per cell: rows are
+    variants, columns scores, each cell ``variant - base`` over the same samples
+    (:func:`compare_per_sample` of the variant against the base).
+
+    Args:
+        base: the base model's parsed ``metrics.json`` (e.g. the full model).
+        variants: ``(name, document)`` pairs, evaluated on the same samples as ``base``.
+        keys: keep scores whose name contains one of these substrings; the columns follow the
+            order of the first key each matches, then the base document's order. Empty: all.
+        level, resamples, seed, where: as :func:`compare_per_sample`.
+        base_name: the base row's name.
+
+    Returns:
+        :class:`AblationTable`. Columns are the base's scores (after ``keys``) that at least one
+        variant holds, less those equal to the base's in every sample of every variant (sample
+        properties such as the occlusion, not scores of the models).
+
+    Raises:
+        ValueError: no variant, or any error of :func:`compare_per_sample` (different sample
+            counts, no shared score, too few samples for ``where``).
+    """
+    if not variants:
+        raise ValueError("an ablation table needs at least one variant besides the base model")
+    pick = (lambda n: any(k in n for k in keys)) if keys else (lambda n: True)
+    names = [n for n in per_sample_scores(base) if pick(n)]
+    if keys:
+        names.sort(key=lambda n: next(i for i, k in enumerate(keys) if k in n))  # stable: document order within a key
+    comps = []
+    for name, doc in variants:
+        try:
+            comps.append((name, compare_per_sample(doc, base, keys, level, resamples, seed, where)))
+        except ValueError as e:
+            raise ValueError(f"variant {name!r} against the base (A = the variant, B = the base): {e}") from e
+    differs = {r.name for _, c in comps for r in c.rows}
+    scores = [n for n in names if n in differs]
+    if not scores:
+        raise ValueError("every shared score equals the base's in every sample of every variant; nothing to tabulate "
+                         "(are the variants evaluations of other models?)")
+    keep = None
+    for w in where:
+        m = sample_mask(base, w)
+        keep = m if keep is None else keep & m
+    base_scores = per_sample_scores(base)
+    base_means = {}
+    for s in scores:
+        x = np.array([np.nan if v is None else v for v in base_scores[s]], np.float64)
+        x = x[keep] if keep is not None else x
+        base_means[s] = float(np.nanmean(x)) if np.isfinite(x).any() else float("nan")
+    rows = []
+    for name, c in comps:
+        got = {r.name: r.diff for r in c.rows}
+        cells: dict[str, PairedDifference | None] = {}
+        for s in scores:
+            if s in got:
+                cells[s] = got[s]
+            elif s in c.identical:
+                x = np.array([np.nan if v is None else v for v in base_scores[s]], np.float64)
+                x = x[keep] if keep is not None else x
+                n = int(np.isfinite(x).sum())
+                cells[s] = PairedDifference(0.0, 0.0, 0.0, n, float(level)) if n >= 2 else None
+            else:
+                cells[s] = None
+        rows.append(AblationRow(name, cells))
+    return AblationTable(base_name, scores, base_means, rows)
