@@ -2,6 +2,7 @@
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
         [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--band 1]] [--device cpu|cuda]
+    OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bm_rgbd_recon.py --train-step [--presets cpu] [--batch 8] [--reps 3]
 
 Meshing: marching cubes of an SDF on all ``resolution^3`` grid points (:func:`marching_cubes_dense`)
 against the coarse-to-fine extraction that evaluates only cells near the surface
@@ -31,6 +32,12 @@ per-image total is forward + both meshes, the seed's 3.429 s (RTX 4090) is of th
 ``--dense`` also meshes both SDFs on every grid point and reports the speed-up and whether the two
 meshes are the same (identical vertices and faces, and their Chamfer distance): the coarse-to-fine
 guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not be.
+
+Training step (``--train-step``): forward, every loss term and backward of one batch of
+``--batch`` real training frames (the rgbd preset, seed 0, regenerated in a temporary folder) per
+preset, with the vertex-penetration queries running one SDF decoder each (the code) against both
+decoders with one result kept (the naive form, before 2026-12-24); the two are the same to the
+bit (tests), so only the time differs. Median of ``--reps``, the two forms interleaved.
 """
 
 from __future__ import annotations
@@ -226,6 +233,50 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
         print(row, flush=True)
 
 
+def train_step(presets: list[str], batch: int, reps: int, device: str) -> None:
+    from hoikit.data.synth.generate import generate
+    from hoikit.pipelines.rgbd_recon.batch import RGBDDataset, collate, prepare_batch
+    from hoikit.pipelines.rgbd_recon.config import CONFIG_PRESETS
+    from hoikit.pipelines.rgbd_recon.model import RGBDReconNet
+    from hoikit.pipelines.rgbd_recon.pipeline import compute_losses
+
+    dev = torch.device(device)
+    with tempfile.TemporaryDirectory() as d:
+        generate(d, batch, preset="rgbd", seed=0, progress=False, image_size=128)
+        ds = RGBDDataset(d)
+        raw = collate([ds[i] for i in range(batch)])
+    print(f"training step (forward, all loss terms, backward) of {batch} frames on {dev} "
+          f"({torch.get_num_threads()} thread(s)), median of {reps}")
+    print(f"  {'preset':<9} {'size':>5} {'one decoder s':>14} {'both decoders s':>16} {'ratio':>6}")
+    for name in presets:
+        torch.manual_seed(0)
+        cfg = CONFIG_PRESETS[name]()
+        net = RGBDReconNet(cfg).to(dev).train()
+        g = torch.Generator().manual_seed(0)
+        b = prepare_batch(raw, cfg.image_size, cfg.sdf_points, generator=g)
+        b = type(b)(**{k: v.to(dev) if isinstance(v, torch.Tensor) else v for k, v in vars(b).items()})
+        one_decoder = net.sdf
+
+        def both_decoders(points, out, frozen=False, which="both"):  # the naive form: run both, keep one
+            return one_decoder(points, out, frozen=frozen)
+
+        def step():
+            net.zero_grad(set_to_none=True)
+            compute_losses(net, b, cfg)[1].total.backward()
+
+        times = {"one": [], "both": []}
+        for form in ("one", "both"):  # warm-up
+            net.sdf = one_decoder if form == "one" else both_decoders
+            step()
+        for _ in range(reps):
+            for form in ("one", "both"):
+                net.sdf = one_decoder if form == "one" else both_decoders
+                times[form].append(median_seconds(step, 1))
+        net.sdf = one_decoder
+        t1, t2 = float(np.median(times["one"])), float(np.median(times["both"]))
+        print(f"  {name:<9} {cfg.image_size:5d} {t1:14.3f} {t2:16.3f} {t2 / t1:5.2f}x", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", type=int, default=128)
@@ -239,7 +290,12 @@ def main() -> None:
     ap.add_argument("--dense", action="store_true", help="with --ckpt: also mesh densely and compare")
     ap.add_argument("--band", type=float, default=1.0,
                     help="with --ckpt: the coarse-to-fine band, the Lipschitz bound assumed (default 1, the eval's)")
+    ap.add_argument("--train-step", action="store_true", help="time only the training step (one SDF decoder against both)")
+    ap.add_argument("--batch", type=int, default=8, help="frames per training step for --train-step (the cpu preset's 8)")
     args = ap.parse_args()
+    if args.train_step:
+        train_step([p for p in args.presets.split(",") if p], args.batch, args.reps, args.device)
+        return
     if not args.no_network:  # first, so that the CPU's peak RSS is the network's
         network(args.resolution, [p for p in args.presets.split(",") if p], args.device)
     if args.ckpt:

@@ -154,6 +154,32 @@ def test_surface_losses_and_frozen_decoders():
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.scm.parameters())
 
 
+def test_one_decoder_is_the_same_to_the_bit_as_both():
+    """``which="hand"|"object"`` runs one decoder; its values and the gradients they send are
+    those of the full call, exactly, so the training losses are unchanged by it."""
+    torch.manual_seed(0)
+    net = RGBDReconNet(RGBDReconConfig())
+    b, _ = _gt_batch()
+    out = net(b.rgb, b.depth + 0.3, b.K)
+    for which, pts in (("object", out.hand_vertices), ("hand", out.object_vertices)):
+        for frozen in (True, False):
+            grads = []
+            for w in ("both", which):
+                net.zero_grad()
+                v = pts.detach().requires_grad_(True)
+                f = net.sdf(v, out, frozen=frozen, which=w)
+                val = getattr(f, which)
+                assert (f.hand is None) == (w == "object") and (f.object is None) == (w == "hand")
+                val.pow(2).sum().backward(retain_graph=True)
+                grads.append((val.detach(), v.grad.clone(), [None if p.grad is None else p.grad.clone() for p in net.parameters()]))
+            (va, ga, pa), (vb, gb, pb) = grads
+            assert torch.equal(va, vb) and torch.equal(ga, gb) and ga.abs().sum() > 0
+            assert all((x is None and y is None) or torch.equal(x, y) for x, y in zip(pa, pb))
+            assert any(x is not None for x in pa)  # the feature maps (and, unfrozen, the decoder) get gradients
+    with pytest.raises(ValueError, match="which must be 'both', 'hand' or 'object'"):
+        net.sdf(out.hand_vertices, out, which="left")
+
+
 def test_total_loss_weights():
     cfg = RGBDReconConfig(w_3d=2.0, w_vertex=0.5)
     L = total_loss({"pose3d": torch.tensor(3.0), "vertex": torch.tensor(4.0), "sdf": torch.tensor(1.0)}, cfg)

@@ -189,8 +189,8 @@ def surface_losses(model, out, b: RGBDBatch, cfg: RGBDReconConfig) -> dict[str, 
         "penetration": masked_mean(interpenetration(fh, fo), b.has_sdf),
         "contact": masked_mean(contact_loss(fh, fo, cfg.contact_eps_m * M_TO_CM), b.has_sdf),
     }
-    fo_at_hand = model.sdf(out.hand_vertices, out, frozen=True).object
-    fh_at_obj = model.sdf(out.object_vertices, out, frozen=True).hand
+    fo_at_hand = model.sdf(out.hand_vertices, out, frozen=True, which="object").object
+    fh_at_obj = model.sdf(out.object_vertices, out, frozen=True, which="hand").hand
     all_ = torch.ones(b.size, dtype=torch.bool, device=fh.device)
     terms["mesh_penetration"] = masked_mean((F.relu(-fo_at_hand).mean(-1) + F.relu(-fh_at_obj).mean(-1)) * M_TO_CM, all_)
     return terms

@@ -26,10 +26,11 @@ __all__ = ["RGBDReconNet", "RGBDReconOutput", "SDFValues"]
 
 @dataclass
 class SDFValues:
-    """Signed distances (metres, negative inside) at query points: hand (B, N), object (B, N)."""
+    """Signed distances (metres, negative inside) at query points: hand (B, N), object (B, N);
+    None for a decoder not run (:meth:`RGBDReconNet.sdf` with ``which``)."""
 
-    hand: Tensor
-    object: Tensor
+    hand: Tensor | None
+    object: Tensor | None
 
 
 @dataclass
@@ -162,13 +163,15 @@ class RGBDReconNet(nn.Module):
                                f.depth_ref, mesh.hand, mesh.object, mesh.hand_rotation, mesh.hand_center,
                                mesh.object_center, ctx, f.occlusion_map)
 
-    def sdf(self, points: Tensor, out: RGBDReconOutput, frozen: bool = False) -> SDFValues:
+    def sdf(self, points: Tensor, out: RGBDReconOutput, frozen: bool = False, which: str = "both") -> SDFValues:
         """Hand and object signed distances at camera-frame points for the images of ``out``.
 
         Args:
             points: (B, N, 3) metres, camera frame of each image (B as in ``out``).
             out: a forward pass's output.
             frozen: detach the decoders' parameters (see :meth:`SurfaceConstraintModule.forward`).
+            which: ``"both"``, or ``"hand"`` / ``"object"`` to run one decoder (the other field
+                is None; about half the decoder cost).
 
         Returns:
             :class:`SDFValues` (B, N) metres, negative inside.
@@ -178,7 +181,7 @@ class RGBDReconNet(nn.Module):
         """
         if self.scm is None or out.context is None:
             raise ValueError("this model has no SDF decoders (use_scm=False); its meshes are the GCN meshes")
-        h, o = self.scm(points, out.context, frozen=frozen)
+        h, o = self.scm(points, out.context, frozen=frozen, which=which)
         return SDFValues(h, o)
 
     def sdf_fn(self, out: RGBDReconOutput, index: int = 0, which: str = "hand", chunk: int = 65536):
@@ -202,7 +205,7 @@ class RGBDReconNet(nn.Module):
             res = []
             with torch.no_grad():
                 for i in range(0, p.shape[0], chunk):
-                    h, o = self.scm(p[i: i + chunk][None].to(c.K.dtype), one)
+                    h, o = self.scm(p[i: i + chunk][None].to(c.K.dtype), one, which=which)
                     res.append((h if which == "hand" else o)[0])
             return torch.cat(res) if res else p.new_zeros(0)
 

@@ -106,7 +106,8 @@ class SurfaceConstraintModule(nn.Module):
         local = torch.cat([sample_at(m, uv, stride) for m in ctx.maps], -1)
         return torch.cat([ctx.global_feat[:, None].expand(-1, points.shape[1], -1), local], -1)
 
-    def forward(self, points: Tensor, ctx: SDFContext, frozen: bool = False) -> tuple[Tensor, Tensor]:
+    def forward(self, points: Tensor, ctx: SDFContext, frozen: bool = False,
+                which: str = "both") -> tuple[Tensor | None, Tensor | None]:
         """Signed distances of camera-frame points to the predicted hand and object surfaces.
 
         Args:
@@ -114,18 +115,25 @@ class SurfaceConstraintModule(nn.Module):
             ctx: the forward pass's :class:`SDFContext`.
             frozen: use detached module parameters (gradients reach the points and the feature
                 maps only; for losses on predicted vertices that must not move the decoders).
+            which: ``"both"``, or ``"hand"`` / ``"object"`` to run that decoder only (the other
+                output is None; the one computed is the same, to the bit, as with ``"both"``).
 
         Returns:
             ``(hand (B, N), object (B, N))`` metres, negative inside.
         """
+        if which not in ("both", "hand", "object"):
+            raise ValueError(f"which must be 'both', 'hand' or 'object', got {which!r}")
         if points.dim() != 3 or points.shape[-1] != 3 or points.shape[0] != ctx.K.shape[0]:
             raise ValueError(f"points must be (B={ctx.K.shape[0]}, N, 3), got {tuple(points.shape)}")
         if frozen:  # the same computation with every parameter of the module detached
             params = {k: v.detach() for k, v in self.named_parameters()}
-            return functional_call(self, params, (points, ctx), {"frozen": False})
+            return functional_call(self, params, (points, ctx), {"frozen": False, "which": which})
         u = self.cfg.unit_m
         img = self._image_features(points, ctx)
         rot, ch, co = ctx.hand_rotation.detach(), ctx.hand_center.detach(), ctx.object_center.detach()
-        xh = torch.cat([self.feat_hand(img), hand_point_features(points, ch, rot, u)], -1)
-        xo = torch.cat([self.feat_object(img), object_point_features(points, ch, co, u)], -1)
-        return u * self.hand(xh), u * self.object(xo)
+        h = o = None
+        if which != "object":
+            h = u * self.hand(torch.cat([self.feat_hand(img), hand_point_features(points, ch, rot, u)], -1))
+        if which != "hand":
+            o = u * self.object(torch.cat([self.feat_object(img), object_point_features(points, ch, co, u)], -1))
+        return h, o
