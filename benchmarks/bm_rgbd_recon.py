@@ -3,6 +3,7 @@
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
         [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--band 1]] [--device cpu|cuda]
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bm_rgbd_recon.py --train-step [--presets cpu] [--batch 8] [--reps 3]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py --shrink-wrap [--objects 3] [--reps 3]
 
 Meshing: marching cubes of an SDF on all ``resolution^3`` grid points (:func:`marching_cubes_dense`)
 against the coarse-to-fine extraction that evaluates only cells near the surface
@@ -38,6 +39,12 @@ Training step (``--train-step``): forward, every loss term and backward of one b
 preset, with the vertex-penetration queries running one SDF decoder each (the code) against both
 decoders with one result kept (the naive form, before 2026-12-24); the two are the same to the
 bit (tests), so only the time differs. Median of ``--reps``, the two forms interleaved.
+
+Object labels (``--shrink-wrap``): the ray casting of the template shrink-wrap
+(:func:`~hoikit.pipelines.rgbd_recon.graphs.shrink_wrap`, one ray per template vertex from the
+object's centre, 1,000 rays) on the data engine's objects (every family, ``--objects`` seeds
+each): the cone-culled test against testing every (ray, triangle) pair (the form before
+2026-12-24), with the largest difference of the farthest hits.
 """
 
 from __future__ import annotations
@@ -277,6 +284,36 @@ def train_step(presets: list[str], batch: int, reps: int, device: str) -> None:
         print(f"  {name:<9} {cfg.image_size:5d} {t1:14.3f} {t2:16.3f} {t2 / t1:5.2f}x", flush=True)
 
 
+def shrink_wrap_rays(objects: int, reps: int) -> None:
+    from hoikit.data.synth.objects import FAMILIES, make_object
+    from hoikit.pipelines.rgbd_recon import graphs as G
+
+    h = G.object_hierarchy()
+    d = h.template[-1].double().numpy()
+    d = d - d.mean(0)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    print(f"shrink-wrap ray casting, {len(d)} rays per object, {torch.get_num_threads()} thread(s), median of {reps}")
+    print(f"  {'family':<10} {'faces':>6} {'culled ms':>10} {'all pairs ms':>13} {'ratio':>6} {'max |dt| m':>11}")
+    tot = {"c": 0.0, "a": 0.0}
+    for fam in FAMILIES:
+        tc = ta = 0.0
+        worst = 0.0
+        for seed in range(objects):
+            ob = make_object(fam, seed)
+            v, f = np.asarray(ob.vertices, np.float64), np.asarray(ob.faces, np.int64)
+            c, tri = 0.5 * (v.min(0) + v.max(0)), v[f]
+            tc += median_seconds(lambda: G._ray_hits(c, d, tri), reps)
+            ta += median_seconds(lambda: G._ray_hits_all_pairs(c, d, tri), reps)
+            worst = max(worst, float(np.nanmax(np.abs(G._ray_hits(c, d, tri)[1] - G._ray_hits_all_pairs(c, d, tri)[1]),
+                                                initial=0.0)))
+        tot["c"] += tc
+        tot["a"] += ta
+        print(f"  {fam:<10} {len(f):6d} {1e3 * tc / objects:10.1f} {1e3 * ta / objects:13.1f} {ta / tc:5.1f}x {worst:11.1e}",
+              flush=True)
+    print(f"  {'all':<10} {'':>6} {1e3 * tot['c'] / (objects * len(FAMILIES)):10.1f} "
+          f"{1e3 * tot['a'] / (objects * len(FAMILIES)):13.1f} {tot['a'] / tot['c']:5.1f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", type=int, default=128)
@@ -292,7 +329,12 @@ def main() -> None:
                     help="with --ckpt: the coarse-to-fine band, the Lipschitz bound assumed (default 1, the eval's)")
     ap.add_argument("--train-step", action="store_true", help="time only the training step (one SDF decoder against both)")
     ap.add_argument("--batch", type=int, default=8, help="frames per training step for --train-step (the cpu preset's 8)")
+    ap.add_argument("--shrink-wrap", action="store_true", help="time only the object labels' ray casting")
+    ap.add_argument("--objects", type=int, default=3, help="objects per family for --shrink-wrap (default 3)")
     args = ap.parse_args()
+    if args.shrink_wrap:
+        shrink_wrap_rays(args.objects, args.reps)
+        return
     if args.train_step:
         train_step([p for p in args.presets.split(",") if p], args.batch, args.reps, args.device)
         return

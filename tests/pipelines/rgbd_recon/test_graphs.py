@@ -163,10 +163,38 @@ def test_ray_hits_sphere_analytic():
     d = np.array([[1.0, 0, 0], [0, 0, 1.0], [0.6, 0.8, 0]])
     first, last = G._ray_hits(np.zeros(3), d, v[f])
     assert np.allclose(first, last) and np.allclose(first, 1.0, atol=3e-3)  # inscribed polyhedron
+    for got, ref in zip((first, last), G._ray_hits_all_pairs(np.zeros(3), d, v[f])):
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
     origin = np.array([-3.0, 0.0, 0.0])  # outside: enters at x=-1, leaves at x=+1
     first, last = G._ray_hits(origin, np.array([[1.0, 0, 0], [-1.0, 0, 0]]), v[f])
     assert first[0] == pytest.approx(2.0, abs=3e-3) and last[0] == pytest.approx(4.0, abs=3e-3)
     assert np.isnan(first[1]) and np.isnan(last[1])
+
+
+@pytest.mark.parametrize("family", ["box", "cylinder", "sphere", "ellipsoid", "capsule", "cone", "bottle", "mug", "bowl",
+                                    "torus"])
+def test_culled_ray_hits_equal_all_pairs(family):
+    """The cone-culled ray test finds what testing every (ray, triangle) pair finds, from the
+    centre (the shrink-wrap's origin), from a point outside, and from a point a hair above a face
+    (whose cone is nearly a hemisphere: tested against every ray)."""
+    ob = make_object(family, 2)
+    v, f = np.asarray(ob.vertices, np.float64), np.asarray(ob.faces, np.int64)
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(200, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    tri = v[f]
+    face = tri[len(f) // 3]
+    n = np.cross(face[1] - face[0], face[2] - face[0])
+    origins = [0.5 * (v.min(0) + v.max(0)), v.max(0) * 3.0 + 0.01, face.mean(0) + 1e-9 * n / np.linalg.norm(n)]
+    for o in origins:
+        towards = v[rng.integers(0, len(v), 200)] + rng.normal(scale=1e-3, size=(200, 3)) - o  # rays at the object
+        d = np.concatenate([d[:200], towards / np.linalg.norm(towards, axis=1, keepdims=True)])
+        a1, b1 = G._ray_hits_all_pairs(o, d, tri)
+        a2, b2 = G._ray_hits(o, d, tri)
+        assert np.array_equal(np.isnan(a1), np.isnan(a2)) and np.array_equal(np.isnan(b1), np.isnan(b2))
+        assert np.isfinite(a1).sum() > 100  # the rays do hit
+        np.testing.assert_allclose(a2, a1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b2, b1, rtol=0, atol=1e-12)
 
 
 def test_shrink_wrap_box_exact(obj):

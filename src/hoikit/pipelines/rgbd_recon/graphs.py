@@ -300,14 +300,27 @@ def object_hierarchy() -> MeshHierarchy:
 # ----------------------------------------------------------------------------- shrink-wrap
 
 
-def _ray_hits(origin: np.ndarray, dirs: np.ndarray, tri: np.ndarray, chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest and farthest ray parameters ``t > 0`` of rays ``origin + t d`` against triangles.
+def _moller_trumbore(origin: np.ndarray, d: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Ray parameters of the pairs ``origin + t d[i]`` x ``tri[i]``: (P,) ``t``, NaN where the ray
+    misses the triangle or ``t <= 0`` (Moller & Trumbore, J. Graphics Tools 1997). d (P, 3), tri (P, 3, 3)."""
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    s = origin[None] - tri[:, 0]
+    q = np.cross(s, e1)
+    p = np.cross(d, e2)
+    det = (p * e1).sum(1)
+    ok = np.abs(det) > 1e-14
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    u = (p * s).sum(1) * inv
+    v = (d * q).sum(1) * inv
+    t = (e2 * q).sum(1) * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-12)
+    return np.where(hit, t, np.nan)
 
-    Moller & Trumbore (J. Graphics Tools 1997) over every (ray, triangle) pair, in chunks of rays.
 
-    Returns:
-        ``(t_first, t_last)`` each (R,), NaN for a ray that hits nothing.
-    """
+def _ray_hits_all_pairs(origin: np.ndarray, dirs: np.ndarray, tri: np.ndarray,
+                        chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ray_hits` by testing every (ray, triangle) pair (the form used until 2026-12-24;
+    the slow reference of the tests)."""
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     s = origin[None] - tri[:, 0]  # (F, 3)
     q = np.cross(s, e1)  # (F, 3), independent of the ray
@@ -327,6 +340,47 @@ def _ray_hits(origin: np.ndarray, dirs: np.ndarray, tri: np.ndarray, chunk: int 
         any_hit = hit.any(1)
         first[a:a + step] = np.where(any_hit, np.where(hit, t, np.inf).min(1), np.nan)
         last[a:a + step] = np.where(any_hit, np.where(hit, t, -np.inf).max(1), np.nan)
+    return first, last
+
+
+def _ray_hits(origin: np.ndarray, dirs: np.ndarray, tri: np.ndarray, chunk: int = 4_000_000) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest and farthest ray parameters ``t > 0`` of rays ``origin + t d`` against triangles.
+
+    Every ray is tested (Moller & Trumbore 1997) only against the triangles whose bounding cone
+    from ``origin`` contains it: a triangle seen from the origin covers a spherical triangle, which
+    lies in the smallest cap about its mean vertex direction that holds its three vertex
+    directions whenever that cap is under a hemisphere (such caps are geodesically convex). A
+    triangle with a wider cap, or touching the origin, is tested against every ray. The result is
+    that of testing all pairs (:func:`_ray_hits_all_pairs`, the tests' reference), at a few
+    candidate triangles per ray instead of all of them.
+
+    Args:
+        origin: (3,) ray origin; dirs: (R, 3) unit directions; tri: (F, 3, 3) triangles.
+
+    Returns:
+        ``(t_first, t_last)`` each (R,), NaN for a ray that hits nothing.
+    """
+    rel = tri - origin[None, None]
+    dist = np.linalg.norm(rel, axis=2)  # (F, 3)
+    unit = rel / np.maximum(dist, 1e-300)[..., None]
+    axis = unit.sum(1)
+    norm = np.linalg.norm(axis, axis=1)
+    axis = axis / np.where(norm > 1e-9, norm, 1.0)[:, None]
+    cos_r = (unit * axis[:, None]).sum(2).min(1)  # the cap's angular radius, as a cosine
+    wide = (norm <= 1e-9) | (cos_r <= 1e-6) | (dist.min(1) < 1e-12)
+    cos_lim = np.cos(np.minimum(np.arccos(np.clip(cos_r, -1.0, 1.0)) + 1e-6, np.pi))  # a margin of 1e-6 rad
+    first = np.full(len(dirs), np.inf)
+    last = np.full(len(dirs), -np.inf)
+    step = max(1, chunk // max(1, len(tri)))
+    for a in range(0, len(dirs), step):
+        d = dirs[a:a + step]
+        r, f = np.nonzero((d @ axis.T >= cos_lim[None]) | wide[None])
+        t = _moller_trumbore(origin, d[r], tri[f])
+        hit = ~np.isnan(t)
+        np.minimum.at(first, a + r[hit], t[hit])
+        np.maximum.at(last, a + r[hit], t[hit])
+    first[~np.isfinite(first)] = np.nan
+    last[~np.isfinite(last)] = np.nan
     return first, last
 
 
