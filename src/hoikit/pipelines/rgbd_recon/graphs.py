@@ -348,14 +348,15 @@ def _ray_hits(origin: np.ndarray, dirs: np.ndarray, tri: np.ndarray, chunk: int 
 
     Every ray is tested (Moller & Trumbore 1997) only against the triangles whose bounding cone
     from ``origin`` contains it: a triangle seen from the origin covers a spherical triangle, which
-    lies in the smallest cap about its mean vertex direction that holds its three vertex
-    directions whenever that cap is under a hemisphere (such caps are geodesically convex). A
+    lies in the cap about its mean vertex direction that just holds its three vertex directions
+    whenever that cap is under a hemisphere (such caps are geodesically convex). A
     triangle with a wider cap, or touching the origin, is tested against every ray. The result is
     that of testing all pairs (:func:`_ray_hits_all_pairs`, the tests' reference), at a few
     candidate triangles per ray instead of all of them.
 
     Args:
-        origin: (3,) ray origin; dirs: (R, 3) unit directions; tri: (F, 3, 3) triangles.
+        origin: (3,) ray origin; dirs: (R, 3) directions (``t`` is in units of their length);
+        tri: (F, 3, 3) triangles.
 
     Returns:
         ``(t_first, t_last)`` each (R,), NaN for a ray that hits nothing.
@@ -374,7 +375,8 @@ def _ray_hits(origin: np.ndarray, dirs: np.ndarray, tri: np.ndarray, chunk: int 
     step = max(1, chunk // max(1, len(tri)))
     for a in range(0, len(dirs), step):
         d = dirs[a:a + step]
-        r, f = np.nonzero((d @ axis.T >= cos_lim[None]) | wide[None])
+        dn = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+        r, f = np.nonzero((dn @ axis.T >= cos_lim[None]) | wide[None])
         t = _moller_trumbore(origin, d[r], tri[f])
         hit = ~np.isnan(t)
         np.minimum.at(first, a + r[hit], t[hit])
