@@ -82,9 +82,10 @@ def test_eval_ablation_tabulates_variants_against_the_base(tmp_path, capsys):
     nomam = _metrics_json(tmp_path / "nomam", {"cd_hand_cm2": list(x + 0.5), "eh_cm": list(x / 2 + np.sin(x * 7))})
     rgb = _metrics_json(tmp_path / "rgb", {"cd_hand_cm2": list(x + 4.0), "eh_cm": list(x / 2 + 1.0)})
     argv = ["eval", "ablation", f"full={full}", f"w/o MAM={nomam / 'metrics.json'}", str(rgb), "--key", "eh", "--key", "cd_hand",
-            "--json", str(tmp_path / "ab.json")]
+            "--json", str(tmp_path / "ab.json"), "--plot", str(tmp_path / "ab.png")]
     assert main(argv) == 0
     out = capsys.readouterr().out
+    assert mpimg.imread(tmp_path / "ab.png").shape[1] > 600 and f"wrote {tmp_path / 'ab.png'}" in out
     assert "| variant | gcn/eh_cm | gcn/cd_hand_cm2 |" in out and "| full (means) | 1.000 | 2.000 |" in out
     assert "| w/o MAM | " in out and "| rgb | **+1.00** [+1.00, +1.00] | **+4.00** [+4.00, +4.00] |" in out
     doc = json.loads((tmp_path / "ab.json").read_text())

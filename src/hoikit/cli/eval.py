@@ -134,6 +134,10 @@ def _ablation(args: argparse.Namespace) -> int:
           + (f", samples where {' and '.join(args.where)}" if args.where else "") + "\n")
     print(t.markdown())
     print(f"\nBold: the interval excludes 0 ({args.resamples} resamples). –: the variant lacks the score.")
+    if args.plot:
+        from ..report import ablation_figure
+
+        print(f"wrote {ablation_figure(t, args.plot)}")
     if args.json:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -196,6 +200,7 @@ def add_parser(sub) -> None:
     ab.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
     ab.add_argument("--ignore-data", action="store_true", help="tabulate even if the recorded data paths differ")
     ab.add_argument("--json", help="also write the table to this JSON file")
+    ab.add_argument("--plot", help="also draw the table as a forest plot (PNG): a panel per score, a row per variant")
     ab.set_defaults(func=_ablation)
 
     from .da_pose import add_eval_parser
