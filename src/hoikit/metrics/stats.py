@@ -303,9 +303,9 @@ def ablation_table(base: Any, variants: Sequence[tuple[str, Any]], keys: Sequenc
                    resamples: int = 4000, seed: int = 0, where: Sequence[str] = (), base_name: str = "base") -> AblationTable:
     """An ablation table: each variant's paired difference to one base model, for every shared score.
 
-    The layout of seed 001's Tables 5-7 and seed 000's Fig. 4, with an interval per cell: rows are
-    variants, columns scores, each cell ``variant - base`` over the same samples
-    (:func:`compare_per_sample` of the variant against the base).
+    The layout of seed 001's Tables 5-7, with an interval per cell: rows are variants, columns
+    scores, each cell ``variant - base`` over the same samples (:func:`compare_per_sample` of the
+    variant against the base).
 
     Args:
         base: the base model's parsed ``metrics.json`` (e.g. the full model).
