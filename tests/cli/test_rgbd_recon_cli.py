@@ -230,6 +230,18 @@ def test_eval_end_to_end(tmp_path, data, ckpt, capsys):
     from hoikit.metrics import compare_per_sample
     same = compare_per_sample(doc, doc)
     assert not same.rows and "gcn/cd_hand_cm2" in same.identical and "sdf/intersection_volume_cm3" in same.identical
+    # Each frame's occlusion is recorded beside the scores, so comparisons can be restricted to occluded frames.
+    from hoikit.data import HOIDataset
+    from hoikit.metrics import sample_mask
+    from hoikit.pipelines.rgbd_recon.batch import object_occluded_joints
+    frames = [HOIDataset(data)[i] for i in range(2)]
+    occ = [int(object_occluded_joints(s.joints_2d, s.joint_visible, s.mask_object).sum()) for s in frames]
+    hidden = [int((~np.asarray(s.joint_visible, bool)).sum()) for s in frames]
+    rgbw = doc["per_sample"].pop("rgb_weight")  # the adaptive fusion's mask (Eq. 3) is a weight in (0, 1)
+    assert len(rgbw) == 2 and all(0.0 < x < 1.0 for x in rgbw)
+    assert doc["per_sample"] == {"occluded_joints": occ, "hidden_joints": hidden}
+    assert all(o <= h for o, h in zip(occ, hidden)) and max(hidden) > 0
+    assert sample_mask(doc, f"hidden_joints>={max(hidden)}").tolist() == [h == max(hidden) for h in hidden]
     with pytest.raises(ValueError, match="--report"):
         bad = _parser().parse_args(["rgbd-recon", "--ckpt", str(w), "--data", str(data), "--report", "-1"])
         bad.func(bad)

@@ -326,6 +326,7 @@ def _eval(args: argparse.Namespace) -> int:
         raise ValueError(f"--report must be >= 0 examples, got {args.report}")
     preds = {m: [] for m in meshers}
     gts, inputs, t_net, t_mesh = [], [], 0.0, 0.0
+    props: dict[str, list] = {"occluded_joints": [], "hidden_joints": [], "rgb_weight": []}
     dev = next(net.parameters()).device
     for i in range(n):
         s = ds[i]
@@ -341,6 +342,9 @@ def _eval(args: argparse.Namespace) -> int:
             preds[m] += reconstructions_from_output(net, out, m, resolution=args.resolution)
             t_mesh += (time.perf_counter() - t0) if m == "sdf" else 0.0
         gts.append(ground_truth_from_sample(s))
+        for k, v in _sample_properties(s).items():
+            props[k].append(v)
+        props["rgb_weight"].append(None if out.rgb_weight is None else float(out.rgb_weight[0]))
         if i < args.report:
             inputs.append((rgb, depth, K))
         if sys.stderr.isatty():
@@ -360,12 +364,33 @@ def _eval(args: argparse.Namespace) -> int:
            "resolution": args.resolution, "seconds_network_per_frame": t_net / n, "seconds_meshing_per_frame": t_mesh / n,
            "metrics": {m: {"table": r.table(), **r.to_dict(),
                            "per_sample": {k: [None if not np.isfinite(x) else float(x) for x in v] for k, v in r.per_sample.items()}}
-                       for m, r in results.items()}}
+                       for m, r in results.items()},
+           "per_sample": props}
     _write_json(out / "metrics.json", json.loads(json.dumps(doc, default=float)))
     print(f"  wrote {out / 'metrics.json'}")
     if inputs:
         _write_report(out, inputs, preds, gts, results, args, step, n, t_net / n)
     return 0
+
+
+def _sample_properties(s) -> dict[str, float | None]:
+    """Properties of one evaluation frame, not of a model, for ``hoikit eval compare --where``.
+
+    ``occluded_joints``: joints the object hides (:func:`~hoikit.pipelines.rgbd_recon.batch.object_occluded_joints`,
+    the label behind the adaptive fusion's mask, Eq. 3: more than five and the mask tends to 0);
+    ``hidden_joints``: joints hidden by anything, the hand itself included (the data's visibility).
+    None where the sample lacks visibility labels or the object mask. (Beside these the document
+    records the model's ``rgb_weight`` per frame: the adaptive fusion's RGB mask, None without it.)
+    """
+    from ..pipelines.rgbd_recon.batch import object_occluded_joints
+
+    vis = getattr(s, "joint_visible", None)
+    if vis is None:
+        return {"occluded_joints": None, "hidden_joints": None}
+    hidden = float((~np.asarray(vis, bool)).sum())
+    mask = getattr(s, "mask_object", None)
+    occ = None if mask is None else float(object_occluded_joints(s.joints_2d, vis, mask).sum())
+    return {"occluded_joints": occ, "hidden_joints": hidden}
 
 
 def _gaps_cm(recs) -> np.ndarray:
@@ -411,7 +436,9 @@ def add_eval_parser(sub) -> None:
     p = sub.add_parser("rgbd-recon", help="evaluate an rgbd-recon checkpoint on a dataset folder (seed 001, Tables 2-4)",
                        description="Run seed 001's model on every sample of a labelled RGB-D folder (hoikit data generate "
                                    "--preset rgbd) and score its GCN and SDF meshes: CDh, Fh@1, Fh@5, CDo, Fo@5, Fo@10, "
-                                   "Eh, Eo, Cr, Pd, Iv. Prints a table and writes metrics.json (and report.html with --report N).")
+                                   "Eh, Eo, Cr, Pd, Iv. Prints a table and writes metrics.json (per-frame scores, and each frame's "
+                                   "occluded_joints / hidden_joints for `hoikit eval compare --where`, and the fusion's rgb_weight; "
+                                   "report.html with --report N).")
     p.add_argument("--ckpt", type=Path, default=Path("shipped"),
                    help="checkpoint of `hoikit train rgbd-recon` or exported weights (default: the shipped cpu model)")
     p.add_argument("--data", type=Path, required=True, help="dataset folder with rgb, depth, K and 3D labels")
