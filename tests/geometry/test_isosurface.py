@@ -81,7 +81,7 @@ def test_coarse_to_fine_equals_dense(fn, resolution, base):
     # the same grid values in every cell the surface crosses: the same vertices and triangles
     assert len(c.vertices) == len(d.vertices) and len(c.faces) == len(d.faces)
     assert np.array_equal(sorted_vertices(c), sorted_vertices(d))
-    assert chamfer_cm2((c.vertices, c.faces), (d.vertices, d.faces), n=20000) < 1e-4
+    assert chamfer_cm2(c.vertices, d.vertices) < 1e-4  # the vertex sets: no sampling noise
     assert is_watertight(c.faces) and is_watertight(d.faces)
     ratio = d.n_evaluations / c.n_evaluations
     assert ratio > {128: 10, 96: 4, 50: 2}[resolution]
@@ -132,7 +132,7 @@ def test_coarse_to_fine_equals_dense_on_random_mlp():
     c = marching_cubes_coarse_to_fine(net, b, 64, base=8)
     assert not d.empty and len(d.faces) > 1000
     assert np.array_equal(sorted_vertices(c), sorted_vertices(d))
-    assert chamfer_cm2((c.vertices, c.faces), (d.vertices, d.faces), n=20000) < 1e-4
+    assert chamfer_cm2(c.vertices, d.vertices) < 1e-4  # the vertex sets: no sampling noise
     assert d.n_evaluations / c.n_evaluations > 4
 
 

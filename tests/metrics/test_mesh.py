@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from hoikit.metrics.mesh import (
@@ -24,15 +25,90 @@ def brute_force_nn(a, b):
 # --------------------------------------------------------------------------- Chamfer
 
 
-def test_identical_meshes_give_zero_chamfer_and_unit_fscore():
+def area_cm2(mesh) -> float:
+    return float(mesh.area) * 1e4
+
+
+def test_identical_meshes_give_the_sampling_floor_and_point_sets_zero():
+    # Two independent uniform samples of one surface, rho = n / area per cm^2: the squared distance
+    # from a point to the other sample's nearest point is ~ Exp(pi rho) (a Poisson process in the
+    # tangent plane), so each direction adds 1 / (pi rho) and F at threshold t is 1 - exp(-pi rho t^2).
     m = trimesh.creation.icosphere(subdivisions=3, radius=0.04)
+    n = 5000
+    rho = n / area_cm2(m)
     torch_pair = (torch.tensor(m.vertices), torch.tensor(m.faces))
     for other in (m, (np.asarray(m.vertices), np.asarray(m.faces)), torch_pair):
-        assert chamfer_cm2(m, other, n=5000) == 0.0
-        res = fscore(m, other, HAND_THRESHOLDS_CM + OBJECT_THRESHOLDS_CM, n=5000)
-        assert all(res[t] == 1.0 and res.precision[t] == 1.0 and res.recall[t] == 1.0 for t in (0.1, 0.5, 1.0))
+        assert chamfer_cm2(m, other, n=n) == pytest.approx(2 / (np.pi * rho), rel=0.05)
+        res = fscore(m, other, HAND_THRESHOLDS_CM + OBJECT_THRESHOLDS_CM, n=n)
+        assert res[0.1] == pytest.approx(1 - np.exp(-np.pi * rho * 0.1**2), abs=0.02)
+        assert all(res[t] == 1.0 and res.precision[t] == 1.0 and res.recall[t] == 1.0 for t in (0.5, 1.0))
     pts = sphere_points(0.04, 500, 0)
-    assert chamfer_cm2(pts, pts.copy()) == 0.0
+    assert chamfer_cm2(pts, pts.copy()) == 0.0  # point sets are used as they are
+
+
+def concentric_icospheres(r_a=0.050, r_b=0.052):
+    return (trimesh.creation.icosphere(subdivisions=4, radius=r_a),
+            trimesh.creation.icosphere(subdivisions=4, radius=r_b))
+
+
+def test_concentric_icospheres_of_one_topology_match_the_analytic_value():
+    # Radii 5.0 and 5.2 cm, the same faces: the exact surfaces give 2 * 0.2^2 = 0.08 cm^2, and
+    # independent samples add 1 / (pi rho) per direction (see above): 0.0869 cm^2 at n = 30000.
+    # Sampling both surfaces from one stream pairs the points face by face and gives ~0.080.
+    a, b = concentric_icospheres()
+    n = 30000
+    expected = 2 * 0.2**2 + 1 / (np.pi * n / area_cm2(a)) + 1 / (np.pi * n / area_cm2(b))
+    cds = [chamfer_cm2(a, b, n=n, seed=s) for s in range(3)]
+    assert np.mean(cds) == pytest.approx(expected, rel=0.005)  # facets' sagitta: -0.2 %; noise 0.03 %
+    # F-score at 0.22 cm: a point counts when its tangential gap s has s^2 < 0.22^2 - 0.2^2 (one stream: all)
+    t, s2 = 0.22, 0.22**2 - 0.2**2
+    p_ab, p_ba = 1 - np.exp(-np.pi * n / area_cm2(b) * s2), 1 - np.exp(-np.pi * n / area_cm2(a) * s2)
+    res = fscore(a, b, t, n=n)
+    assert res.precision[t] == pytest.approx(p_ab, abs=0.02) and res.recall[t] == pytest.approx(p_ba, abs=0.02)
+
+
+def test_face_order_does_not_change_the_expected_value():
+    a, b = concentric_icospheres()
+    perm = np.random.default_rng(0).permutation(len(b.faces))
+    b_perm = (np.asarray(b.vertices), np.asarray(b.faces)[perm])
+    a_perm = (np.asarray(a.vertices), np.asarray(a.faces)[np.random.default_rng(1).permutation(len(a.faces))])
+    base = np.mean([chamfer_cm2(a, b, n=20000, seed=s) for s in range(3)])
+    for x, y in ((a, b_perm), (a_perm, b), (a_perm, b_perm)):
+        assert np.mean([chamfer_cm2(x, y, n=20000, seed=s) for s in range(3)]) == pytest.approx(base, rel=0.005)
+        f = np.mean([surface_metrics(x, y, 0.22, n=20000, seed=s).fscore[0.22] for s in range(3)])
+        assert f == pytest.approx(np.mean([fscore(a, b, 0.22, n=20000, seed=s)[0.22] for s in range(3)]), abs=0.01)
+
+
+def reference_chamfer_fscore(mesh_a, mesh_b, thresholds_cm, n, seed):
+    """The AlignSDF/gSDF formula with independent trimesh samples of each surface (cm, cm^2)."""
+    pa = trimesh.sample.sample_surface(mesh_a, n, seed=seed)[0] * 100
+    pb = trimesh.sample.sample_surface(mesh_b, n, seed=seed + 1000)[0] * 100
+    d_ab = cKDTree(pb).query(pa)[0]
+    d_ba = cKDTree(pa).query(pb)[0]
+    f = {}
+    for t in thresholds_cm:
+        p, r = np.mean(d_ab < t), np.mean(d_ba < t)
+        f[t] = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return np.mean(d_ab**2) + np.mean(d_ba**2), f
+
+
+def test_same_topology_hands_agree_with_an_independent_sampling_reference():
+    # Two built-in hands of the same topology, poses a few degrees apart (a good prediction), 30k samples.
+    from hoikit.hand import HandModel
+
+    hand = HandModel()
+    pose = torch.zeros(2, 48, dtype=torch.float64)
+    pose[1, 3:] = torch.from_numpy(np.random.default_rng(2).normal(scale=0.05, size=45))
+    out = hand.to(torch.float64)(pose, torch.zeros(2, 10, dtype=torch.float64), torch.zeros(2, 3, dtype=torch.float64))
+    faces = hand.faces.numpy()
+    pred, gt = (trimesh.Trimesh(out.vertices[k].numpy(), faces, process=False) for k in (1, 0))
+    thr = HAND_THRESHOLDS_CM
+    ref = [reference_chamfer_fscore(pred, gt, thr, 30000, seed) for seed in range(3)]
+    ours = [surface_metrics(pred, gt, thr, n=30000, seed=seed) for seed in range(3)]
+    ref_cd, our_cd = np.mean([r[0] for r in ref]), np.mean([o.chamfer_cm2 for o in ours])
+    assert our_cd == pytest.approx(ref_cd, rel=0.02)
+    for t in thr:
+        assert np.mean([o.fscore[t] for o in ours]) == pytest.approx(np.mean([r[1][t] for r in ref]), rel=0.02)
 
 
 def test_concentric_sphere_point_sets_give_known_chamfer():

@@ -3,8 +3,9 @@
 Protocol: the ObMan / DexYCB mesh evaluation of AlignSDF (Chen et al., ECCV 2022) and gSDF (Chen et
 al., CVPR 2023), which seed 001 reports in its Tables 2-3:
 
-- Chamfer distance ``CD`` in cm^2: ``n = 30000`` area-weighted samples on each surface, the mean of
-  squared nearest-neighbour distances from A to B plus the same from B to A (a sum, not a mean).
+- Chamfer distance ``CD`` in cm^2: ``n = 30000`` area-weighted samples on each surface, drawn
+  independently per surface, the mean of squared nearest-neighbour distances from A to B plus the
+  same from B to A (a sum, not a mean).
 - F-score on the same samples, at hand thresholds 0.1 and 0.5 cm (``Fh@1``, ``Fh@5``, named in mm)
   and object thresholds 0.5 and 1.0 cm (``Fo@5``, ``Fo@10``). A distance counts when strictly below
   the threshold.
@@ -36,7 +37,7 @@ from hoikit.geometry import sample_surface
 __all__ = [
     "HAND_THRESHOLDS_CM", "OBJECT_THRESHOLDS_CM", "FREIHAND_THRESHOLDS_MM",
     "FScore", "SurfaceMetrics",
-    "chamfer_cm2", "fscore", "surface_metrics", "freihand_vertex_fscore",
+    "chamfer_cm2", "fscore", "surface_metrics", "freihand_vertex_fscore", "stream_seed",
     "joint_error_cm", "object_center_error_cm", "box_corner_error_cm",
 ]
 
@@ -118,8 +119,27 @@ def as_numpy_mesh(mesh, name: str = "mesh") -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
-def _surface_points_m(mesh: MeshLike, n: int, seed: int, name: str) -> np.ndarray:
-    """Points on ``mesh`` in metres: ``n`` seeded area-weighted samples, or a point set as is."""
+SAMPLE_STREAMS: tuple[str, ...] = ("mesh_a", "mesh_b")
+"""The argument positions whose surfaces get their own sampling stream, in order."""
+
+
+def stream_seed(seed: int, position: int) -> int:
+    """Seed of the sampling stream of argument ``position`` (0: ``mesh_a``, 1: ``mesh_b``).
+
+    Derived from ``(seed, position)`` by numpy's ``SeedSequence``, so the two surfaces of one call
+    are sampled independently (as the AlignSDF/gSDF evaluators do, with one ``trimesh`` draw per
+    surface) while the result stays a deterministic function of ``seed``.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed: expected an integer, got {seed!r}")
+    entropy = int(seed) % (1 << 64)  # SeedSequence takes non-negative integers
+    return int(np.random.SeedSequence([entropy, int(position)]).generate_state(1, dtype=np.uint64)[0] >> 1)
+
+
+def _surface_points_m(mesh: MeshLike, n: int, seed: int, position: int) -> np.ndarray:
+    """Points on ``mesh`` in metres: ``n`` area-weighted samples from the stream of ``position``
+    (:func:`stream_seed`), or a point set as is."""
+    name = SAMPLE_STREAMS[position]
     if isinstance(mesh, trimesh.PointCloud):
         return check_points(mesh.vertices, name)
     if isinstance(mesh, (np.ndarray, Tensor)):
@@ -129,17 +149,17 @@ def _surface_points_m(mesh: MeshLike, n: int, seed: int, name: str) -> np.ndarra
     area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=-1).sum()
     if not area > 0:
         raise ValueError(f"{name}: the mesh has zero surface area; cannot sample it")
-    generator = torch.Generator().manual_seed(int(seed))
+    generator = torch.Generator().manual_seed(stream_seed(seed, position))
     points, _ = sample_surface(vt, ft, n, generator)
     return points.numpy()
 
 
 def _sample_pair(mesh_a: MeshLike, mesh_b: MeshLike, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Both surfaces as point sets in cm. Each is sampled with its own generator seeded by ``seed``."""
+    """Both surfaces as point sets in cm, each sampled from its own stream (:func:`stream_seed`)."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n: expected a positive integer number of samples, got {n!r}")
-    a = _surface_points_m(mesh_a, int(n), seed, "mesh_a") * M_TO_CM
-    b = _surface_points_m(mesh_b, int(n), seed, "mesh_b") * M_TO_CM
+    a = _surface_points_m(mesh_a, int(n), seed, 0) * M_TO_CM
+    b = _surface_points_m(mesh_b, int(n), seed, 1) * M_TO_CM
     return a, b
 
 
@@ -225,8 +245,12 @@ def chamfer_cm2(mesh_a: MeshLike, mesh_b: MeshLike, n: int = 30000, seed: int = 
         mesh_b: ground truth, same forms.
         n: samples per mesh surface (area-weighted, uniform within each face); point sets are not
             resampled.
-        seed: each surface is sampled with its own ``torch.Generator`` seeded with ``seed``, so the
-            result is deterministic and identical inputs give identical samples (Chamfer exactly 0).
+        seed: the two surfaces are sampled from independent streams derived from ``seed`` and the
+            argument position (:func:`stream_seed`), as the official evaluators draw each surface
+            on its own. The result is deterministic in ``seed``; it does not depend on the order of
+            either mesh's faces beyond sampling noise, and two identical meshes give the sampling
+            floor (about ``1 / (pi rho)`` per direction at ``rho = n / area`` samples per cm^2),
+            not 0. Point sets are used as they are, so identical point sets give exactly 0.
 
     Returns:
         Chamfer distance in cm^2.
@@ -255,7 +279,7 @@ def fscore(
         mesh_b: ground truth, same forms.
         thresholds_cm: one threshold or a sequence, in cm.
         n: samples per mesh surface.
-        seed: sampling seed (per surface, as in :func:`chamfer_cm2`).
+        seed: sampling seed (independent streams per surface, as in :func:`chamfer_cm2`).
 
     Returns:
         :class:`FScore`; ``result[0.5]`` is F at 0.5 cm, ``result.precision`` and ``result.recall``
