@@ -120,22 +120,69 @@ def test_contact_ratio_over_samples_with_known_answers():
 # --------------------------------------------------------------------------- intersection volume
 
 
-def test_intersection_volume_of_overlapping_boxes():
+def test_intersection_volume_of_overlapping_boxes_on_the_centred_grid():
     h = 0.5  # cm
     a = box((0.04, 0.03, 0.05))
     b = box((0.04, 0.03, 0.05), centre=(0.017, 0.013, 0.019))
     L = np.array([2.3, 1.7, 3.1])  # overlap edges in cm; exact volume 12.121 cm^3
-    # The grid is anchored half a cell outside the overlap's lower corner, so each axis counts
-    # round(L / h) centres: 5, 3, 6 -> 90 voxels -> 11.25 cm^3, inside the derived bound
+    # The centred grid is anchored half a cell outside the overlap's lower corner, so each axis
+    # counts round(L / h) centres: 5, 3, 6 -> 90 voxels -> 11.25 cm^3, inside the derived bound
     # [prod(L - h/2), prod(L + h/2)] = [8.47, 16.66] around the exact 12.121.
-    iv = intersection_volume_cm3(a, b, voxel_cm=h)
+    iv = intersection_volume_cm3(a, b, voxel_cm=h, grid="centred")
     assert iv == pytest.approx(90 * h**3, abs=1e-12)
     assert np.prod(L - h / 2) <= iv <= np.prod(L + h / 2)
     # Edges that are multiples of the voxel are counted exactly, at any grid.
-    assert intersection_volume_cm3(a, b, voxel_cm=0.1) == pytest.approx(np.prod(L), rel=1e-9)
+    assert intersection_volume_cm3(a, b, voxel_cm=0.1, grid="centred") == pytest.approx(np.prod(L), rel=1e-9)
     c = box((0.04, 0.03, 0.05), centre=(0.02, 0.015, 0.02))  # overlap 2.0 x 1.5 x 3.0 cm
-    assert intersection_volume_cm3(a, c) == pytest.approx(9.0, abs=1e-12)
-    assert intersection_volume_cm3(c, a) == pytest.approx(9.0, abs=1e-12)  # symmetric
+    assert intersection_volume_cm3(a, c, grid="centred") == pytest.approx(9.0, abs=1e-12)
+    assert intersection_volume_cm3(c, a, grid="centred") == pytest.approx(9.0, abs=1e-12)  # symmetric
+    # The protocol's lattice starts at the overlap's lower corner, so for boxes its first interior
+    # point on each axis is one cell in: ceil(L / h) - 1 of them, 4 x 3 x 6 -> 72 points.
+    assert intersection_volume_cm3(a, b, voxel_cm=h) == pytest.approx(72 * h**3, abs=1e-12)
+    with pytest.raises(ValueError, match="grid"):
+        intersection_volume_cm3(a, b, grid="center")
+
+
+def gsdf_lattice_volume_cm3(hand, obj, res=0.005):
+    """gSDF's contact evaluation, written out: its lattice (float32 running sums from one cell below
+    the overlap of the bounding boxes) and inside tests by the winding number (``> 0.5``)."""
+    import igl
+
+    (hv, hf), (ov, of) = hand, obj
+    lo, hi = np.maximum(hv.min(0), ov.min(0)), np.minimum(hv.max(0), ov.max(0))
+    if not (hi > lo).all():
+        return 0.0
+    start, stop = lo - res, hi + res
+    axes = []
+    for i in range(3):
+        x = [np.float32(start[i])]
+        for _ in range(int((stop[i] - start[i]) / res)):
+            x.append(np.float32(x[-1] + np.float32(res)))
+        axes.append(np.array(x, dtype=np.float64))
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    inside = (igl.winding_number(hv, hf, pts) > 0.5) & (igl.winding_number(ov, of, pts) > 0.5)
+    return inside.sum() * (res * 100) ** 3
+
+
+def test_intersection_volume_matches_the_protocol_lattice_on_posed_hands():
+    from hoikit.hand import NAMED_POSES, HandModel, named_pose
+
+    hand = HandModel().to(torch.float64)
+    faces = hand.faces.numpy().astype(np.int64)
+    rng = np.random.default_rng(0)
+    ours, centred, ref = [], [], []
+    for name in list(NAMED_POSES)[:4]:
+        hv = hand(named_pose(name, hand.joint_frames).double(), torch.zeros(1, 10, dtype=torch.float64),
+                  torch.zeros(1, 3, dtype=torch.float64)).vertices[0].numpy()
+        ball = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
+        ball.apply_translation(hv[rng.integers(len(hv))] + rng.normal(scale=0.01, size=3))
+        obj = (np.asarray(ball.vertices), np.asarray(ball.faces))
+        ours.append(intersection_volume_cm3((hv, faces), obj))
+        centred.append(intersection_volume_cm3((hv, faces), obj, grid="centred"))
+        ref.append(gsdf_lattice_volume_cm3((hv, faces), obj))
+    assert min(ref) > 1.0  # every hand overlaps its ball
+    assert ours == pytest.approx(ref, abs=1e-9)  # the same points, counted the same
+    assert centred != pytest.approx(ref, abs=1e-9)  # half a cell away: other points
 
 
 def test_intersection_volume_disjoint_or_touching_boxes_is_zero():
@@ -155,7 +202,8 @@ def test_intersection_volume_of_two_spheres_converges_to_the_lens():
     lens = math.pi * (4 * R + d) * (2 * R - d) ** 2 / 12 * 1e6  # cm^3, 58.64
     # Heuristic tolerance: boundary-cell errors largely cancel; 2% at 0.25 cm (rigorous bound
     # sqrt(3) * area * h is ~55% here), plus the icosphere's <0.5% volume deficit.
-    assert intersection_volume_cm3(a, b, voxel_cm=0.25) == pytest.approx(lens, rel=0.02)
+    for grid in ("protocol", "centred"):
+        assert intersection_volume_cm3(a, b, voxel_cm=0.25, grid=grid) == pytest.approx(lens, rel=0.02)
 
 
 def test_intersection_volume_needs_closed_meshes_or_allow_open():
@@ -164,7 +212,7 @@ def test_intersection_volume_needs_closed_meshes_or_allow_open():
     open_a = (np.asarray(a.vertices), np.asarray(a.faces)[2:])
     with pytest.raises(ValueError, match="watertight"):
         intersection_volume_cm3(open_a, b)
-    assert 0.0 < intersection_volume_cm3(open_a, b, allow_open=True) <= 9.0 + 1e-12
+    assert 0.0 < intersection_volume_cm3(open_a, b, allow_open=True, grid="centred") <= 9.0 + 1e-12
     mm = box((40.0, 30.0, 50.0))  # millimetres by mistake
     with pytest.raises(ValueError, match="metres"):
         intersection_volume_cm3(mm, mm)

@@ -7,9 +7,9 @@ et al., CVPR 2019, and its successors):
   vertices to the object surface is ``<= 0``; the percentage of samples in contact.
 - Penetration depth ``Pd`` in cm: the largest depth of a hand vertex inside the object,
   ``max(-sd)`` over the vertices with ``sd < 0``; 0 when no vertex is inside.
-- Intersection volume ``Iv`` in cm^3: voxel centres on a ``0.5`` cm grid over the overlap of the two
-  bounding boxes (padded by one cell) that lie inside both meshes (signed distance ``< 0`` to each),
-  times the voxel volume.
+- Intersection volume ``Iv`` in cm^3: the points of a ``0.5`` cm grid over the overlap of the two
+  bounding boxes, starting one cell below it (gSDF's lattice), that lie inside both meshes (signed
+  distance ``< 0`` to each), times the cell volume.
 
 Signed distances are exact point-to-triangle distances from libigl (``igl.signed_distance``, AABB
 tree), negative inside. For a closed mesh the sign comes from the angle-weighted pseudonormal of the
@@ -34,7 +34,7 @@ from torch import Tensor
 from .mesh import as_numpy_mesh, check_points
 
 __all__ = [
-    "signed_distance", "in_contact", "contact_ratio", "penetration_depth_cm", "intersection_volume_cm3",
+    "signed_distance", "in_contact", "contact_ratio", "penetration_depth_cm", "intersection_volume_cm3", "IV_GRIDS",
 ]
 
 M_TO_CM = 100.0
@@ -187,53 +187,89 @@ def penetration_depth_cm(hand_vertices, obj, allow_open: bool = False) -> float:
     return float(-sd[inside].min() * M_TO_CM) if inside.any() else 0.0
 
 
+IV_GRIDS: tuple[str, ...] = ("protocol", "centred")
+"""Grid placements of :func:`intersection_volume_cm3`."""
+
+
+def _iv_lattice(lo: np.ndarray, hi: np.ndarray, h: float, grid: str) -> list[np.ndarray]:
+    """Per-axis coordinates (metres) of the points counted by :func:`intersection_volume_cm3`."""
+    if grid == "protocol":
+        # gSDF's uniform_box_sampling: points every h from one cell below the overlap's lower
+        # corner, int(extent / h) + 1 of them over the padded extent (hi + h) - (lo - h).
+        # The coordinates are float32 running sums, as gSDF builds them, so the same points are tested.
+        start = lo - h
+        counts = np.floor(((hi + h) - start) / h).astype(np.int64) + 1
+        steps = [np.full(int(counts[i]), np.float32(h), dtype=np.float32) for i in range(3)]
+        for i in range(3):
+            steps[i][0] = np.float32(start[i])
+        return [np.cumsum(steps[i], dtype=np.float32).astype(np.float64) for i in range(3)]
+    start = lo - h  # padded lower corner; cell centres at start + (k + 1/2) h
+    counts = np.ceil((hi + h - start) / h).astype(np.int64)
+    return [start[i] + (np.arange(counts[i]) + 0.5) * h for i in range(3)]
+
+
 def intersection_volume_cm3(
     hand_mesh, obj_mesh, voxel_cm: float = 0.5, allow_open: bool = False, max_voxels: int = 20_000_000,
+    grid: str = "protocol",
 ) -> float:
-    """Intersection volume ``Iv`` in cm^3 of the hand and object meshes, by voxel-centre counting.
+    """Intersection volume ``Iv`` in cm^3 of the hand and object meshes, by counting grid points.
 
-    The grid covers the overlap of the two axis-aligned bounding boxes, padded by one cell on each
-    side, with cells of edge ``voxel_cm`` whose first centre lies half a cell below the overlap's
-    lower corner. A centre counts when its signed distance to both meshes is ``< 0``; the volume is
-    the count times ``voxel_cm ** 3``. When the boxes do not overlap the volume is 0.
+    A grid of spacing ``h = voxel_cm`` covers the overlap ``[lo, hi]`` of the two axis-aligned
+    bounding boxes; a point counts when its signed distance to both meshes is ``< 0``, and the
+    volume is the count times ``h ** 3``. When the boxes do not overlap the volume is 0.
 
-    Discretisation error: for a box-shaped intersection of edges ``L_i`` aligned with the grid, each
-    axis holds ``round(L_i / h)`` counted centres, so the result lies within
-    ``[prod(L_i - h/2), prod(L_i + h/2)]`` (``h = voxel_cm``) and is exact when each ``L_i`` is a
-    multiple of ``h``. For a smooth intersection of area ``A`` the error is below ``sqrt(3) A h``,
-    the volume of the band of cells that straddle its boundary.
+    Grid placements:
+        ``"protocol"`` (default): the lattice of gSDF's contact evaluation (Chen et al., CVPR 2023,
+            ``tools/eval_contact.py``), which seed 001's Table 4 follows: points at ``lo - h + k h``
+            for ``k = 0 .. floor((hi - lo + 2 h) / h)`` on each axis, so the first lies one cell
+            below the overlap's lower corner, with the coordinates built as gSDF builds them (float32
+            running sums, so the same points are tested; exact float64 positions would move
+            some by a few nanometres and, on these meshes, flip one or two of them). gSDF also
+            reports 0 for a frame whose hand vertices are all outside the object, a gate that
+            the benchmark evaluators apply (``hoikit.metrics.evaluate``, ``rgbd_recon``), not
+            this function.
+        ``"centred"``: the centres of the cells of edge ``h`` that tile the overlap padded by one
+            cell, the first half a cell below the overlap's lower corner (half a cell away from
+            the protocol's lattice). For a box-shaped intersection of edges ``L_i`` aligned with
+            the grid, each axis then holds ``round(L_i / h)`` counted centres, so the result lies
+            within ``[prod(L_i - h/2), prod(L_i + h/2)]`` and is exact when each ``L_i`` is a
+            multiple of ``h``; the protocol's lattice puts points on such faces instead.
+
+    For a smooth intersection of area ``A`` either grid's error is below ``sqrt(3) A h``, the
+    volume of the band of cells that straddle its boundary.
 
     Args:
         hand_mesh: the hand mesh (``trimesh.Trimesh`` or ``(vertices, faces)`` pair), metres. Must be
             closed; MANO's mesh is open at the wrist, so close it or pass ``allow_open=True``.
         obj_mesh: the object mesh, same forms, metres.
-        voxel_cm: voxel edge in cm (the protocol's 0.5).
+        voxel_cm: grid spacing in cm (the protocol's 0.5).
         allow_open: applies to both meshes; see :func:`signed_distance`.
         max_voxels: refuse grids larger than this (usually inputs in mm or cm instead of metres).
+        grid: ``"protocol"`` or ``"centred"``, see above.
 
     Returns:
         intersection volume in cm^3.
     """
     if not (isinstance(voxel_cm, (int, float, np.floating)) and np.isfinite(voxel_cm) and voxel_cm > 0):
         raise ValueError(f"voxel_cm: expected a positive finite voxel size in cm, got {voxel_cm!r}")
+    if grid not in IV_GRIDS:
+        raise ValueError(f"grid: expected one of {IV_GRIDS}, got {grid!r}")
     hand = _object(hand_mesh, "hand mesh", allow_open)
     obj = _object(obj_mesh, "object mesh", allow_open)
     lo, hi = np.maximum(hand.lo, obj.lo), np.minimum(hand.hi, obj.hi)
-    if (hi < lo).any():
+    if (hi <= lo).any():  # disjoint or touching boxes (gSDF: 0 unless the overlap is strict on every axis)
         return 0.0
     h = float(voxel_cm) / M_TO_CM
-    start = lo - h  # padded lower corner; centres at start + (k + 1/2) h
-    counts = np.ceil((hi + h - start) / h).astype(np.int64)
-    total = int(np.prod(counts))
+    axes = _iv_lattice(lo, hi, h, grid)
+    total = int(np.prod([len(a) for a in axes]))
     if total > max_voxels:
         raise ValueError(
             f"intersection_volume_cm3: the grid would hold {total} voxels (> max_voxels={max_voxels}); "
             "are the meshes in metres? Raise voxel_cm or max_voxels if this is intended."
         )
-    axes = [start[i] + (np.arange(counts[i]) + 0.5) * h for i in range(3)]
-    centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    in_hand = hand.query(centres) < 0
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    in_hand = hand.query(points) < 0
     if not in_hand.any():
         return 0.0
-    in_both = obj.query(centres[in_hand]) < 0
+    in_both = obj.query(points[in_hand]) < 0
     return float(in_both.sum()) * float(voxel_cm) ** 3
