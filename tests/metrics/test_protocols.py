@@ -55,7 +55,11 @@ def test_obman_mesh_and_contact_metrics(hands):
     gt = dict(pred)
     gt["object_center"] = pred["object_center"] + np.array([0.01, 0.0, 0.0])
     m, _ = evaluate(pred, gt, "obman", n_samples=5000)
-    assert m["hand_chamfer_cm2"] == 0.0 and m["hand_fscore_1mm"] == 1.0 and m["object_fscore_10mm"] == 1.0
+    # identical meshes score the floor of two independent 5000-point samples: 2 / (pi rho), rho = n / area
+    area = np.mean([trimesh.Trimesh(v * 100, F, process=False).area for v in V[:2]])
+    assert m["hand_chamfer_cm2"] == pytest.approx(2 * area / (np.pi * 5000), rel=0.1)
+    assert m["hand_fscore_1mm"] == pytest.approx(1 - np.exp(-np.pi * 5000 / area * 0.1**2), abs=0.03)
+    assert m["object_fscore_10mm"] == 1.0
     assert m["object_center_error_cm"] == pytest.approx(1.0)
     assert m["contact_ratio_pct"] == pytest.approx(50.0)
     assert m["penetration_depth_cm"] > 0.5 and m["intersection_volume_cm3"] > 1.0

@@ -164,8 +164,10 @@ def _mesh_block(out: dict, pred: dict, gt: dict, allow_open: bool, n_samples: in
         objs = [(o, pof) for o in pov]
         out["contact_ratio_pct"] = C.contact_ratio(list(pv), objs, allow_open=allow_open)
         out["penetration_depth_cm"] = float(np.mean([C.penetration_depth_cm(h, o, allow_open=allow_open) for h, o in zip(pv, objs)]))
+        # gSDF's contact evaluation: Iv only for a sample in contact (some hand vertex inside), else 0
         out["intersection_volume_cm3"] = float(np.mean([
-            C.intersection_volume_cm3((h, pf), o, allow_open=allow_open) for h, o in zip(pv, objs)
+            C.intersection_volume_cm3((h, pf), o, allow_open=allow_open) if C.in_contact(h, o, allow_open) else 0.0
+            for h, o in zip(pv, objs)
         ]))
 
 

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from hoikit.geometry import is_watertight
+from hoikit.metrics import contact as C
 from hoikit.metrics import mesh as M
 from hoikit.pipelines.rgbd_recon import evaluate as E
 from hoikit.pipelines.rgbd_recon.graphs import fibonacci_sphere
@@ -39,11 +40,20 @@ def make_rec(hand_lo=(0.0, 0.005, 0.005), hand_hi=(0.02, 0.015, 0.015), obj_lo=(
     return E.Reconstruction(hv, hf, ov, of, joints, corners)
 
 
+def sampling_floor_cm2(vertices, faces, n):
+    """Chamfer of two independent n-point samples of one surface: 2 / (pi rho), rho = n / area (cm^-2)."""
+    v = np.asarray(vertices) * 100.0
+    area = 0.5 * np.linalg.norm(np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]]), axis=1).sum()
+    return 2.0 * area / (math.pi * n)
+
+
 def test_identical_prediction_scores_perfectly():
     r = make_rec()
     m = E.sample_metrics(r, r, n_samples=2000)
-    assert m["cd_hand_cm2"] == 0.0 and m["cd_object_cm2"] == 0.0
-    assert m["fscore_hand_1mm"] == 1.0 and m["fscore_object_10mm"] == 1.0
+    # the surfaces are sampled independently (the protocol), so a perfect mesh scores the sampling floor
+    assert m["cd_hand_cm2"] == pytest.approx(sampling_floor_cm2(r.hand_vertices, r.hand_faces, 2000), rel=0.15)
+    assert m["cd_object_cm2"] == pytest.approx(sampling_floor_cm2(r.object_vertices, r.object_faces, 2000), rel=0.15)
+    assert m["fscore_hand_1mm"] > 0.99 and m["fscore_object_10mm"] == 1.0
     assert m["hand_joint_error_cm"] == 0.0 and m["object_center_error_cm"] == 0.0 and m["box_corner_error_cm"] == 0.0
 
 
@@ -54,10 +64,24 @@ def test_contact_metrics_analytic_boxes():
     m = E.sample_metrics(r, r, n_samples=500)
     assert m["in_contact"] == 1.0
     assert m["penetration_depth_cm"] == pytest.approx(0.5, abs=1e-9)
-    assert m["intersection_volume_cm3"] == pytest.approx(1.0, abs=1e-9)
+    # Iv is the protocol's lattice count on the hand-root frame's meshes (the lattice follows the
+    # bounding boxes; its exact value for boxes on the centred grid: tests/metrics/test_contact.py)
+    q = r.translated(-r.joints[0])
+    iv = C.intersection_volume_cm3((q.hand_vertices, q.hand_faces), (q.object_vertices, q.object_faces))
+    assert m["intersection_volume_cm3"] == iv and 0.125 <= iv <= 27 * 0.125  # 1 to 27 points of the 1 cm^3 overlap
     apart = make_rec(hand_lo=(-0.02, 0.005, 0.005), hand_hi=(0.0, 0.015, 0.015))
     m = E.sample_metrics(apart, apart, n_samples=500)
     assert m["in_contact"] == 0.0 and m["penetration_depth_cm"] == 0.0 and m["intersection_volume_cm3"] == 0.0
+
+
+def test_intersection_volume_only_in_contact_as_gsdf_scores_it():
+    # a small object inside a large hand box: the meshes overlap but no hand vertex is inside the
+    # object, so the frame is not in contact and gSDF's evaluation gives Iv = 0
+    r = make_rec(hand_lo=(0.0, 0.0, 0.0), hand_hi=(0.04, 0.04, 0.04), obj_lo=(0.013, 0.013, 0.013),
+                 obj_hi=(0.027, 0.027, 0.027))
+    m = E.sample_metrics(r, r, n_samples=200)
+    assert m["in_contact"] == 0.0 and m["intersection_volume_cm3"] == 0.0
+    assert C.intersection_volume_cm3((r.hand_vertices, r.hand_faces), (r.object_vertices, r.object_faces)) > 1.0
 
 
 def test_hand_object_gap_is_the_signed_clearance():
@@ -78,7 +102,9 @@ def test_hand_root_frame_ignores_a_global_shift_camera_frame_does_not():
     t = np.array([0.03, -0.04, 0.0])  # 5 cm
     pred = gt.translated(t)
     root = E.sample_metrics(pred, gt, frame="hand_root", n_samples=2000, contact=False)
-    assert root["cd_hand_cm2"] == pytest.approx(0.0, abs=1e-18) and root["hand_joint_error_cm"] == pytest.approx(0, abs=1e-12)
+    same = E.sample_metrics(gt, gt, frame="hand_root", n_samples=2000, contact=False)
+    assert root["cd_hand_cm2"] == pytest.approx(same["cd_hand_cm2"], rel=1e-9)  # the sampling floor, as for gt itself
+    assert root["hand_joint_error_cm"] == pytest.approx(0, abs=1e-12)
     assert root["object_center_error_cm"] == pytest.approx(0.0, abs=1e-12)
     cam = E.sample_metrics(pred, gt, frame="camera", n_samples=2000, contact=False)
     assert cam["hand_joint_error_cm"] == pytest.approx(5.0)
@@ -99,7 +125,8 @@ def test_object_only_error_and_reference_metrics():
                             (gt.object_vertices - gt.joints[0], gt.object_faces), (0.5, 1.0), n=3000, seed=4)
     assert m["cd_object_cm2"] == pytest.approx(ref.chamfer_cm2, rel=1e-12)
     assert m["fscore_object_5mm"] == ref.fscore[0.5] and m["fscore_object_10mm"] == ref.fscore[1.0]
-    assert m["cd_hand_cm2"] == 0.0
+    hand = E.sample_metrics(gt, gt, n_samples=3000, seed=4, contact=False)
+    assert m["cd_hand_cm2"] == hand["cd_hand_cm2"]  # the hand is unchanged: the same samples
 
 
 def test_object_center_prefers_the_given_centre():
@@ -184,7 +211,8 @@ def test_ground_truth_from_synthetic_sample(synth_dataset):
     np.testing.assert_allclose(g.corners, canonical_object_box(g.object_vertices, g.center, g.joints[0]), atol=1e-12)
     assert np.linalg.norm(g.corners.mean(0) - g.center) < 0.01
     m = E.sample_metrics(g, g, n_samples=2000)
-    assert m["cd_hand_cm2"] == 0.0 and m["cd_object_cm2"] == 0.0
+    assert m["cd_hand_cm2"] == pytest.approx(sampling_floor_cm2(g.hand_vertices, g.hand_faces, 2000), rel=0.15)
+    assert m["cd_object_cm2"] == pytest.approx(sampling_floor_cm2(g.object_vertices, g.object_faces, 2000), rel=0.15)
     assert m["penetration_depth_cm"] < 0.3  # the data engine rejects grasps deeper than 2 mm
 
 

@@ -11,7 +11,7 @@ Eh      mean hand-joint error, cm (21 joints)
 Eo      object centre error, cm (centre = the given ``object_center``, else the mean of the 8 box corners)
 Cr      contact ratio, %: samples whose predicted hand touches or penetrates the predicted object
 Pd      penetration depth, cm: deepest predicted hand vertex inside the predicted object (mean over samples)
-Iv      intersection volume, cm^3, of the predicted meshes on a 0.5 cm voxel grid (mean over samples)
+Iv      intersection volume, cm^3, of the predicted meshes on gSDF's 0.5 cm grid, 0 when not in contact (mean)
 ======  ============================================================================================
 
 Frame: AlignSDF and gSDF reconstruct in a hand-root-centred frame and score against ground truth
@@ -187,8 +187,9 @@ def sample_metrics(pred: Reconstruction, gt: Reconstruction, frame: str = "hand_
             out["hand_object_gap_cm"] = float(sd.min() * C.M_TO_CM)
             out["in_contact"] = float(sd.min() <= 0.0)
             out["penetration_depth_cm"] = float(-sd.min() * C.M_TO_CM) if sd.min() < 0 else 0.0
+            # gSDF's Table 4 evaluation: Iv only for a frame in contact (some hand vertex inside), else 0
             out["intersection_volume_cm3"] = C.intersection_volume_cm3(
-                (p.hand_vertices, p.hand_faces), obj, voxel_cm=voxel_cm, allow_open=allow_open)
+                (p.hand_vertices, p.hand_faces), obj, voxel_cm=voxel_cm, allow_open=allow_open) if sd.min() <= 0 else 0.0
     return out
 
 
