@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from ..geometry.alignment import kabsch_umeyama
 from ..geometry.camera import project
 from ..geometry.optim import levenberg_marquardt
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, quaternion_to_matrix
@@ -103,17 +104,6 @@ class HandFit:
     joint_error: Tensor
     iterations: int
     history: list[float] = field(default_factory=list)
-
-
-def _procrustes_rotation(src: Tensor, dst: Tensor) -> Tensor:
-    """Rotation (B, 3, 3) minimising |R src_c - dst_c| over centred point sets (B, N, 3) (Kabsch)."""
-    a = src - src.mean(1, keepdim=True)
-    b = dst - dst.mean(1, keepdim=True)
-    H = a.transpose(1, 2) @ b
-    U, _, Vt = torch.linalg.svd(H)
-    d = torch.sign(torch.linalg.det(Vt.transpose(1, 2) @ U.transpose(1, 2)))
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
-    return Vt.transpose(1, 2) @ D @ U.transpose(1, 2)
 
 
 def _solve_translation(X: Tensor, uv: Tensor, K: Tensor) -> Tensor:
@@ -361,7 +351,7 @@ def _initialise(model, target, w, K, is2d, cfg):
     P = rest[palm]
     J0 = model.J_template[0].to(dt)
     if not is2d:
-        R = _procrustes_rotation(P.expand(B, -1, -1), target[:, palm])
+        R = kabsch_umeyama(P.expand(B, -1, -1), target[:, palm]).rotation
         # The model rotates about its root joint J0: x = R (x_rest - J0) + J0 + t.
         t = target[:, palm].mean(1) - ((P.mean(0, keepdim=True) - J0) @ R.transpose(1, 2))[:, 0] - J0
         pose = _ik_finger_init(model, target, R)

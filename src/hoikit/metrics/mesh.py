@@ -32,7 +32,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from torch import Tensor
 
-from hoikit.geometry import sample_surface
+from hoikit.geometry import kabsch_umeyama, sample_surface
 
 __all__ = [
     "HAND_THRESHOLDS_CM", "OBJECT_THRESHOLDS_CM", "FREIHAND_THRESHOLDS_MM",
@@ -306,21 +306,10 @@ def _batched_points(x, name: str) -> np.ndarray:
 
 
 def _similarity_align(src: np.ndarray, dst: np.ndarray, allow_reflection: bool) -> np.ndarray:
-    """Least-squares similarity transform of ``src`` (V, 3) onto ``dst`` (V, 3) (Umeyama 1991).
-
-    Minimises ``sum |s R x + t - y|^2`` over scale ``s``, rotation ``R`` (orthogonal if
-    ``allow_reflection``) and translation ``t``; returns ``s R src + t``.
-    """
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    x, y = src - mu_s, dst - mu_d
-    u, sig, vt = np.linalg.svd(y.T @ x)  # cov = sum y x^T
-    d = np.ones(3)
-    if not allow_reflection and np.linalg.det(u @ vt) < 0:
-        d[-1] = -1.0
-    rot = (u * d) @ vt
-    var = (x**2).sum()
-    s = (sig * d).sum() / var if var > 0 else 1.0
-    return s * x @ rot.T + mu_d
+    """``src`` (V, 3) after the least-squares similarity transform onto ``dst`` (Umeyama 1991)."""
+    a = kabsch_umeyama(torch.from_numpy(src)[None], torch.from_numpy(dst)[None], with_scale=True,
+                       allow_reflection=allow_reflection)
+    return a.apply(torch.from_numpy(src)[None])[0].numpy()
 
 
 def freihand_vertex_fscore(

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..geometry import kabsch_umeyama, orthogonal_procrustes
 from ..hand.joints import FINGERTIPS
 
 __all__ = [
@@ -152,17 +153,10 @@ def _procrustes(p: Tensor, g: Tensor, vis: Tensor, allow_reflection: bool) -> Te
     pc, gc = p - mu_p, (g - mu_g) * w
     s_p = (pc * w).flatten(1).norm(dim=-1)[:, None, None] + _EPS
     s_g = gc.flatten(1).norm(dim=-1)[:, None, None] + _EPS
-    M = ((pc * w) / s_p).transpose(-1, -2) @ (gc / s_g)  # (B, D, D) = P^T G on unit-norm point sets
-    U, S, Vh = torch.linalg.svd(M)
-    if allow_reflection:
-        Q, scale = U @ Vh, S.sum(-1)
-    else:  # Kabsch/Umeyama: flip the weakest axis when U Vh would be a reflection
-        d = torch.where(torch.linalg.det(U @ Vh) < 0, -1.0, 1.0).to(p.dtype)
-        D = torch.ones_like(S)
-        D[:, -1] = d
-        Q, scale = (U * D[:, None, :]) @ Vh, (S * D).sum(-1)
-    # argmin over orthogonal Q of ||P Q - G||; applied with the optimal scale, then G's norm and mean
-    return (pc / s_p) @ Q * (scale[:, None, None] * s_g) + mu_g
+    # the rotation of the unit-norm point sets (Kabsch / Umeyama), applied with the optimal scale,
+    # then G's norm and mean
+    R, scale = orthogonal_procrustes(pc / s_p, gc / s_g, w[..., 0], allow_reflection)
+    return (pc / s_p) @ R.transpose(-1, -2) * (scale[:, None, None] * s_g) + mu_g
 
 
 def _align(p: Tensor, g: Tensor, vis: Tensor, align: str, root: int, ref_bone, allow_reflection: bool) -> Tensor:
@@ -235,14 +229,7 @@ def rotation_error_deg(pred: ArrayLike, gt: ArrayLike, visible=None) -> ArrayLik
     p, g, vis, batched = _prepare(pred, gt, visible)
     if p.shape[-1] != 3:
         raise ValueError(f"rotation_error_deg needs 3-D joints, got (..., {p.shape[-1]})")
-    w = vis[..., None].to(p.dtype)
-    n = w.sum(-2, keepdim=True).clamp_min(1.0)
-    pc = (p - (p * w).sum(-2, keepdim=True) / n) * w
-    gc = (g - (g * w).sum(-2, keepdim=True) / n) * w
-    U, _, Vh = torch.linalg.svd(pc.transpose(-1, -2) @ gc)
-    D = torch.ones(p.shape[0], 3, dtype=p.dtype, device=p.device)
-    D[:, -1] = torch.where(torch.linalg.det(U @ Vh) < 0, -1.0, 1.0).to(p.dtype)
-    Q = (U * D[:, None, :]) @ Vh  # pc @ Q ~ gc
+    Q = kabsch_umeyama(p, g, weights=vis).rotation  # p @ Q.T ~ g, up to the translation
     # atan2(sin, cos) rather than arccos(cos): arccos loses half the digits near 0 (1e-6 deg for an
     # exact fit), the sine from the skew part is exact there and the cosine is exact near 180
     cos = (Q.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0

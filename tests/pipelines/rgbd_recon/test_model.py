@@ -7,7 +7,7 @@ from hoikit.geometry import axis_angle_to_matrix
 from hoikit.hand import HandModel
 from hoikit.pipelines.rgbd_recon import (
     CONFIG_PRESETS, NUM_NODES, RGBDReconConfig, RGBDReconNet, box_trilinear, count_macs, count_parameters,
-    hand_point_features, kabsch_rotation, soft_argmax, normalize_depth, occlusion_weight, pixel_occlusion_weight, reference_depth,
+    hand_point_features, soft_argmax, normalize_depth, occlusion_weight, pixel_occlusion_weight, reference_depth,
     sample_at, sparse_edges,
 )
 
@@ -204,13 +204,8 @@ def test_soft_argmax_reads_cell_centres():
     torch.testing.assert_close(flat, torch.tensor([[[15.5, 15.5]]]))  # uniform: the centre of a 32-pixel crop
 
 
-def test_kabsch_and_box_trilinear():
+def test_box_trilinear():
     R = axis_angle_to_matrix(torch.tensor([[0.3, -1.2, 0.7]], dtype=torch.float64))
-    src = torch.randn(1, 6, 3, dtype=torch.float64)
-    src = src - src.mean(1, keepdim=True)
-    torch.testing.assert_close(kabsch_rotation(src, src @ R.transpose(1, 2)), R)
-    refl = kabsch_rotation(src, src * torch.tensor([1, 1, -1.0], dtype=torch.float64))
-    assert torch.det(refl).item() == pytest.approx(1.0)  # never a reflection
     k = torch.arange(8)
     signs = torch.stack([(k >> 2) & 1, (k >> 1) & 1, k & 1], -1).double() * 2 - 1
     corners = (signs * torch.tensor([0.02, 0.05, 0.01], dtype=torch.float64)) @ R[0].T + torch.tensor([0.1, 0.0, 0.5], dtype=torch.float64)

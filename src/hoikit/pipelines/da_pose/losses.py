@@ -33,8 +33,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ...geometry.alignment import orthogonal_procrustes
 from ...geometry.camera import project
 from ...nn.heatmaps import gaussian_heatmaps
+from ...nn.reductions import masked_mean
 from .batch import DABatch
 from .config import DAPoseConfig
 from .model import DAPoseOutput, HandMesh, ParamLayout
@@ -43,12 +45,6 @@ __all__ = [
     "masked_mean", "heatmap_targets", "heatmap_loss", "pose_loss", "aligned_pose_loss", "image_l1", "silhouette_terms", "twin_loss", "param_prior",
     "generator_adversarial", "discriminator_terms", "GeneratorLosses", "DiscriminatorLosses", "generator_losses", "discriminator_losses",
 ]
-
-
-def masked_mean(values: Tensor, mask: Tensor) -> Tensor:
-    """Mean of ``values (B,)`` over the samples where ``mask (B,)`` is True; 0 (in the graph) if none."""
-    m = mask.to(values.dtype)
-    return (values * m).sum() / m.sum().clamp_min(1.0)
 
 
 def heatmap_targets(joints_2d: Tensor, cfg: DAPoseConfig) -> Tensor:
@@ -106,14 +102,9 @@ def aligned_pose_loss(mesh: HandMesh, b: DABatch) -> Tensor:
     t = torch.where(b.pose3d[:, None, None], b.joints_3d, y.detach())
     yc = y - y.mean(1, keepdim=True)
     tc = t - t.mean(1, keepdim=True)
-    with torch.no_grad():
-        M = (yc.transpose(1, 2) @ tc).double()  # (B, 3, 3)
-        U, _, Vh = torch.linalg.svd(M)
-        d = torch.linalg.det(U @ Vh).sign()
-        D = torch.ones(y.shape[0], 3, dtype=M.dtype, device=M.device)
-        D[:, 2] = torch.where(d == 0, torch.ones_like(d), d)
-        R = ((U * D[:, None, :]) @ Vh).to(y.dtype)  # row-vector convention: yc @ R ~ tc
-    d3 = yc @ R - tc
+    with torch.no_grad():  # the rotation is a constant of the term: no gradient through the SVD
+        R = orthogonal_procrustes(yc.double(), tc.double())[0].to(y.dtype)  # yc @ R.T ~ tc
+    d3 = yc @ R.transpose(1, 2) - tc
     return masked_mean((100.0 * d3).pow(2).sum(-1).mean(-1), b.pose3d)
 
 

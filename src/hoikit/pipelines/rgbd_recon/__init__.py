@@ -21,7 +21,7 @@ from .losses import (
     INTERACTION_TERMS, LOSS_WEIGHTS, RGBDLosses, clamped_sdf_l1, contact_loss, dense_losses, edge_length_loss, interpenetration,
     masked_mean, normal_loss, sparse_losses, surface_losses, total_loss, vertex_l1,
 )
-from .mam import PALM_JOINTS, DenseMeshNet, MeshStages, box_trilinear, kabsch_rotation
+from .mam import PALM_JOINTS, DenseMeshNet, MeshStages, box_trilinear
 from .model import RGBDReconNet, RGBDReconOutput, SDFValues
 from .pipeline import PhaseSpec, RGBDReconPipeline, compute_losses, make_pipeline, resolve_dataset
 from .pom import NUM_CORNERS, NUM_HAND, NUM_NODES, SparsePose, SparsePoseNet, soft_argmax, sparse_edges
@@ -45,7 +45,7 @@ __all__ = [
     "RGBDReconNet", "RGBDReconOutput", "SDFValues",
     "AdaptiveFusion", "FusionOutput", "occlusion_weight", "pixel_occlusion_weight", "reference_depth", "normalize_depth", "sample_at",
     "SparsePoseNet", "SparsePose", "sparse_edges", "soft_argmax", "NUM_HAND", "NUM_CORNERS", "NUM_NODES",
-    "DenseMeshNet", "MeshStages", "kabsch_rotation", "box_trilinear", "PALM_JOINTS",
+    "DenseMeshNet", "MeshStages", "box_trilinear", "PALM_JOINTS",
     "SurfaceConstraintModule", "SDFDecoder", "SDFContext", "hand_point_features", "object_point_features",
     "RGBDDataset", "RGBDBatch", "object_occluded_joints", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter",
     "FIELDS", "canonical_object_box", "canonical_object_labels", "object_view_frame",

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from ...geometry.alignment import orthogonal_procrustes
 from ...geometry.camera import project
 from ...nn.attention import MutualAttention
 from ...nn.graph import GraphResBlock
@@ -38,26 +39,10 @@ from .fusion import sample_at
 from .graphs import MeshHierarchy
 from .pom import NUM_HAND
 
-__all__ = ["PALM_JOINTS", "kabsch_rotation", "box_trilinear", "MeshStages", "DenseMeshNet"]
+__all__ = ["PALM_JOINTS", "box_trilinear", "MeshStages", "DenseMeshNet"]
 
 #: Joints of the (nearly rigid) palm used to place the hand template: wrist, thumb CMC and the four MCPs.
 PALM_JOINTS = (0, 1, 5, 9, 13, 17)
-
-
-def kabsch_rotation(src: Tensor, dst: Tensor) -> Tensor:
-    """The rotation R minimising ``sum_i |R src_i - dst_i|^2`` for centred point sets (Kabsch 1976).
-
-    Args:
-        src, dst: (B, N, 3) corresponding points, each already centred on its own origin.
-
-    Returns:
-        (B, 3, 3) proper rotations (det +1), so that ``dst ~ src @ R.T``.
-    """
-    H = src.transpose(1, 2) @ dst  # (B, 3, 3) = sum src_i dst_i^T
-    U, _, Vh = torch.linalg.svd(H)
-    d = torch.sign(torch.det(Vh.transpose(1, 2) @ U.transpose(1, 2)))
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
-    return Vh.transpose(1, 2) @ D @ U.transpose(1, 2)
 
 
 def box_trilinear(t: Tensor, corners: Tensor) -> Tensor:
@@ -163,7 +148,8 @@ class DenseMeshNet(nn.Module):
         wrist = joints[:, 0]
         palm = list(PALM_JOINTS)
         tj = self.template_joints
-        R = kabsch_rotation((tj[palm] - tj[0])[None].expand(B, -1, -1), (joints[:, palm] - wrist[:, None]).detach())
+        # the palm's rotation about the wrist (Kabsch, wrist-relative: no centroid)
+        R = orthogonal_procrustes((tj[palm] - tj[0])[None].expand(B, -1, -1), (joints[:, palm] - wrist[:, None]).detach())[0]
         R = R.detach()
         r = self.object_radius
 
