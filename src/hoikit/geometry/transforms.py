@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["make_transform", "invert_transform", "transform_points", "compose_transforms"]
+__all__ = ["make_transform", "invert_transform", "transform_points", "compose_transforms", "unit"]
 
 
 def make_transform(R: Tensor, t: Tensor) -> Tensor:
@@ -63,3 +64,18 @@ def compose_transforms(*Ts: Tensor) -> Tensor:
     for T in Ts[1:]:
         out = out @ T
     return out
+
+
+def unit(v):
+    """``v`` divided by its Euclidean norm along the last axis.
+
+    Args:
+        v: (..., D) numpy array or torch tensor (no zero vectors: those give NaN).
+
+    Returns:
+        same shape and type as ``v``.
+    """
+    if isinstance(v, torch.Tensor):
+        return v / v.norm(dim=-1, keepdim=True)
+    v = np.asarray(v, dtype=np.float64) if not isinstance(v, np.ndarray) else v
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)

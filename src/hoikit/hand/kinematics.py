@@ -69,6 +69,7 @@ from torch import Tensor
 
 from ..geometry.optim import levenberg_marquardt
 from ..geometry.rotations import matrix_to_rotation_6d, rotation_6d_to_matrix
+from ..geometry.transforms import unit
 
 __all__ = [
     "KinematicsOutput",
@@ -157,10 +158,6 @@ class KinematicsOutput:
 
 
 # ----------------------------------------------------------------------------- small helpers
-def _unit(v: Tensor) -> Tensor:
-    return v / v.norm(dim=-1, keepdim=True)
-
-
 def _dot(a: Tensor, b: Tensor) -> Tensor:
     return (a * b).sum(-1)
 
@@ -182,7 +179,7 @@ def _angle(a: Tensor, b: Tensor) -> Tensor:
 
 def _frame(z: Tensor, n: Tensor) -> Tensor:
     """(..., 3, 3) frame with columns (x, y, z): z given, y = n made orthogonal to z, x = y x z."""
-    y = _unit(n - _dot(n, z)[..., None] * z)
+    y = unit(n - _dot(n, z)[..., None] * z)
     x = torch.cross(y, z, dim=-1)
     return torch.stack([x, y, z], dim=-1)
 
@@ -216,14 +213,14 @@ def _check_joints(J: Tensor) -> None:
 def _finger_refs(d: Tensor, n: Tensor) -> Tensor:
     """Reference normals (B, 5, 3) of the fingers' level-0 frames from the level-0 directions
     d (B, 5, 3) and palm normals n (B, 4, 3), each turned about its bone by FINGER_TWIST_DEG."""
-    ref = torch.stack([n[:, 0], n[:, 1], _unit(n[:, 1] + n[:, 2]), _unit(n[:, 2] + n[:, 3]), n[:, 3]], 1)
+    ref = torch.stack([n[:, 0], n[:, 1], unit(n[:, 1] + n[:, 2]), unit(n[:, 2] + n[:, 3]), n[:, 3]], 1)
     tw = torch.deg2rad(torch.tensor(FINGER_TWIST_DEG, dtype=d.dtype, device=d.device)).expand(d.shape[0], 5)
     return _rotate(ref, d, tw)
 
 
 def _level0_dirs_and_normals(d: Tensor) -> tuple[Tensor, Tensor]:
     """Palm normals n (B, 4, 3) and the finger reference normals (B, 5, 3) from level-0 dirs (B, 5, 3)."""
-    n = _unit(torch.cross(d[:, :-1], d[:, 1:], dim=-1))
+    n = unit(torch.cross(d[:, :-1], d[:, 1:], dim=-1))
     return n, _finger_refs(d, n)
 
 
@@ -249,9 +246,9 @@ def global_transform(J: Tensor, side: str = "right") -> Tensor:
 
 def _palm_pose(J: Tensor) -> tuple[Tensor, Tensor]:
     t = J[:, 0]
-    ey = -_unit(J[:, 9] - t)
-    di = _unit(J[:, 5] - t)
-    ex = _unit(di - _dot(di, ey)[..., None] * ey)
+    ey = -unit(J[:, 9] - t)
+    di = unit(J[:, 5] - t)
+    ex = unit(di - _dot(di, ey)[..., None] * ey)
     ez = torch.cross(ex, ey, dim=-1)
     return torch.stack([ex, ey, ez], -1), t
 
@@ -287,7 +284,7 @@ def _read_fingers(Ja: Tensor, d0: Tensor, ref: Tensor) -> tuple[Tensor, Tensor, 
         frames.append(F)
         for lvl in (1, 2, 3):
             c = 1 + 4 * k + lvl
-            d = _unit(Ja[:, c] - Ja[:, c - 1])
+            d = unit(Ja[:, c] - Ja[:, c - 1])
             dl = (F.transpose(1, 2) @ d[..., None])[..., 0]
             f = torch.atan2(dl[:, 1], dl[:, 2])
             if lvl == 1:
@@ -303,7 +300,7 @@ def _read_fingers(Ja: Tensor, d0: Tensor, ref: Tensor) -> tuple[Tensor, Tensor, 
 
 def _bone_frames_from_joints(Ja: Tensor) -> Tensor:
     """(B, 20, 3, 3) frames of the bones of root-aligned joints."""
-    d0 = _unit(Ja[:, 1::4] - Ja[:, :1])
+    d0 = unit(Ja[:, 1::4] - Ja[:, :1])
     _, ref = _level0_dirs_and_normals(d0)
     return _read_fingers(Ja, d0, ref)[2]
 
@@ -340,14 +337,14 @@ def joints_to_params(J: Tensor, side: str = "right", min_bone: float = 1e-4, ref
     if (L < min_bone).any():
         b, i = (L < min_bone).nonzero()[0].tolist()
         raise ValueError(f"joints {par[i]} and {i + 1} of hand {b} coincide (bone length {L[b, i].item():.2e} m < {min_bone} m)")
-    d_raw = _unit(Jr[:, 1::4] - Jr[:, :1])
+    d_raw = unit(Jr[:, 1::4] - Jr[:, :1])
     s = torch.cross(d_raw[:, :-1], d_raw[:, 1:], dim=-1).norm(dim=-1)
     if (s < min_bone).any():
         b, p = (s < min_bone).nonzero()[0].tolist()
         raise ValueError(f"level-0 bones of fingers {_FINGERS[p]} and {_FINGERS[p + 1]} of hand {b} are collinear; the palm planes are undefined")
     R, t = _palm_pose(Jr)
     Ja = (Jr - t[:, None]) @ R
-    d0 = _unit(Ja[:, 1::4])
+    d0 = unit(Ja[:, 1::4])
     n, ref = _level0_dirs_and_normals(d0)
     gam = torch.stack([
         _signed_angle(n[:, 0], n[:, 1], d0[:, 1]),

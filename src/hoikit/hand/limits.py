@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import Tensor
+from ..geometry.transforms import unit
 
 __all__ = ["anatomical_frames", "JOINT_LIMITS_DEG", "joint_limits", "pose_to_local", "local_to_pose", "clamp_to_limits", "limit_penalty"]
 
@@ -39,10 +40,6 @@ JOINT_LIMITS_DEG = (
 )
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
 def anatomical_frames(joints: np.ndarray, tips: np.ndarray, right: bool = True) -> np.ndarray:
     """Per-joint anatomical frames from a rest-pose skeleton.
 
@@ -63,20 +60,20 @@ def anatomical_frames(joints: np.ndarray, tips: np.ndarray, right: bool = True) 
     J = np.asarray(joints, dtype=np.float64)
     T = np.asarray(tips, dtype=np.float64)
     wrist, index, middle, little = J[0], J[1], J[4], J[7]
-    palmar = _unit(np.cross(index - wrist, little - wrist))
+    palmar = unit(np.cross(index - wrist, little - wrist))
     if not right:
         palmar = -palmar
-    lateral = _unit(little - index)
-    forward = _unit(middle - wrist)
-    thumb_palmar = _unit(0.55 * palmar + 0.80 * lateral + 0.25 * forward)
+    lateral = unit(little - index)
+    forward = unit(middle - wrist)
+    thumb_palmar = unit(0.55 * palmar + 0.80 * lateral + 0.25 * forward)
     tip_of = {3: 1, 6: 2, 9: 4, 12: 3, 15: 0}
     A = np.tile(np.eye(3), (16, 1, 1))
     for j in range(1, 16):
         children = [c for c, p in enumerate(SKELETON_PARENTS) if p == j]
         end = J[children[0]] if children else T[tip_of[j]]
-        d = _unit(end - J[j])
+        d = unit(end - J[j])
         n = thumb_palmar if j >= 13 else palmar
-        n = _unit(n - np.dot(n, d) * d)
+        n = unit(n - np.dot(n, d) * d)
         f = np.cross(d, n)
         a = np.cross(d, f)
         A[j] = np.stack([f, a, d], axis=1)

@@ -12,10 +12,11 @@ from .graph import GraphConv, GraphResBlock, graph_propagate
 from .heatmaps import HeatmapPeaks, gaussian_heatmaps, heatmap_argmax, heatmap_to_image, image_to_heatmap
 from .hourglass import BottleneckResidual, Hourglass, HourglassOutput, StackedHourglass
 from .mlp import MLP
+from .reductions import masked_mean
 
 __all__ = [
     "NORMS", "norm_layer", "ConvBlock", "ResidualBlock", "ConvEncoder",
-    "MLP",
+    "MLP", "masked_mean",
     "ConvolutionalPoseMachine", "CPMOutput",
     "EncoderDecoder",
     "PatchDiscriminator",

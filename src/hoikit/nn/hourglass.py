@@ -24,7 +24,7 @@ from .conv import norm_layer as _norm_layer
 __all__ = ["BottleneckResidual", "Hourglass", "StackedHourglass", "HourglassOutput"]
 
 
-def norm_layer(kind: str, channels: int) -> nn.Module:
+def _hourglass_norm(kind: str, channels: int) -> nn.Module:
     """:func:`hoikit.nn.norm_layer` with at least 4 channels per group for GroupNorm (at most 32
     groups), so the 1x1 maps at the bottom of an hourglass still have statistics to normalise."""
     return _norm_layer(kind, channels, groups=min(32, max(1, channels // 4)))
@@ -42,9 +42,9 @@ class BottleneckResidual(nn.Module):
         super().__init__()
         mid = max(cout // 2, 1)
         self.body = nn.Sequential(
-            norm_layer(norm, cin), nn.ReLU(inplace=False), nn.Conv2d(cin, mid, 1),
-            norm_layer(norm, mid), nn.ReLU(inplace=True), nn.Conv2d(mid, mid, 3, padding=1),
-            norm_layer(norm, mid), nn.ReLU(inplace=True), nn.Conv2d(mid, cout, 1),
+            _hourglass_norm(norm, cin), nn.ReLU(inplace=False), nn.Conv2d(cin, mid, 1),
+            _hourglass_norm(norm, mid), nn.ReLU(inplace=True), nn.Conv2d(mid, mid, 3, padding=1),
+            _hourglass_norm(norm, mid), nn.ReLU(inplace=True), nn.Conv2d(mid, cout, 1),
         )
         self.skip = nn.Identity() if cin == cout else nn.Conv2d(cin, cout, 1)
 
@@ -122,14 +122,14 @@ class StackedHourglass(nn.Module):
         self.in_channels, self.channels, self.depth = in_channels, channels, depth
         half = max(channels // 2, 1)
         self.stem = nn.Sequential(
-            nn.Conv2d(in_channels, half, 7, 2, 3), norm_layer(norm, half), nn.ReLU(inplace=True),
+            nn.Conv2d(in_channels, half, 7, 2, 3), _hourglass_norm(norm, half), nn.ReLU(inplace=True),
             BottleneckResidual(half, half, norm), nn.MaxPool2d(2),
             BottleneckResidual(half, half, norm), BottleneckResidual(half, channels, norm),
         )
         self.hourglasses = nn.ModuleList(Hourglass(channels, depth, norm) for _ in range(stacks))
         self.post = nn.ModuleList(
             nn.Sequential(BottleneckResidual(channels, channels, norm), nn.Conv2d(channels, channels, 1),
-                          norm_layer(norm, channels), nn.ReLU(inplace=True))
+                          _hourglass_norm(norm, channels), nn.ReLU(inplace=True))
             for _ in range(stacks))
         self.heads = nn.ModuleList(nn.Conv2d(channels, head_channels, 1) for _ in range(stacks)) if head_channels else None
         self.merge_features = nn.ModuleList(nn.Conv2d(channels, channels, 1) for _ in range(stacks - 1))

@@ -16,6 +16,7 @@ from ...hand.model import HandModel
 from ._grasp_kin import FINGER_JOINTS, HandRig, rodrigues
 from ._grasp_sdf import ObjectField
 from ._grasp_types import FINGER_ORDER, GraspType
+from ...geometry.transforms import unit
 
 LIMITS_RAD = np.deg2rad(np.asarray(JOINT_LIMITS_DEG, dtype=np.float64))  # (15, 3, 2)
 
@@ -96,15 +97,11 @@ def hand_info(hand: HandModel) -> _HandInfo:
     return info
 
 
-def _unit(x: np.ndarray) -> np.ndarray:
-    return x / np.linalg.norm(x, axis=-1, keepdims=True)
-
-
 def _hand_axes(J: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hand-frame unit axes: forward (wrist -> middle MCP), radial (towards the thumb), palmar."""
-    fwd = _unit(J[4] - J[0])
+    fwd = unit(J[4] - J[0])
     rad = J[1] - J[7]
-    rad = _unit(rad - (rad @ fwd) * fwd)
+    rad = unit(rad - (rad @ fwd) * fwd)
     palmar = np.cross(rad, fwd) * (1.0 if side == "right" else -1.0)
     return fwd, rad, palmar
 
@@ -172,16 +169,16 @@ class Attempt:
         else:  # lateral: the radial side of the index middle phalanx
             seg = verts[pos["index2"]]
             q_ref, u_h, c_h = seg[np.argmax(seg @ self.rad)], self.rad, self.fwd
-        c_h = _unit(c_h - (c_h @ u_h) * u_h)
+        c_h = unit(c_h - (c_h @ u_h) * u_h)
         M, K = cfg.surface_candidates, cfg.roll_candidates
         P, N = fld.sample_surface(rng, M)
-        e1 = _unit(np.cross(N, np.where(np.abs(N[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
+        e1 = unit(np.cross(N, np.where(np.abs(N[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
         e2 = np.cross(N, e1)
         roll = (np.arange(K) + rng.random()) * (2 * np.pi / K)
         C = np.cos(roll)[None, :, None] * e1[:, None] + np.sin(roll)[None, :, None] * e2[:, None]  # (M, K, 3)
         if gt.approach == "lateral":
             to_c = fld.centroid - P
-            to_c = _unit(to_c - np.einsum("md,md->m", to_c, N)[:, None] * N + 1e-12)
+            to_c = unit(to_c - np.einsum("md,md->m", to_c, N)[:, None] * N + 1e-12)
             score = 3.0 * np.einsum("mkd,md->mk", C, to_c)
         else:
             S = fld.samples[None] - P[:, None]  # (M, S, 3)

@@ -7,12 +7,9 @@ points into the camera: ``x_cam = x @ R.T + t``.
 from __future__ import annotations
 
 import numpy as np
+from ...geometry.transforms import unit
 
 __all__ = ["look_at", "random_direction", "crop_intrinsics_for", "sample_view", "ring_rig"]
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0]), roll: float = 0.0):
@@ -27,10 +24,10 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0,
         ``(R (3, 3), t (3,))`` with ``x_cam = x @ R.T + t``; ``target`` lands on the optical axis.
     """
     eye, target, up = (np.asarray(a, dtype=np.float64) for a in (eye, target, up))
-    z = _unit(target - eye)
-    if abs(np.dot(z, _unit(up))) > 0.99:  # up parallel to the view: pick any perpendicular
+    z = unit(target - eye)
+    if abs(np.dot(z, unit(up))) > 0.99:  # up parallel to the view: pick any perpendicular
         up = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = _unit(np.cross(z, up))  # image right; y = z x x points image-down (OpenCV)
+    x = unit(np.cross(z, up))  # image right; y = z x x points image-down (OpenCV)
     y = np.cross(z, x)
     c, s = np.cos(roll), np.sin(roll)
     x, y = c * x + s * y, -s * x + c * y
@@ -80,7 +77,7 @@ def sample_view(rng: np.random.Generator, target: np.ndarray, distance: tuple[fl
     Returns:
         ``(R, t, eye)``; the direction is uniform on the sphere unless given.
     """
-    d = random_direction(rng) if direction is None else _unit(np.asarray(direction, dtype=np.float64))
+    d = random_direction(rng) if direction is None else unit(np.asarray(direction, dtype=np.float64))
     eye = np.asarray(target, dtype=np.float64) + d * rng.uniform(*distance)
     up = random_direction(rng)
     R, t = look_at(eye, target, up, roll=rng.uniform(-np.pi, np.pi) if roll else 0.0)
@@ -104,8 +101,8 @@ def ring_rig(num_views: int, target: np.ndarray, radius: float, elevations_deg=(
     """
     if num_views < 1:
         raise ValueError(f"num_views must be >= 1, got {num_views}")
-    up = _unit(np.asarray(up, dtype=np.float64))
-    a = _unit(np.cross(up, [1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.cross(up, [0.0, 1.0, 0.0]))
+    up = unit(np.asarray(up, dtype=np.float64))
+    a = unit(np.cross(up, [1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.cross(up, [0.0, 1.0, 0.0]))
     b = np.cross(up, a)
     Rs, ts = [], []
     for k in range(num_views):

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..joints import SKELETON_PARENTS
 from ..limits import anatomical_frames
+from ...geometry.transforms import unit
 
 __all__ = ["Skeleton", "default_skeleton", "FINGER_CHAINS"]
 
@@ -28,11 +29,6 @@ FINGER_CHAINS: dict[str, tuple[int, int, int]] = {
     "ring": (10, 11, 12),
     "little": (7, 8, 9),
 }
-
-
-def _unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v)
 
 
 def _rot_y(deg: float) -> np.ndarray:
@@ -95,7 +91,7 @@ def default_skeleton() -> Skeleton:
         d = _rot_y(-spread) @ np.array([1.0, 0.0, 0.0])
         # A slight natural droop (towards the palm) of the distal segments.
         p = np.asarray(mcp, dtype=np.float64)
-        dirs = [d, _unit(d + np.array([0, -0.03, 0])), _unit(d + np.array([0, -0.06, 0]))]
+        dirs = [d, unit(d + np.array([0, -0.03, 0])), unit(d + np.array([0, -0.06, 0]))]
         for k, j in enumerate(chain):
             J[j] = p
             radii[j] = rs[k]
@@ -107,9 +103,9 @@ def default_skeleton() -> Skeleton:
     # and towards the palm; the phalanges turn progressively towards +X.
     chain = FINGER_CHAINS["thumb"]
     p = np.array([0.0215, -0.0090, -0.0175])
-    d0 = _unit([0.70, -0.36, -0.62])
-    d1 = _unit([0.80, -0.30, -0.52])
-    d2 = _unit([0.86, -0.26, -0.44])
+    d0 = unit([0.70, -0.36, -0.62])
+    d1 = unit([0.80, -0.30, -0.52])
+    d2 = unit([0.86, -0.26, -0.44])
     lengths = (0.0440, 0.0320, 0.0270)
     rs = (0.0135, 0.0110, 0.0100, 0.0086)
     for k, (j, d) in enumerate(zip(chain, (d0, d1, d2))):

@@ -34,6 +34,7 @@ from torch.nn import functional as F
 
 from ...geometry.camera import project
 from ...geometry.mesh import face_normals
+from ...nn.reductions import masked_mean
 from .batch import RGBDBatch
 from .config import RGBDReconConfig
 from .fusion import sample_at
@@ -62,12 +63,6 @@ class RGBDLosses:
 
     terms: dict[str, Tensor]
     total: Tensor
-
-
-def masked_mean(per_sample: Tensor, mask: Tensor) -> Tensor:
-    """Mean of ``per_sample (B,)`` over ``mask (B,)``; 0 (with gradient) when the mask is empty."""
-    m = mask.to(per_sample.dtype)
-    return (per_sample * m).sum() / m.sum().clamp_min(1.0)
 
 
 def clamped_sdf_l1(pred: Tensor, gt: Tensor, delta: float) -> Tensor:
