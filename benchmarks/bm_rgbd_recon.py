@@ -16,7 +16,8 @@ against the coarse-to-fine extraction that evaluates only cells near the surface
   the scale of a hand-object pair;
 
 with the time, the SDF evaluations, their ratio, and the Chamfer distance (cm^2, metres as given)
-between the two meshes (the claim: < 1e-4 cm^2, and >= 10x faster).
+between the two meshes' vertex sets (0 for the same mesh; sampled surfaces would add the metric's
+sampling floor), the claim being < 1e-4 cm^2 and >= 10x faster.
 
 Network (``--no-network`` skips it): the rgbd_recon model's forward time per image and peak memory
 per preset (peak memory: CUDA max allocated on a GPU; on the CPU the process's peak resident set
@@ -31,7 +32,7 @@ Per frame: the network's forward (median of 3), then the coarse-to-fine marching
 hand and the object SDF at ``--resolution`` (the eval's default mesher), each timed once; the
 per-image total is forward + both meshes, the seed's 3.429 s (RTX 4090) is of the same pipeline.
 ``--dense`` also meshes both SDFs on every grid point and reports the speed-up and whether the two
-meshes are the same (identical vertices and faces, and their Chamfer distance): the coarse-to-fine
+meshes are the same (identical vertices and faces, and their vertex sets' Chamfer distance): the coarse-to-fine
 guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not be.
 
 Training step (``--train-step``): forward, every loss term and backward of one batch of
@@ -126,7 +127,7 @@ def meshing(res: int, reps: int) -> None:
         td = median_seconds(dense, n) if name != "mlp" else _once(dense)
         tc = median_seconds(c2f, n)
         d, c = out["d"], out["c"]
-        cd = chamfer_cm2((c.vertices, c.faces), (d.vertices, d.faces))
+        cd = chamfer_cm2(c.vertices, d.vertices)  # the vertex sets: 0 for the same mesh, no sampling floor
         print(f"  {name:<6} {td:9.3f} {tc:8.3f} {td / tc:8.1f}x {d.n_evaluations:12,} {c.n_evaluations:10,} "
               f"{d.n_evaluations / c.n_evaluations:6.1f}x {len(c.faces):7,} {cd:12.2e}")
 
@@ -233,7 +234,7 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
                 mc = meshes[part]
                 same &= (mc.vertices.shape == md.vertices.shape and np.array_equal(mc.vertices, md.vertices)
                          and np.array_equal(mc.faces, md.faces))
-                cds.append(chamfer_cm2((mc.vertices, mc.faces), (md.vertices, md.faces))
+                cds.append(chamfer_cm2(mc.vertices, md.vertices)  # vertex sets, as above
                            if len(mc.faces) and len(md.faces) else float("nan"))
             row += (f" {t_dense:8.2f} {t_dense / (t_c2f['hand'] + t_c2f['object']):8.1f}x {'yes' if same else 'NO':>10} "
                     f"{max(cds):12.2e}")
