@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hoikit.cli import report as report_cli
-from hoikit.cli.main import build_parser, main
+from hoikit.cli.main import main
 from hoikit.report import Image, Section, Table, read_parts, write_report
 
 
@@ -59,8 +59,6 @@ def test_errors(two, capsys):
     assert not (two / "x.html").exists()
 
 
-@pytest.mark.skipif("report" not in build_parser()._subparsers._group_actions[0].choices,
-                    reason="`hoikit report` is not registered in hoikit/cli/main.py yet")
 def test_through_the_console_entry_point(two, capsys):
     assert main(["report", "combine", "--out", str(two / "m.html"), str(two / "a"), str(two / "b")]) == 0
     assert main(["report", "combine", "--out", str(two / "m.html")]) == 2

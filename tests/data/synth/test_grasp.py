@@ -221,11 +221,12 @@ def test_bad_inputs(right):
         random_hand_pose(0, right, "dance")
 
 
-def test_synth_objects_if_available(right):
+def test_grasps_of_the_data_engines_objects(right):
     """The data engine's own objects (src/hoikit/data/synth/objects.py)."""
-    objects = pytest.importorskip("hoikit.data.synth.objects")
+    from hoikit.data.synth.objects import make_object
+
     for fam, seed in (("bottle", 1), ("mug", 2), ("torus", 3)):
-        obj = objects.make_object(fam, seed)
+        obj = make_object(fam, seed)
         g = synthesize_grasp(obj, seed, hand=right)
         assert g is not None, fam
         assert_valid(g, right, obj)

@@ -21,8 +21,17 @@ def truth():
     return sc, hp, op, H.observe(sc, hp, op, K, R, t, 64)
 
 
-def test_scene_satisfies_protocol(truth):
-    assert isinstance(truth[0], FitScene)
+def test_analytic_scene_gives_what_the_fit_needs(truth):
+    sc, hp, op, obs = truth
+    assert isinstance(sc, FitScene)
+    J = hp.joints()
+    assert J.shape == (21, 3) and (sc.hand_sdf(J, hp) < 0).all()  # every joint inside the capsule hand
+    away = J.mean(0, keepdim=True) + torch.tensor([[1.0, 0.0, 0.0]])
+    assert 0.85 < sc.hand_sdf(away, hp).item() < 1.0  # a metre off, less the hand's reach
+    assert sc.object_sdf(op.T[None], op).item() < -0.005  # the box's centre, over 5 mm inside
+    assert sc.object_sdf(op.T[None] + torch.tensor([[0.0, 0.0, 0.5]]), op).item() > 0.45
+    # every observed view sees both the hand and the object
+    assert (obs.mask_hand.flatten(1).sum(1) > 0).all() and (obs.mask_object.flatten(1).sum(1) > 0).all()
 
 
 def test_fit_frame_recovers_pose_from_noisy_init(truth):
