@@ -16,7 +16,7 @@ import torch
 from _timing import median_seconds as med
 
 from hoikit.geometry import project
-from hoikit.hand import FitConfig, HandModel, fit_to_keypoints, forward_kinematics, joints_to_params
+from hoikit.hand import KeypointFitConfig, HandModel, fit_to_keypoints, forward_kinematics, joints_to_params
 from hoikit.hand.limits import joint_limits, local_to_pose
 
 
@@ -48,8 +48,8 @@ def main() -> None:
     uv = project(gt, K)
     print("\n| 2D fit of one hand | steps | wall s | steps/s | mean reprojection error px |")
     print("|---|---:|---:|---:|---:|")
-    for name, cfg in (("Levenberg-Marquardt, 6 hypotheses (default)", FitConfig()),
-                      ("Adam, 6 hypotheses", FitConfig(optimizer="adam", steps=500))):
+    for name, cfg in (("Levenberg-Marquardt, 6 hypotheses (default)", KeypointFitConfig()),
+                      ("Adam, 6 hypotheses", KeypointFitConfig(optimizer="adam", steps=500))):
         t0 = time.perf_counter()
         fit = fit_to_keypoints(hand, keypoints_2d=uv, K=K, config=cfg)
         dt = time.perf_counter() - t0

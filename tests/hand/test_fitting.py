@@ -2,7 +2,7 @@ import torch
 
 from hoikit.geometry import project
 from hoikit.hand import HandModel
-from hoikit.hand.fitting import FitConfig, fit_to_keypoints
+from hoikit.hand.fitting import KeypointFitConfig, fit_to_keypoints
 from hoikit.hand.limits import joint_limits, local_to_pose
 
 import pytest
@@ -27,7 +27,7 @@ def test_recovers_random_hands_from_3d_joints():
     assert fit.history[-1] <= fit.history[0]
     # Root-relative targets: the translation is not fitted and the shape of the hand still comes back.
     rel = gt.joints - gt.joints[:, :1]
-    fit_rel = fit_to_keypoints(hand, keypoints_3d=rel, config=FitConfig(root_relative=True))
+    fit_rel = fit_to_keypoints(hand, keypoints_3d=rel, config=KeypointFitConfig(root_relative=True))
     assert fit_rel.joint_error.mean() < 2e-3
 
 
@@ -51,7 +51,7 @@ def test_seed000_test_time_refinement_improves_a_perturbed_estimate():
     g = torch.Generator().manual_seed(3)
     init = {"pose": pose + 0.05 * torch.randn(pose.shape, generator=g), "shape": shape, "trans": trans}
     before = (project(hand(init["pose"], shape, trans).joints, K) - uv).norm(dim=-1).mean()
-    cfg = FitConfig.seed000_refinement()
+    cfg = KeypointFitConfig.baek2020_refinement()
     assert (cfg.steps, cfg.lr, cfg.optimizer) == (50, 0.01, "gd")
     fit = fit_to_keypoints(hand, keypoints_2d=uv, K=K, init=init, config=cfg)
     assert fit.iterations == 50 and len(fit.history) == 50

@@ -56,7 +56,7 @@ from torch import Tensor
 
 from ..geometry.camera import intrinsics_from_fov, project
 from ..geometry.optim import levenberg_marquardt
-from ..hand.fitting import FitConfig, fit_to_keypoints
+from ..hand.fitting import KeypointFitConfig, fit_to_keypoints
 from ..hand.joints import KEYPOINT_PARENTS
 from ..hand.limits import joint_limits, pose_to_local
 from ..hand.model import HandModel
@@ -328,10 +328,10 @@ def _fit(model, keypoints_2d, world_landmarks, K, cfg: ReconstructConfig, B: int
 
     # 1. Pose (and orientation) from the world landmarks' shape, root-relative.
     if W is not None:
-        init = fit_to_keypoints(m, keypoints_3d=W, config=FitConfig(steps=cfg.init_steps, root_relative=True, fit_shape=False))
+        init = fit_to_keypoints(m, keypoints_3d=W, config=KeypointFitConfig(steps=cfg.init_steps, root_relative=True, fit_shape=False))
         pose0 = init.pose
     else:
-        init = fit_to_keypoints(m, keypoints_2d=uv, K=Kd, config=FitConfig(steps=cfg.init_steps, fit_shape=False, n_hypotheses=4, rigid_steps=30))
+        init = fit_to_keypoints(m, keypoints_2d=uv, K=Kd, config=KeypointFitConfig(steps=cfg.init_steps, fit_shape=False, n_hypotheses=4, rigid_steps=30))
         pose0 = init.pose
     shape0 = torch.zeros(B, S, dtype=dt)
     # 2. Translation from the projection equations, the hand at the fitted pose.

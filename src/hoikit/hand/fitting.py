@@ -12,7 +12,8 @@ the five finger roots) by orthogonal Procrustes (3D), or by the best of a fixed 
 rotations with the translation solved linearly from the projection equations, refined by a rigid
 fit of the palm (2D); several 2D hypotheses are then fitted in parallel and the best kept.
 
-Seed 000's test-time refinement (Sec. 3.5, Eq. 6) is :meth:`FitConfig.seed000_refinement`: plain
+The test-time refinement of Baek et al. (CVPR 2020, Sec. 3.5, Eq. 6) is
+:meth:`KeypointFitConfig.baek2020_refinement`: plain
 steepest descent, 50 steps of size 0.01 on the squared 2D reprojection error, from the network's
 estimate, with no priors.
 """
@@ -30,14 +31,14 @@ from ..geometry.optim import levenberg_marquardt
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, quaternion_to_matrix
 from .model import HandModel
 
-__all__ = ["FitConfig", "HandFit", "fit_to_keypoints", "PALM_KEYPOINTS"]
+__all__ = ["KeypointFitConfig", "HandFit", "fit_to_keypoints", "PALM_KEYPOINTS"]
 
 #: Keypoints that move rigidly with the palm: wrist and the five finger roots.
 PALM_KEYPOINTS = (0, 1, 5, 9, 13, 17)
 
 
 @dataclass
-class FitConfig:
+class KeypointFitConfig:
     """Settings of :func:`fit_to_keypoints`."""
 
     steps: int = 40
@@ -46,7 +47,7 @@ class FitConfig:
     """Learning rate (Adam) or step size (plain gradient descent); unused by LM."""
     optimizer: str = "lm"
     """"lm" (Levenberg-Marquardt, finite-difference Jacobian in float64), "adam", or "gd"
-    (steepest descent, as seed 000 Eq. 6)."""
+    (steepest descent, as Baek et al. 2020, Eq. 6)."""
     w_keypoints: float = 1.0
     """Weight of the keypoint term."""
     w_limits: float = 10.0
@@ -73,8 +74,8 @@ class FitConfig:
     """Seed of the candidate rotations."""
 
     @classmethod
-    def seed000_refinement(cls) -> "FitConfig":
-        """Seed 000 Sec. 3.5, Eq. 6: T = 50 steps of steepest descent, gamma = 0.01, on the plain sum
+    def baek2020_refinement(cls) -> "KeypointFitConfig":
+        """Baek et al. (CVPR 2020) Sec. 3.5, Eq. 6: T = 50 steps of steepest descent, gamma = 0.01, on the plain sum
         of squared 2D errors, no priors. The paper does not state the unit of its 2D joints; we read
         them as coordinates normalised by the 256-pixel input crop (``pixel_scale = 256``), the
         reading under which a 0.01 step is stable and yields the few-percent gains it reports
@@ -147,7 +148,7 @@ def fit_to_keypoints(
     K: Tensor | None = None,
     init: dict[str, Tensor] | None = None,
     weights: Tensor | None = None,
-    config: FitConfig | None = None,
+    config: KeypointFitConfig | None = None,
 ) -> HandFit:
     """Recover pose, shape and translation of ``model`` from keypoints.
 
@@ -158,12 +159,12 @@ def fit_to_keypoints(
         K: (B, 3, 3) intrinsics for 2D fitting.
         init: optional ``{"pose": (B, 48), "shape": (B, S), "trans": (B, 3)}`` starting point.
         weights: optional (B, 21) per-joint confidences (0 ignores a joint).
-        config: :class:`FitConfig`.
+        config: :class:`KeypointFitConfig`.
 
     Returns:
         :class:`HandFit`.
     """
-    cfg = config or FitConfig()
+    cfg = config or KeypointFitConfig()
     B = _check(model, keypoints_3d, keypoints_2d, K)
     dt = model.v_template.dtype
     dev = model.v_template.device
@@ -269,7 +270,7 @@ class _Residuals:
         return (r * r).sum(-1)
 
 
-def _levenberg_marquardt(res: _Residuals, pose, shape, trans, cfg: FitConfig, fit_trans: bool, history: list):
+def _levenberg_marquardt(res: _Residuals, pose, shape, trans, cfg: KeypointFitConfig, fit_trans: bool, history: list):
     """Batched LM over (pose 48, shape S, trans 3) with a forward-difference Jacobian in float64."""
     import copy
 

@@ -9,7 +9,7 @@ Eq. 6 is plain steepest descent on ``E(p) = || [y(p)]_XY - j ||_2^2``, ``j`` the
 from the heatmaps h'' (sub-pixel argmax, :func:`hoikit.nn.heatmap_argmax`), ``[y]_XY`` the joints
 projected through the crop's K, T = 50 steps of size gamma = 0.01. The paper leaves the unit of the
 2D joints open; we measure them in units of the crop side (``pixels / S``), the reading under which
-a 0.01 step is stable (``hoikit.hand.FitConfig.seed000_refinement`` makes the same choice for a
+a 0.01 step is stable (``hoikit.hand.KeypointFitConfig.baek2020_refinement`` makes the same choice for a
 256-pixel crop). It is implemented here directly with autograd over our parameter vector p (the
 camera part included) rather than through ``hoikit.hand.fit_to_keypoints``, whose variables are the
 hand model's raw pose, shape and metric translation: Eq. 6 is a descent on p itself, and the

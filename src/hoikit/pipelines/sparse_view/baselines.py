@@ -26,7 +26,7 @@ from torch import Tensor
 
 from ...geometry.rotations import rotation_6d_to_matrix
 from ...hand import HandModel
-from ...hand.fitting import FitConfig as HandFitConfig
+from ...hand.fitting import KeypointFitConfig as HandFitConfig
 from ...hand.fitting import fit_to_keypoints
 from ...render.soft import SoftRasterSettings, soft_render
 from .fit import FitConfig, FitResult, fit_frame
