@@ -2,9 +2,9 @@
 seen from the crop's camera, for the first samples of a dataset folder: docs/figures/da_pose_meshes.png.
 
     .venv/bin/python docs/figures/da_pose_meshes.py --data data/test_paired \
-        --ckpt "no prior (shipped until session 17)=OLD_WEIGHTS.pt" \
+        --ckpt "no prior (d4c0e04)=OLD_WEIGHTS.pt" \
         --ckpt "estimator with the prior=runs/da/prior_a/checkpoints/step_00004000.pt" \
-        --ckpt "shipped since session 18 (prior + twin)=shipped" --out docs/figures/da_pose_meshes.png
+        --ckpt "shipped (prior + twin)=shipped" --out docs/figures/da_pose_meshes.png
 
 (OLD_WEIGHTS.pt: ``git show d4c0e04:src/hoikit/pipelines/da_pose/shipped/da_pose_cpu.pt > OLD_WEIGHTS.pt``.)
 """
