@@ -1,6 +1,6 @@
-"""Speed of seed 000's da_pose model on the CPU: per-frame inference with and without the test-time
-refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at the ``cpu`` (128x128)
-and ``paper`` (256x256) presets with random weights.
+"""Speed of the da_pose model (Baek et al., CVPR 2020) on the CPU: per-frame inference with and
+without the test-time refinement (Eq. 6, T = 50), and training images/s of one joint-phase step, at
+the ``cpu`` (128x128) and ``paper`` (256x256) presets with random weights.
 
     .venv/bin/python benchmarks/bm_da_pose.py [--threads 2] [--repeats 3] [--batch 8] [--presets cpu paper] [--silhouette] [--twin]
         [--refinements eq6 adam] [--device cpu|cuda]
@@ -19,7 +19,7 @@ Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no gra
 phase, minus data loading and logging: the generator's pass and losses (L_Heat, L_Pos, L_Img),
 backward and AdamW step, then the discriminators' L_d, backward and step, on a pre-collated batch of
 synthetic samples. Each figure is the median of ``--repeats`` timed calls after one warm-up call.
-The seed's paper reports 600 ms per frame on a GTX 1080 Ti (GPU); the issue's target is under
+Baek et al. report 600 ms per frame on a GTX 1080 Ti (GPU); the target is under
 60 ms per frame with refinement on an H100 (``--device cuda``; GPU times are read after a CUDA
 synchronisation, see ``_timing.py``).
 """

@@ -8,7 +8,7 @@ schedule (the attempts until one finds a hand, all of them when none does); fitt
 (``fit_hands``: initialisation + Levenberg-Marquardt; the mesh skinning of the result included).
 Both are medians over ``--repeats`` after a warm-up (``_timing.median_seconds``). Wall time on a
 shared machine varies with its load, so process CPU time is printed beside it.
-Target (issue 9): fitting under 100 ms per hand on 2 cores.
+Target: fitting under 100 ms per hand on 2 cores.
 """
 
 from __future__ import annotations

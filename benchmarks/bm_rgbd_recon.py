@@ -1,4 +1,5 @@
-"""Speed of seed 001's test-time meshing and network (pipelines/rgbd_recon) on the CPU (and a GPU).
+"""Speed of the Sensors 2026 RGB-D method's test-time meshing and network (pipelines/rgbd_recon) on
+the CPU (and a GPU).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
         [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--band 1]] [--device cpu|cuda]
@@ -11,7 +12,7 @@ against the coarse-to-fine extraction that evaluates only cells near the surface
 
 * ``mlp``: an SDF MLP with random weights (4 x 256 softplus layers, geometric initialisation of
   Atzmon & Lipman 2020 plus noise: a random blob) in the cube [-1, 1]^3, the normalised frame of the
-  seed's SDF decoders;
+  RGB-D paper's SDF decoders;
 * ``hand``: an analytic hand-sized SDF (palm and five finger capsules, 1-Lipschitz) in a 24 cm cube,
   the scale of a hand-object pair;
 
@@ -27,10 +28,10 @@ extrapolated from the decoder's measured throughput.
 
 Trained model (``--ckpt``, e.g. ``shipped``): what one image costs with real weights, on the first
 ``--frames`` frames of the held-out benchmark (regenerated in a temporary folder: the rgbd preset,
-seed 1, object_seed 1, 128x128, the same frames as ``data/rgbd_eval`` of docs/reproduction.md).
+seed 1, object_seed 1, 128x128, the same frames as ``data/rgbd_eval`` of docs/results.md).
 Per frame: the network's forward (median of 3), then the coarse-to-fine marching cubes of the
 hand and the object SDF at ``--resolution`` (the eval's default mesher), each timed once; the
-per-image total is forward + both meshes, the seed's 3.429 s (RTX 4090) is of the same pipeline.
+per-image total is forward + both meshes, the paper's 3.429 s (RTX 4090) is of the same pipeline.
 ``--dense`` also meshes both SDFs on every grid point and reports the speed-up and whether the two
 meshes are the same (identical vertices and faces, and their vertex sets' Chamfer distance): the coarse-to-fine
 guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not be.

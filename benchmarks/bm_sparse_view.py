@@ -1,4 +1,5 @@
-"""Volume rendering speed of seed 002's scenes: empty-space skipping vs uniform dense sampling.
+"""Volume rendering speed of the scenes of Qu et al. (ICCV 2023): empty-space skipping vs uniform
+dense sampling.
 
     .venv/bin/python benchmarks/bm_sparse_view.py [--threads 1] [--size 256] [--repeats 3] [--neural-rays 2048]
         [--fit-iterations 5]
@@ -15,7 +16,7 @@ with 512 + 512 points per ray over [near, far]. Rows:
 
 For each row: time per view (median of ``--repeats``), PSNR against the reference, field point
 evaluations. The speed-up is that of skip over the cheapest dense row whose PSNR is within 0.1 dB
-of skip's (or better). A neural row times the same scene with seed 002's networks (the ``cpu``
+of skip's (or better). A neural row times the same scene with Qu et al.'s networks (the ``cpu``
 preset's HandField and ObjectField, untrained: geometric initialisation), skip vs dense 64 + 64,
 on ``--neural-rays`` random rays scaled to a full view. With CUDA, the skip and dense 64 + 64
 analytic rows are timed on the GPU too.

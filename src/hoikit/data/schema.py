@@ -52,7 +52,7 @@ class FieldSpec:
 FIELDS: dict[str, FieldSpec] = {
     # images (per view)
     "rgb": FieldSpec("uint8", ("H", "W", 3), True, "the image (HOI image when an object is present), RGB"),
-    "rgb_hand_only": FieldSpec("uint8", ("H", "W", 3), True, "same camera and hand with the object removed (seed 000's paired data)"),
+    "rgb_hand_only": FieldSpec("uint8", ("H", "W", 3), True, "same camera and hand with the object removed (the paired data of Baek et al., CVPR 2020)"),
     "depth": FieldSpec("float32", ("H", "W"), True, "depth map, z in the camera frame, metres, 0 = no measurement (sensor-noise model when enabled)"),
     "depth_clean": FieldSpec("float32", ("H", "W"), True, "noise-free rendered depth, metres, 0 = empty"),
     "depth_hand_only": FieldSpec("float32", ("H", "W"), True, "noise-free depth of the hand-only render, metres"),
@@ -82,7 +82,7 @@ FIELDS: dict[str, FieldSpec] = {
     "object_vertices": FieldSpec("float32", ("N", 3), False, "object mesh vertices, world frame, metres (synthetic: resampled to 1,000 vertices)"),
     "object_faces": FieldSpec("int64", ("N", 3), False, "faces of object_vertices"),
     "object_mesh_path": FieldSpec("str", (), False, "path of the object's full-resolution mesh file (datasets), object frame"),
-    # SDF samples (seed 001 Sec. 4.3), in the normalised hand-root frame
+    # SDF samples (Sec. 4.3 of the Sensors 2026 RGB-D paper), in the normalised hand-root frame
     "sdf_points": FieldSpec("float32", ("N", 3), False, "SDF sample points in the normalised frame p_n = (x_world - sdf_offset) * sdf_scale"),
     "sdf_hand": FieldSpec("float32", ("N",), False, "signed distance to the hand surface at sdf_points, normalised units (negative inside)"),
     "sdf_object": FieldSpec("float32", ("N",), False, "signed distance to the object surface at sdf_points, normalised units (negative inside)"),

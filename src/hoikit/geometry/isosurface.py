@@ -1,12 +1,12 @@
 """Triangle meshes of implicit surfaces: dense and coarse-to-fine marching cubes.
 
-Seed 001 (Sec. 3.3) extracts the hand and object meshes from their SDF decoders with marching
-cubes (Lorensen & Cline, SIGGRAPH 1987; scikit-image's Lewiner et al. 2003 variant) on a 128^3
-grid. :func:`marching_cubes_dense` evaluates every grid point. :func:`marching_cubes_coarse_to_fine`
-evaluates a coarse grid and refines, level by level, only the cells that may hold the surface --
-the multiresolution extraction of Occupancy Networks (MISE, Mescheder et al., CVPR 2019) with an
-SDF's distance bound as the refinement test -- and gives the same mesh for a fraction of the
-evaluations.
+The Sensors 2026 RGB-D paper (Sec. 3.3) extracts the hand and object meshes from their SDF decoders
+with marching cubes (Lorensen & Cline, SIGGRAPH 1987; scikit-image's Lewiner et al. 2003 variant) on
+a 128^3 grid. :func:`marching_cubes_dense` evaluates every grid point.
+:func:`marching_cubes_coarse_to_fine` evaluates a coarse grid and refines, level by level, only the
+cells that may hold the surface -- the multiresolution extraction of Occupancy Networks (MISE,
+Mescheder et al., CVPR 2019) with an SDF's distance bound as the refinement test -- and gives the
+same mesh for a fraction of the evaluations.
 
 Grid convention (DeepSDF's ``create_mesh``, Park et al. CVPR 2019): ``resolution`` points per axis
 from ``lo`` to ``hi`` inclusive, spacing ``(hi - lo) / (resolution - 1)``. Vertices are returned in
@@ -142,7 +142,7 @@ def marching_cubes_dense(
     Args:
         sdf_fn: (N, 3) tensor of points -> (N,) tensor of signed distances (negative inside).
         bounds: ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` (2, 3), world units.
-        resolution: grid points per axis (128 in seed 001).
+        resolution: grid points per axis (128 in the RGB-D paper).
         level: the iso-value.
         chunk: points per ``sdf_fn`` call.
         device, dtype: of the point tensors passed to ``sdf_fn``.
@@ -237,7 +237,7 @@ def marching_cubes_coarse_to_fine(
     Args:
         sdf_fn: (N, 3) tensor of points -> (N,) tensor of signed distances (negative inside).
         bounds: (2, 3) ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]``.
-        resolution: grid points per axis of the final level (128 in seed 001), >= 3.
+        resolution: grid points per axis of the final level (128 in the RGB-D paper), >= 3.
         base: about how many cells per axis the coarsest level has (16 or 32).
         level: the iso-value.
         band: refinement band in cell diagonals (the Lipschitz bound assumed).

@@ -181,7 +181,7 @@ def matrix_to_axis_angle(R: Tensor) -> Tensor:
 
 
 def rotation_6d_to_matrix(d6: Tensor) -> Tensor:
-    """The continuous 6D representation of Zhou et al. (CVPR 2019), used by seed 002.
+    """The continuous 6D representation of Zhou et al. (CVPR 2019), used by Qu et al. (ICCV 2023).
 
     The 6 numbers are the first two columns ``(a1, a2)`` of the matrix; Gram-Schmidt gives
     ``b1 = a1/|a1|``, ``b2 = normalise(a2 - (b1.a2) b1)``, ``b3 = b1 x b2``, and ``R = [b1 b2 b3]``

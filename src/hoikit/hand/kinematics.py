@@ -1,14 +1,14 @@
 """HALO-style skeleton kinematics: 21 joints <-> (pose parameters theta (36,), bone lengths L (20,)).
 
-Follows seed 002 (Novel-view synthesis and pose estimation for hand-object interaction from sparse
-views, supplementary A.3-A.5), which follows HALO (Karunratanakul et al., 3DV 2021). All joints are
-in hoikit's keypoint order (wrist; thumb CMC, MCP, IP, tip; index MCP, PIP, DIP, tip; middle; ring;
-little) and belong to a right hand (``side="left"`` mirrors a left hand through the plane x = 0 of
-its frame on the way in and out).
+Follows Qu et al. (ICCV 2023: "Novel-view synthesis and pose estimation for hand-object interaction
+from sparse views", supplementary A.3-A.5), which follows HALO (Karunratanakul et al., 3DV 2021).
+All joints are in hoikit's keypoint order (wrist; thumb CMC, MCP, IP, tip; index MCP, PIP, DIP, tip;
+middle; ring; little) and belong to a right hand (``side="left"`` mirrors a left hand through the
+plane x = 0 of its frame on the way in and out).
 
-Structure (seed 002, Fig. C): 20 bones, bone ``c - 1`` ends at joint ``c``. Level 0: wrist -> the
+Structure (Qu et al., Fig. C): 20 bones, bone ``c - 1`` ends at joint ``c``. Level 0: wrist -> the
 five finger roots (thumb CMC, index/middle/ring/little MCP), numbered b1..b5 thumb to little as in
-the seed; levels 1-3: the phalanges (for the thumb: the metacarpal, proximal and distal phalanx).
+the paper; levels 1-3: the phalanges (for the thumb: the metacarpal, proximal and distal phalanx).
 The palm is split into four planes, each through the wrist and two neighbouring finger roots,
 with normals ``n_p = normalise(b_p x b_p+1)`` (p = thumb|index, index|middle, middle|ring,
 ring|little); on a right hand they point out of the palm.
@@ -95,7 +95,7 @@ BONE_PARENT_JOINT: tuple[int, ...] = (0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 0, 1
 #: Level (0-3) of each bone.
 BONE_LEVELS: tuple[int, ...] = tuple(i % 4 for i in range(20))
 
-#: Seed 002 A.2: the cutoff radius of each of the 21 joints for the neural hand model's bone-
+#: Qu et al., A.2: the cutoff radius of each of the 21 joints for the neural hand model's bone-
 #: relative embedding (metres), found there by clustering the bone lengths; keypoint order.
 SPARSE_VIEW_CUTOFF: tuple[float, ...] = (
     0.08, 0.03, 0.03, 0.02, 0.02, 0.03, 0.02, 0.02, 0.02, 0.03, 0.02, 0.02, 0.02,
@@ -225,7 +225,7 @@ def _level0_dirs_and_normals(d: Tensor) -> tuple[Tensor, Tensor]:
 
 
 def global_transform(J: Tensor, side: str = "right") -> Tensor:
-    """Root alignment ``B_g`` (B, 4, 4) of seed 002 A.4: world -> root-aligned frame.
+    """Root alignment ``B_g`` (B, 4, 4) of Qu et al., A.4: world -> root-aligned frame.
 
     The wrist goes to the origin, b3 (wrist -> middle MCP) to -Y, the plane of b2 and b3 (index,
     middle) to X-O-Y with the index on +X.
@@ -307,7 +307,7 @@ def _bone_frames_from_joints(Ja: Tensor) -> Tensor:
 
 # ----------------------------------------------------------------------------- inverse
 def joints_to_params(J: Tensor, side: str = "right", min_bone: float = 1e-4, refine_steps: int = 15) -> tuple[Tensor, Tensor]:
-    """Decouple 21 joints into pose parameters and bone lengths (seed 002 A.3).
+    """Decouple 21 joints into pose parameters and bone lengths (Qu et al., A.3).
 
     The analytic inverse reads every angle off the skeleton (exact for representable skeletons).
     A skeleton that the parameterisation cannot represent exactly (sideways bends at levels 2-3,
@@ -445,7 +445,7 @@ def canonical_params(batch: int = 1, dtype=torch.float32, device=None) -> Tensor
 
 
 def forward_kinematics(theta: Tensor, L: Tensor, side: str = "right") -> KinematicsOutput:
-    """``H(theta, L) -> (J, B^-1, T)`` of seed 002 A.3/A.6, batched and differentiable.
+    """``H(theta, L) -> (J, B^-1, T)`` of Qu et al., A.3/A.6, batched and differentiable.
 
     Args:
         theta: (B, 36) pose parameters (see the module docstring).

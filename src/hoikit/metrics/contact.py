@@ -1,7 +1,7 @@
 """Hand-object interaction metrics: contact ratio, penetration depth and intersection volume.
 
-Protocol (seed 001's Table 4 and seed 002's interaction analysis; the measures follow ObMan, Hasson
-et al., CVPR 2019, and its successors):
+Protocol (Table 4 of the Sensors 2026 RGB-D paper and the interaction analysis of Qu et al., ICCV
+2023; the measures follow ObMan, Hasson et al., CVPR 2019, and its successors):
 
 - Contact ratio ``Cr`` in %: a sample is in contact when the minimum signed distance of its hand
   vertices to the object surface is ``<= 0``; the percentage of samples in contact.
@@ -220,7 +220,7 @@ def intersection_volume_cm3(
 
     Grid placements:
         ``"protocol"`` (default): the lattice of gSDF's contact evaluation (Chen et al., CVPR 2023,
-            ``tools/eval_contact.py``), which seed 001's Table 4 follows: points at ``lo - h + k h``
+            ``tools/eval_contact.py``), which the RGB-D paper's Table 4 follows: points at ``lo - h + k h``
             for ``k = 0 .. floor((hi - lo + 2 h) / h)`` on each axis, so the first lies one cell
             below the overlap's lower corner, with the coordinates built as gSDF builds them (float32
             running sums, so the same points are tested; exact float64 positions would move

@@ -1,4 +1,4 @@
-"""Image metrics of novel-view synthesis (seed 002, Table A): PSNR, SSIM and LPIPS.
+"""Image metrics of novel-view synthesis (Qu et al., ICCV 2023, Table A): PSNR, SSIM and LPIPS.
 
 Images are float tensors ``(B, C, H, W)`` with values in [0, 1] (``C = 3`` for RGB; PSNR and SSIM
 accept any ``C``); masks are ``(B, 1, H, W)`` in {0, 1} (bool or float). Every metric returns one

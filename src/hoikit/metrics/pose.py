@@ -12,7 +12,7 @@ Protocols reproduced:
   joints, AUC normalised by the threshold range; 100 thresholds in 0..50 mm. DexYCB's pose
   evaluation uses the same PCK/AUC rule and range.
 * Zimmermann & Brox, "Learning to Estimate 3D Hand Pose from Single RGB Images" (ICCV 2017;
-  seed 000 Fig. 4): 3D PCK over 20..50 mm on STB, 2D PCK over 0..30 px.
+  Baek et al., CVPR 2020, Fig. 4): 3D PCK over 20..50 mm on STB, 2D PCK over 0..30 px.
 * Dexter-Object / Ego-Dexter annotate only the five fingertips: pass ``joints=FINGERTIP_JOINTS``
   (and ``visible`` for occluded tips).
 """
@@ -59,7 +59,7 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 #: FreiHAND / HO3D / DexYCB: ``np.linspace(0, 50, 100)`` mm (``EvalUtil.get_measures(0, 0.05, 100)``).
 THRESHOLDS_3D_0_50_MM: np.ndarray = _frozen(np.linspace(0.0, 50.0, 100))
-#: Zimmermann & Brox's STB curve (seed 000 Fig. 4): their script evaluates
+#: Zimmermann & Brox's STB curve (Baek et al., Fig. 4): their script evaluates
 #: ``np.linspace(0, 50, 20)`` mm and keeps the part from index 8 on, i.e. 12 thresholds from
 #: 21.05 mm to 50 mm; the "AUC 20-50 mm" every follow-up compares against is computed on these.
 THRESHOLDS_3D_20_50_MM: np.ndarray = _frozen(np.linspace(0.0, 50.0, 20)[8:])

@@ -2,16 +2,16 @@
 two graphs.
 
 * :class:`SpatialAttention` — the spatial branch of CBAM (Woo, Park, Lee and Kweon, "CBAM:
-  Convolutional Block Attention Module", ECCV 2018, Eq. 3), seed 001 Eq. 1-2:
+  Convolutional Block Attention Module", ECCV 2018, Eq. 3), Eq. 1-2 of the Sensors 2026 RGB-D paper:
   ``M = sigmoid(conv7x7([AvgPool_c(F); MaxPool_c(F)]))`` with the poolings over channels, and the
   refined features ``F' = M * F`` (broadcast over channels).
 * :class:`MutualAttention` — dense mutual attention between every hand and every object node
   (Wang, Mao and Li, "Interacting Hand-Object Pose Estimation via Dense Mutual Attention", WACV
-  2023), seed 001 Eq. 6-8: per-node queries, keys and values from 1D (kernel 1) convolutions,
-  object-to-hand attention ``softmax(Q_h K_o^T / sqrt(d)) V_o`` (Vaswani et al. 2017's scaled
-  dot product), hand-to-object ``softmax(Q_o K_h^T / sqrt(d)) V_h``, and a fusion of the aggregated
-  feature into each node ``F_h + f_h([F_h; F_{o->h}])`` (``f_h``, ``f_o`` separate two-layer 1D
-  convolution networks, added residually).
+  2023), the RGB-D paper's Eq. 6-8: per-node queries, keys and values from 1D (kernel 1)
+  convolutions, object-to-hand attention ``softmax(Q_h K_o^T / sqrt(d)) V_o`` (Vaswani et al. 2017's
+  scaled dot product), hand-to-object ``softmax(Q_o K_h^T / sqrt(d)) V_h``, and a fusion of the
+  aggregated feature into each node ``F_h + f_h([F_h; F_{o->h}])`` (``f_h``, ``f_o`` separate
+  two-layer 1D convolution networks, added residually).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ __all__ = ["SpatialAttention", "MutualAttention", "MutualAttentionOutput", "scal
 
 
 class SpatialAttention(nn.Module):
-    """CBAM spatial attention (Woo et al. 2018 Eq. 3; seed 001 Eq. 1-2).
+    """CBAM spatial attention (Woo et al. 2018 Eq. 3; the RGB-D paper's Eq. 1-2).
 
     Args:
         kernel: the convolution's kernel size (the paper: 7).
@@ -90,7 +90,7 @@ def _conv1d(cin: int, cout: int) -> nn.Conv1d:
 
 
 class MutualAttention(nn.Module):
-    """Dense mutual attention between a hand graph and an object graph (seed 001 Eq. 6-8).
+    """Dense mutual attention between a hand graph and an object graph (the RGB-D paper's Eq. 6-8).
 
     Args:
         channels: node feature channels C of both graphs.

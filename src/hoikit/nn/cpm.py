@@ -44,10 +44,10 @@ class ConvolutionalPoseMachine(nn.Module):
         num_joints: heatmaps per stage (21 hand keypoints).
         widths: channels of the feature extractor's levels; each level is ``convs_per_level`` 3x3
             blocks followed by 2x2 max pooling, so the down-sampling is ``2 ** len(widths)``
-            (seed 000 Sec. 3.1: 8x, three levels).
+            (Baek et al., CVPR 2020, Sec. 3.1: 8x, three levels).
         convs_per_level: 3x3 blocks per level.
-        feature_channels: channels of ``f`` (seed 000 Table 1: 128).
-        stages: number of stages (seed 000: 3).
+        feature_channels: channels of ``f`` (Baek et al., Table 1: 128).
+        stages: number of stages (Baek et al.: 3).
         stage_channels: width of the stage networks.
         stage_depth: large-kernel blocks of each refinement stage (stages >= 2).
         stage_kernel: kernel of those blocks (7 in Wei et al.; 3 is much cheaper on a CPU).

@@ -21,7 +21,7 @@ class PatchDiscriminator(nn.Module):
         norm: normalisation after every layer but the first (see :func:`hoikit.nn.norm_layer`).
 
     :meth:`score` averages the patch logits into one logit per image ``(B,)`` (the ``X -> R``
-    map of seed 000 Table 1).
+    map of Table 1 of Baek et al., CVPR 2020).
     """
 
     def __init__(self, in_channels: int = 3, base: int = 64, layers: int = 3, norm: str = "group"):

@@ -24,7 +24,8 @@ class EncoderDecoder(nn.Module):
         base: channels after the first block.
         down: stride-2 encoder blocks.
         residual: residual blocks at the bottleneck.
-        upsample: net 2x up-samplings from input to output (3 for seed 000's 1/8 maps -> image).
+        upsample: net 2x up-samplings from input to output (3 for the 1/8 maps of Baek et al., CVPR
+            2020 -> image).
         norm: see :func:`hoikit.nn.norm_layer`.
     """
 

@@ -2,7 +2,8 @@
 
 NeRF (Mildenhall et al., ECCV 2020, Eq. 4): ``gamma(p) = (p, sin(2^0 pi p), cos(2^0 pi p), ...,
 sin(2^(L-1) pi p), cos(2^(L-1) pi p))`` applied to every coordinate of ``p``; A-NeRF (Su et al.,
-NeurIPS 2021) and seed 002 (A.2) encode the bone-relative distance and direction the same way.
+NeurIPS 2021) and Qu et al. (ICCV 2023, A.2) encode the bone-relative distance and direction the
+same way.
 """
 
 from __future__ import annotations

@@ -3,10 +3,10 @@ Graph Convolutional Networks", ICLR 2017), with an optional learned adjacency.
 
 A layer computes ``H' = A H W + b`` (Kipf and Welling Eq. 2) for node features ``H (B, N, cin)``,
 where ``A`` is a normalised adjacency, typically ``D^-1/2 (A_0 + I) D^-1/2`` of the graph ``A_0``
-(the renormalisation trick, their Sec. 2.2). Seed 001 Sec. 3.1.2 adds a data-driven adjacency to
-the fixed anatomical one ("implicit kinematic constraints"), as the adaptive graph convolutions of
-HOPE-Net (Doosti et al. 2020) do: ``A = A_fixed + M`` with ``M`` a learned ``(N, N)`` matrix that
-starts at zero (optionally restricted to a mask of node pairs).
+(the renormalisation trick, their Sec. 2.2). The Sensors 2026 RGB-D paper (Sec. 3.1.2) adds a
+data-driven adjacency to the fixed anatomical one ("implicit kinematic constraints"), as the
+adaptive graph convolutions of HOPE-Net (Doosti et al. 2020) do: ``A = A_fixed + M`` with ``M`` a
+learned ``(N, N)`` matrix that starts at zero (optionally restricted to a mask of node pairs).
 
 Large fixed graphs (the 778- and 1000-vertex meshes) are applied sparsely: only the non-zero
 entries of ``A`` are stored and ``A H`` is a gather / ``index_add`` over them, so a layer costs
@@ -49,7 +49,7 @@ class GraphConv(nn.Module):
         adjacency: (N, N) normalised adjacency ``A`` (e.g. ``D^-1/2 (A_0 + I) D^-1/2``), stored
             as a buffer.
         learn_adjacency: add a learned ``(N, N)`` matrix ``M`` (zero at initialisation) to ``A``
-            (seed 001 Sec. 3.1.2; HOPE-Net's adaptive graph convolution).
+            (the RGB-D paper's Sec. 3.1.2; HOPE-Net's adaptive graph convolution).
         learn_mask: optional (N, N) bool: the entries of ``M`` that may become non-zero (e.g. the
             hand block only); None: all.
         sparse: apply the fixed ``A`` through its non-zero entries (see :func:`graph_propagate`);

@@ -9,7 +9,8 @@ its resolution (7x7 stride-2 convolution, residual, max pool, residuals; Sec. 3.
 hourglasses in sequence; between stacks the features (and, with heads, the intermediate
 predictions mapped back by a 1x1 convolution) are added to the stack's input (Sec. 3.2, Fig. 4).
 
-Seed 001 Sec. 3.1.1 uses two of these, identical in structure, on the RGB and the depth image.
+The Sensors 2026 RGB-D paper (Sec. 3.1.1) uses two of these, identical in structure, on the RGB and
+the depth image.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ class StackedHourglass(nn.Module):
     Args:
         in_channels: image channels (3 for RGB, 1 for depth).
         channels: feature channels (the paper: 256).
-        stacks: number of hourglasses (the paper: 8; seed 001 does not say).
+        stacks: number of hourglasses (the paper: 8; the RGB-D paper does not say).
         depth: poolings per hourglass (the paper: 4).
         head_channels: channels of each stack's intermediate prediction (e.g. 21 heatmaps) fed back
             to the next stack; 0: no heads (features only are re-injected).

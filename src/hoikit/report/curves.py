@@ -1,4 +1,4 @@
-"""PCK curve figures (seed 000 Fig. 4 style)."""
+"""PCK curve figures (in the style of Fig. 4 of Baek et al., CVPR 2020)."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ into hoikit's sharded store.
 =========  ==========================================  ==========================================
 name       dataset                                     splits (default first)
 =========  ==========================================  ==========================================
-obman      ObMan (Hasson et al. 2019)                  test, train, val (filtered per seed 001)
+obman      ObMan (Hasson et al. 2019)                  test, train, val (filtered, Sensors 2026)
 dexycb     DexYCB (Chao et al. 2021)                   s0_test, s0_train, s0_val, s1-s3_*
 ho3d       HO-3D v2 / v3 (Hampali et al. 2020)         evaluation, train
 freihand   FreiHAND (Zimmermann et al. 2019)           evaluation, training

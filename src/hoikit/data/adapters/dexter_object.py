@@ -1,5 +1,5 @@
-"""Dexter+Object, "DO" (Sridhar et al., ECCV 2016): one hand manipulating a cuboid, Creative
-Senz3D RGB-D, 3D fingertip annotations; seed 000's main HOI benchmark (Fig. 4(a)).
+"""Dexter+Object, "DO" (Sridhar et al., ECCV 2016): one hand manipulating a cuboid, Creative Senz3D
+RGB-D, 3D fingertip annotations; the main HOI benchmark of Baek et al. (CVPR 2020, Fig. 4(a)).
 
 Published format (the dataset page handtracker.mpi-inf.mpg.de/projects/RealtimeHO/dexter+object.htm;
 layout, cameras and conventions as in Hao Meng's and Dreher's published DO readers)::

@@ -24,14 +24,14 @@ and objects: sequences ``i % 5 != 4`` train, ``i % 5 == 4`` val (subjects 1-2) /
 ``s1`` (unseen subjects), ``s2`` (unseen views), ``s3`` (unseen objects). A split enumerates
 (sequence, camera, frame) in the toolkit's order, so sample indices match the toolkit's.
 
-``filtered=True`` (default for ``s0_train`` / ``s0_test``) gives seed 001's version (Sec. 4.1,
-from AlignSDF / gSDF): right hands only, videos resampled to 6 fps (frames ``f % 5 == 0``), frames
-without hand-object interaction removed: 29,656 training and 5,928 test samples. The exact lists
-are gSDF's ``datasets/dexycb/splits/{train_s0_29k,test_s0_5k}.json`` (toolkit indices), read from
-``ROOT/splits/`` or ``split_file``. Without them the rule is applied here (gSDF's
-``cocoify_dexycb.py`` test-set rule): keep a frame when the grasped object's mesh comes within
-``contact_mm`` (5 mm) of the MANO hand mesh, which needs ``mano`` and the object meshes; gSDF's
-training list was made from the frames it had SDF samples for, so it may differ slightly.
+``filtered=True`` (default for ``s0_train`` / ``s0_test``) gives the version of the Sensors 2026
+RGB-D paper (Sec. 4.1, from AlignSDF / gSDF): right hands only, videos resampled to 6 fps (frames
+``f % 5 == 0``), frames without hand-object interaction removed: 29,656 training and 5,928 test
+samples. The exact lists are gSDF's ``datasets/dexycb/splits/{train_s0_29k,test_s0_5k}.json``
+(toolkit indices), read from ``ROOT/splits/`` or ``split_file``. Without them the rule is applied
+here (gSDF's ``cocoify_dexycb.py`` test-set rule): keep a frame when the grasped object's mesh comes
+within ``contact_mm`` (5 mm) of the MANO hand mesh, which needs ``mano`` and the object meshes;
+gSDF's training list was made from the frames it had SDF samples for, so it may differ slightly.
 """
 
 from __future__ import annotations
@@ -152,7 +152,7 @@ class DexYCBDataset(AdapterDataset):
         else:
             self._items = [(i,) + m for i, m in enumerate(mapping)]
 
-    # ------------------------------------------------------------------ filtering (seed 001 Sec. 4.1)
+    # ------------------------------------------------------------------ filtering (the RGB-D paper's Sec. 4.1)
     def _filtered_indices(self, split, split_file, mapping) -> list[int]:
         path = None
         if split_file is not None:
@@ -170,8 +170,8 @@ class DexYCBDataset(AdapterDataset):
                                          "the list belongs to another DexYCB copy or split")
             return ids
         if split not in FILTERED_SPLIT_FILES:
-            raise ValueError(f"DexYCB has no filtered {split!r} split (seed 001 filters s0_train and s0_test); "
-                             "pass filtered=False or a split_file")
+            raise ValueError(f"DexYCB has no filtered {split!r} split (the Sensors 2026 RGB-D paper filters s0_train "
+                             "and s0_test); pass filtered=False or a split_file")
         if self.mano is None:
             raise FileNotFoundError(
                 f"DexYCB filtered {split}: expected gSDF's list {self.root / 'splits' / FILTERED_SPLIT_FILES[split]} "
@@ -274,7 +274,7 @@ def open_dexycb(root, split: str = "s0_test", filtered: bool | None = None, spli
     Args:
         root: the DexYCB folder (``DEX_YCB_DIR``).
         split: ``"s0_train"``, ``"s0_val"``, ``"s0_test"`` (or another setup ``s1``-``s3``).
-        filtered: seed 001's filtered version (default True for ``s0_train`` / ``s0_test``).
+        filtered: the RGB-D paper's filtered version (default True for ``s0_train`` / ``s0_test``).
         split_file: gSDF-style JSON list of toolkit indices to keep.
         mano: MANO model folder or file; enables ``hand_pose`` (flat-mean axis-angle),
             ``hand_vertices`` and the contact filter.

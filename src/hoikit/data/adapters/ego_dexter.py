@@ -1,5 +1,5 @@
 """EgoDexter, "ED" (Mueller et al., ICCV 2017): egocentric RGB-D (Intel RealSense SR300) of hands
-interacting with objects in clutter, 3D fingertip annotations; seed 000's Fig. 4(b-c).
+interacting with objects in clutter, 3D fingertip annotations; Fig. 4(b-c) of Baek et al. (CVPR 2020).
 
 Published format (the dataset page handtracker.mpi-inf.mpg.de/projects/OccludedHands/EgoDexter.htm;
 layout, cameras and conventions as in Hao Meng's published ED reader and Mueller et al.'s SR300
@@ -17,7 +17,7 @@ with the sequences Desk, Fruits, Kitchen, Rotunda (3,190 frames, 1,485 with anno
 move to the colour camera with the depth -> colour extrinsics ``ED_DEPTH_TO_COLOR`` (mm); colour
 intrinsics ``ED_COLOR_K``, depth intrinsics ``ED_DEPTH_K``. The hand is a left hand.
 
-Split: ``test`` = the fingertip-annotated subset seed 000 evaluates on (frames with at least one
+Split: ``test`` = the fingertip-annotated subset Baek et al. evaluate on (frames with at least one
 annotated tip; ``annotated_only=False`` keeps all 3,190). Depth is not read (not registered to the
 colour camera).
 """
@@ -67,7 +67,7 @@ def open_ed(root, split: str = "test", annotated_only: bool = True) -> EgoDexter
     Args:
         root: the EgoDexter folder (holding ``data/``), or its ``data`` folder.
         split: ``"test"``.
-        annotated_only: keep only frames with at least one annotated fingertip (seed 000's subset).
+        annotated_only: keep only frames with at least one annotated fingertip (Baek et al.'s subset).
 
     Returns:
         an :class:`EgoDexterDataset` of single-view :class:`HOISample` (colour camera, metres).

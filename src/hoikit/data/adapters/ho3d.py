@@ -22,9 +22,9 @@ The evaluation ground truth is kept by the CodaLab server: its meta files hold o
 (``handJoints3D (3,)``) and ``handBoundingBox``, so evaluation samples carry no joints unless the
 ground-truth files ``evaluation_xyz.json`` / ``evaluation_verts.json`` (eval.py's names, the
 evaluation order, OpenGL frame) are found in ROOT. Predictions are submitted with
-:func:`ho3d_submission`. (Seed 000's Table 3 uses the earlier HANDS 2019 Task 3 release of HO3D,
-with its OBJECT / EXTRAP test subsets scored by that challenge's server; that release's format is
-not read here.)
+:func:`ho3d_submission`. (Table 3 of Baek et al., CVPR 2020, uses the earlier HANDS 2019 Task 3
+release of HO3D, with its OBJECT / EXTRAP test subsets scored by that challenge's server; that
+release's format is not read here.)
 """
 
 from __future__ import annotations

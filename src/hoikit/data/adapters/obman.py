@@ -26,11 +26,12 @@ depth_max``. (``depthutils.convert_depth`` returns ``(depth, max, min)`` and the
 as ``(depth, depth_min, depth_max)``, so the meta's ``depth_min`` holds the far value: a pixel of
 value 1 is the nearest point.) Depth is quantised to 254 levels per image.
 
-Splits. ``train`` / ``val`` / ``test`` as released. Seed 001 (Sec. 4.1) and AlignSDF / gSDF train
-and test on ObMan filtered of meshes with too many double-sided triangles (Grasping Field's
-filter): 87,190 training and 6,285 test samples. ``filtered=True`` (the default for train / test)
-reads that list from ``ROOT/splits/train_87k.json`` / ``ROOT/splits/test_6k.json`` (gSDF's files:
-a JSON list of 8-digit sample names; also looked up in ``ROOT/../splits``) or from ``split_file``.
+Splits. ``train`` / ``val`` / ``test`` as released. The Sensors 2026 RGB-D paper (Sec. 4.1) and
+AlignSDF / gSDF train and test on ObMan filtered of meshes with too many double-sided triangles
+(Grasping Field's filter): 87,190 training and 6,285 test samples. ``filtered=True`` (the default
+for train / test) reads that list from ``ROOT/splits/train_87k.json`` / ``ROOT/splits/test_6k.json``
+(gSDF's files: a JSON list of 8-digit sample names; also looked up in ``ROOT/../splits``) or from
+``split_file``.
 
 Not in the schema, so left out: ``hand_pose`` (ObMan stores only the grasp-frame MANO pose and the
 PCA finger pose, not the camera-frame global rotation), the object-only depth and mask channels,
@@ -59,7 +60,7 @@ SHAPENET_CATEGORIES = {
     "02876657": "bottle", "02880940": "bowl", "02946921": "can", "03593526": "jar", "03624134": "knife",
     "02992529": "cellphone", "02942699": "camera", "04074963": "remote_control",
 }
-#: gSDF's names of the filtered split lists (seed 001 Sec. 4.1).
+#: gSDF's names of the filtered split lists (the RGB-D paper's Sec. 4.1).
 FILTERED_SPLIT_FILES = {"train": "train_87k.json", "test": "test_6k.json"}
 _SPLITS = {"train": "train", "val": "val", "test": "test", "training": "train", "evaluation": "test"}
 _HAND_SEGM = {"right": (22, 24), "left": (21, 23)}
@@ -121,14 +122,15 @@ class ObManDataset(AdapterDataset):
             path = require_file(Path(split_file), "ObMan filtered split list")
         else:
             if split not in FILTERED_SPLIT_FILES:
-                raise ValueError(f"ObMan has no filtered {split!r} split (seed 001 filters train and test); "
-                                 "pass filtered=False or a split_file")
+                raise ValueError(f"ObMan has no filtered {split!r} split (the Sensors 2026 RGB-D paper filters train "
+                                 "and test); pass filtered=False or a split_file")
             fname = FILTERED_SPLIT_FILES[split]
             cands = [self.root / "splits" / fname, self.root.parent / "splits" / fname]
             path = next((c for c in cands if c.is_file()), None)
             if path is None:
                 raise FileNotFoundError(
-                    f"ObMan filtered {split} split (seed 001 Sec. 4.1, {87190 if split == 'train' else 6285} samples): "
+                    f"ObMan filtered {split} split (Sensors 2026 RGB-D paper, Sec. 4.1, "
+                    f"{87190 if split == 'train' else 6285} samples): "
                     f"expected {cands[0]} (or {cands[1]}), gSDF's list datasets/obman/splits/{fname}; "
                     "pass split_file=PATH, or filtered=False for the full split")
         names = load_json(path, "ObMan split list")
@@ -210,7 +212,7 @@ def open_obman(root, split: str = "test", filtered: bool | None = None, split_fi
     Args:
         root: the unzipped ``obman`` folder (holding ``train/``, ``val/``, ``test/``).
         split: ``"train"``, ``"val"`` or ``"test"``.
-        filtered: use seed 001's filtered list (87,190 train / 6,285 test samples); default True for
+        filtered: use the RGB-D paper's filtered list (87,190 train / 6,285 test samples); default True for
             train and test. The list is read from ``ROOT/splits/{train_87k,test_6k}.json`` or
             ``split_file``.
         split_file: a JSON list of sample names to use instead.

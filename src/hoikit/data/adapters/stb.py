@@ -23,11 +23,11 @@ MCP to the tip (``loc_bn_palm_L``, ``loc_bn_pinky_L_01..04``, ...). Cameras (rea
 
 The root keypoint is the **palm centre**, not the wrist. ``root_joint="palm"`` (default) keeps it
 in slot 0 of hoikit's order, as Zimmermann & Brox's STB evaluation does (the ``stb`` protocol's
-root-relative 20-50 mm AUC that seed 000 Fig. 4(d) reports); ``root_joint="wrist"`` replaces it
-by the wrist extrapolated as ``2 palm - ring MCP`` (``palm2wrist`` of Ge et al.).
+root-relative 20-50 mm AUC that Baek et al., CVPR 2020, report in Fig. 4(d)); ``root_joint="wrist"``
+replaces it by the wrist extrapolated as ``2 palm - ring MCP`` (``palm2wrist`` of Ge et al.).
 
 Splits (Zimmermann & Brox 2017): ``train`` = B2-B6 Counting and Random (15,000 frames), ``test`` =
-B1Counting and B1Random (3,000 frames). (Seed 000 writes "15,000 testing frames"; hoikit follows
+B1Counting and B1Random (3,000 frames). (Baek et al. write "15,000 testing frames"; hoikit follows
 the split its compared methods use.)
 """
 

@@ -2,8 +2,9 @@
 
 __all__ = ["PRESETS"]
 
-#: Dataset presets: the three data types of seed 000 (hand-only, hoi, paired), seed 001's RGB-D
-#: data with SDF samples, and seed 002's multi-view rigs and sequences.
+#: Dataset presets: the three data types of Baek et al. (CVPR 2020: hand-only, hoi, paired), the
+#: RGB-D data with SDF samples of the Sensors 2026 RGB-D paper, and the multi-view rigs and
+#: sequences of Qu et al. (ICCV 2023).
 PRESETS: dict[str, dict] = {
     "hand-only": dict(content="hand", paired=False, sdf=False),
     "hoi": dict(content="hoi", paired=False, sdf=False),

@@ -1,4 +1,5 @@
-"""Signed-distance samples of a hand-object pair (seed 001, Sec. 4.3; DeepSDF-style sampling).
+"""Signed-distance samples of a hand-object pair (the Sensors 2026 RGB-D paper, Sec. 4.3;
+DeepSDF-style sampling).
 
 The pair is centred on the hand root (wrist joint) and scaled so that both meshes fit the cube
 ``[-1, 1]^3``: ``p_n = (x - offset) * scale``. Points are drawn uniformly in the cube and near
