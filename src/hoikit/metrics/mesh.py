@@ -1,8 +1,7 @@
 """Hand and object reconstruction metrics: Chamfer distance, F-score, joint, centre and box errors.
 
 Protocol: the ObMan / DexYCB mesh evaluation of AlignSDF (Chen et al., ECCV 2022) and gSDF (Chen et
-al., CVPR 2023), which the Sensors 2026 RGB-D paper reports in its
-Tables 2-3:
+al., CVPR 2023), which the Sensors 2026 RGB-D paper reports in its Tables 2-3:
 
 - Chamfer distance ``CD`` in cm^2: ``n = 30000`` area-weighted samples on each surface, drawn
   independently per surface, the mean of squared nearest-neighbour distances from A to B plus the

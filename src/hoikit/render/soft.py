@@ -298,9 +298,9 @@ def soft_render(
         meshes: sequence of :class:`hoikit.render.scene.MeshInstance` (the OpenGL renderer's input)
             or tuples ``(vertices (B, V, 3) | (V, 3), faces (F, 3), colors | None, instance_id |
             None, uv | None, texture | None)``; colours per vertex (V, 3) or per face (F, 3) in
-            [0, 1] (the texture estimator of Baek et al., CVPR 2020,
-            predicts one colour per face), optionally batched;
-            a texture (Ht, Wt, 3) with per-vertex uv replaces the colours (differentiable in both).
+            [0, 1] (the texture estimator of Baek et al., CVPR 2020, predicts one colour per face),
+            optionally batched; a texture (Ht, Wt, 3) with per-vertex uv replaces the colours
+            (differentiable in both).
         K: (B, 3, 3) or (3, 3) intrinsics.
         image_size: ``(H, W)``.
         settings: :class:`SoftRasterSettings`.
