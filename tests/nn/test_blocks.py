@@ -19,7 +19,7 @@ def test_cpm_shapes_8x(size):
 
 
 def test_cpm_paper_sizes_at_256():
-    """Seed 000 Sec. 3.1 / Table 1: at 256x256, f is 128x32x32 and h is 21x32x32 (3 stages, 7x7)."""
+    """Baek et al. (CVPR 2020), Sec. 3.1 / Table 1: at 256x256, f is 128x32x32 and h is 21x32x32 (3 stages, 7x7)."""
     cpm = ConvolutionalPoseMachine()  # defaults are the paper's sizes
     with torch.no_grad():
         out = cpm(torch.rand(1, 3, 256, 256))

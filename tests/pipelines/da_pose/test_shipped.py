@@ -21,7 +21,7 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     assert "hoikit train da-pose --preset cpu" in meta["trained_with"] and meta["seed"] == 0 and meta["step"] == 4000
     net, step = load_net("shipped")
     assert step == 4000 and net.cfg.image_size == 128
-    # predict / eval / demo refine with the cpu preset's recipe (session 19), not Eq. 6
+    # predict / eval / demo refine with the cpu preset's recipe (docs/experiments.md, 2026-12-24), not Eq. 6
     from hoikit.pipelines.da_pose import REFINEMENTS
 
     assert meta["refinement"] == "adam" and all(getattr(net.cfg, k) == v for k, v in REFINEMENTS["adam"].items())
@@ -33,6 +33,6 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     # measured (x path): 66.2 vs 170.0 mm mean joint error, 20.5 vs 32.7 px in 2D; articulation 0.10, shape 1.06
     assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.6 * untrained["mpjpe_mm"]
     assert trained["err2d_px"] < 0.8 * untrained["err2d_px"]
-    # the meshes are hands (session 17): p's articulation and shape within the CLI's plausible range
-    # (the weights shipped before the parameter prior: 2.6 rad^2 and 26)
+    # the meshes are hands (docs/experiments.md, 2026-12-24): p's articulation and shape within the
+    # CLI's plausible range (the 2026-12-14 weights, trained without the parameter prior: 2.6 rad^2 and 26)
     assert trained["param_articulation_ms"] < PLAUSIBLE_ARTICULATION_MS and trained["param_shape_ms"] < PLAUSIBLE_SHAPE_MS

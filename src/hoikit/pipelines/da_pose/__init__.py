@@ -1,4 +1,4 @@
-"""Seed 000: weakly-supervised domain adaptation (GAN + mesh renderer) for 3D hand pose under object occlusion.
+"""Weakly-supervised domain adaptation (GAN + mesh renderer) for 3D hand pose under object occlusion.
 
 Baek, Kim and Kim, "Weakly-supervised Domain Adaptation via GAN and Mesh Model for Estimating 3D
 Hand Poses Interacting Objects" (CVPR 2020). ``make_pipeline`` and ``PRESETS`` register it with the

@@ -18,7 +18,7 @@ has_pose           (B,) bool               the joints are labels (default: all T
 has_joints_3d      (B,) bool               optional: joints_3d is a label (default: has_pose)
 =================  ======================  =====================================================
 
-Supervision per domain (seed 000 Table 2, Sec. 3.4):
+Supervision per domain (Baek et al., CVPR 2020, Table 2, Sec. 3.4):
 
 * L_Heat and L_Pos: samples with ``has_pose`` of domain hand (any domain with
   ``use_hoi_pose_labels``, the "+ HOI 3D annot." configuration).

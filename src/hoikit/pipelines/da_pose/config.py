@@ -1,8 +1,8 @@
-"""Configuration of the ``da_pose`` pipeline (seed 000) and its named presets.
+"""Configuration of the ``da_pose`` pipeline (Baek et al., CVPR 2020) and its named presets.
 
 Presets: ``cpu-tiny`` (64x64, a few channels: the 2-step test), ``cpu`` (128x128: a CPU run of about
-two hours on two cores), ``paper`` (256x256 and the sizes of seed 000 Table 1 / Sec. 3.1: features
-128x32x32, heatmaps 21x32x32, a 3-stage CPM with 7x7 stage kernels; for a GPU).
+two hours on two cores), ``paper`` (256x256 and the sizes of Baek et al.'s Table 1 / Sec. 3.1:
+features 128x32x32, heatmaps 21x32x32, a 3-stage CPM with 7x7 stage kernels; for a GPU).
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ MEAN_ORIENTATION = (-1.2091995761561452, 1.2091995761561452, -1.2091995761561452
 
 @dataclass
 class DAPoseConfig:
-    """Model, loss, schedule, refinement and data settings of seed 000's domain adaptation network.
+    """Model, loss, schedule, refinement and data settings of Baek et al.'s domain adaptation network.
 
     The defaults are the ``cpu-tiny`` sizes (a forward/backward in well under a second on a CPU).
     """
 
     # ------------------------------------------------------------------ input
     image_size: int = 64
-    """Side of the square input crop x, pixels (seed 000: 256); divisible by 2 ** len(fpe_widths)."""
+    """Side of the square input crop x, pixels (Baek et al.: 256); divisible by 2 ** len(fpe_widths)."""
 
     # ------------------------------------------------------------------ g_FPE (Sec. 3.1)
     fpe_widths: tuple[int, ...] = (16, 24, 32)
@@ -37,9 +37,9 @@ class DAPoseConfig:
     fpe_convs_per_level: int = 1
     """3x3 blocks per feature-extractor level."""
     feature_channels: int = 32
-    """Channels of the feature maps f (seed 000 Table 1: 128)."""
+    """Channels of the feature maps f (Baek et al., Table 1: 128)."""
     cpm_stages: int = 3
-    """CPM stages (seed 000 Sec. 3.1: 3); L_Heat supervises every stage."""
+    """CPM stages (Baek et al., Sec. 3.1: 3); L_Heat supervises every stage."""
     cpm_channels: int = 32
     """Width of each CPM stage network."""
     cpm_depth: int = 2
@@ -95,7 +95,7 @@ class DAPoseConfig:
     (with an untrained texture the L1 of x' rewards a small, curled render)."""
 
     w_silhouette: float = 0.0
-    """Weight of a silhouette term on the mesh m of x in the joint phase (0: off, seed 000's Eq. 2).
+    """Weight of a silhouette term on the mesh m of x in the joint phase (0: off, Baek et al.'s Eq. 2).
     Not one of the paper's losses: its weak supervision by segmentation masks made explicit on the
     geometry. Per sample, the soft IoU loss ``1 - sum(a t) / sum(a + t - a t)`` (Kato et al., CVPR
     2018) between m's soft silhouette a and the hand's full mask t (hand-only: s_Hand; paired: the
@@ -112,13 +112,13 @@ class DAPoseConfig:
     twin is D_Paired's (Table 2), which the paper uses for L_Img only."""
     w_pose_prior: float = 0.0
     """Weight of an L2 prior on g_HME's finger articulation (0: off), on every sample a pass runs
-    (the warm-up runs the labelled ones only) and on the meshes of x and x': the mean square
-    of its entries (radians^2 about the mean pose for axis_angle; PCA coefficients for pca). Not one
-    of the paper's losses; the usual regulariser of MANO-parameter regression (Boukhayma et al.,
-    CVPR 2019; Hasson et al., CVPR 2019). Eq. 4 labels only the 21 joints, so without a
-    prior nothing keeps the articulation and shape near a hand: the ``cpu`` preset trained without
-    them predicted articulations of 2.6 rad^2 mean square (the data's: 0.07) and shape
-    coefficients of 26 (the data's: 1) (docs/reproduction.md, seed 000, session 17)."""
+    (the warm-up runs the labelled ones only) and on the meshes of x and x': the mean square of its
+    entries (radians^2 about the mean pose for axis_angle; PCA coefficients for pca). Not one of the
+    paper's losses; the usual regulariser of MANO-parameter regression (Boukhayma et al., CVPR 2019;
+    Hasson et al., CVPR 2019). Eq. 4 labels only the 21 joints, so without a prior nothing keeps the
+    articulation and shape near a hand: the ``cpu`` preset trained without them predicted
+    articulations of 2.6 rad^2 mean square (the data's: 0.07) and shape coefficients of 26 (the
+    data's: 1) (docs/experiments.md, 2026-12-24, "The meshes were not hands: a parameter prior")."""
     w_shape_prior: float = 0.0
     """Weight of an L2 prior on g_HME's shape coefficients beta in every pass (0: off): the mean of
     beta^2 (the data engine draws beta ~ N(0, 1)). See ``w_pose_prior``."""
@@ -149,12 +149,12 @@ class DAPoseConfig:
     w_pos3d_aligned: float = 0.0
     """Weight of a rigidly aligned 3D joint term (not in the paper; 0: off): the squared joint error
     in cm^2, mean over joints, after the rotation and translation that best map the predicted joints
-    onto the label (Kabsch, solved without gradient), for the meshes of x and x' on labelled
-    samples (:func:`~hoikit.pipelines.da_pose.losses.aligned_pose_loss`). Eq. 4 compares
-    camera-frame joints, so while the global rotation is wrong its gradient bends the fingers to
-    make up for it; this term asks only for the articulation. Measured on the hand-only estimator
-    (cpu preset with the prior, 4000 steps; session 18 of docs/reproduction.md): at 0.05 the
-    hand-only test images score 14.5 mm after Procrustes (29.2 without it) and 8 mm less
+    onto the label (Kabsch, solved without gradient), for the meshes of x and x' on labelled samples
+    (:func:`~hoikit.pipelines.da_pose.losses.aligned_pose_loss`). Eq. 4 compares camera-frame
+    joints, so while the global rotation is wrong its gradient bends the fingers to make up for it;
+    this term asks only for the articulation. Measured on the hand-only estimator (cpu preset with
+    the prior, 4000 steps; docs/experiments.md, 2026-12-24, "a rigidly aligned 3D term"): at 0.05
+    the hand-only test images score 14.5 mm after Procrustes (29.2 without it) and 8 mm less
     root-relative error, but under severe occlusion the global rotation breaks (+27 mm
     root-relative), so no preset uses it."""
     w_img_adv: float = 0.1
@@ -190,13 +190,15 @@ class DAPoseConfig:
     refine_depth: bool = True
     """Let Eq. 6 move every entry of p (True, the paper). False holds the camera's log-depth offset
     at p(0)'s: a 2D energy barely constrains depth, and with a wrong hand shape the descent trades
-    depth for a better 2D fit (the shipped model, 300 severe-occlusion images: p(T) - p(0) +6.1 mm
-    absolute error with it, +0.4 mm with it held; root-relative -0.7 mm either way; docs/reproduction.md)."""
+    depth for a better 2D fit (the weights of 2026-12-14, 300 severe-occlusion images: p(T) - p(0)
+    +6.1 mm absolute error with it, +0.4 mm with it held; root-relative -0.7 mm either way;
+    docs/experiments.md, 2026-12-15, "Eq. 6 with the camera depth held")."""
     refine_optimizer: str = "gd"
     """"gd": Eq. 6's steepest descent (the paper). "adam": Adam on the same energy, ``refine_gamma``
     its learning rate (not in the paper; the ``"adam"`` recipe of :data:`REFINEMENTS`, T = 100,
     gamma = 0.02, confidence weights, the depth held, lowers the shipped model's root-relative error
-    on held-out HOI images by 10.5 mm, Eq. 6 by 1.6; docs/reproduction.md, seed 000, session 19)."""
+    on held-out HOI images by 10.5 mm, Eq. 6 by 1.6; docs/experiments.md, 2026-12-24, "A test-time
+    refinement that reaches the heatmaps")."""
     refine_confidence: bool = False
     """Weight each joint of Eq. 6's energy by its heatmap peak value, normalised to mean 1 per
     sample (:func:`~hoikit.pipelines.da_pose.refine.refine_weights`; not in the paper: Eq. 6 has
@@ -207,7 +209,7 @@ class DAPoseConfig:
     (:func:`hoikit.geometry.cube_rotations`; camera frame, about the anchor joint), every start is
     refined alike and the one of least final energy is kept (not in the paper: a 2D energy cannot
     undo a wrong initial rotation, and the estimators' rotations are off by 40-100 degrees). Measured
-    on the shipped model with the ``adam`` recipe (docs/reproduction.md, seed 000, session 20), 24
+    on the shipped model with the ``adam`` recipe (docs/experiments.md, 2026-12-24, ``adam24``), 24
     starts lower the Procrustes error on every test set (-1.5 to -3.4 mm) but not the root-relative
     error (held-out HOI -2.0, hand-only -2.7, both within their intervals; severe occlusion +5.9
     worse), at 2.8-3.3 times the evaluation time: not a preset's default."""
@@ -268,12 +270,12 @@ class DAPoseConfig:
 
     @property
     def downsample(self) -> int:
-        """Stride of f and h relative to the image (seed 000: 8)."""
+        """Stride of f and h relative to the image (Baek et al.: 8)."""
         return 2 ** len(self.fpe_widths)
 
     @property
     def map_size(self) -> int:
-        """Side of f and h (seed 000: 32)."""
+        """Side of f and h (Baek et al.: 32)."""
         return self.image_size // self.downsample
 
     def replace(self, **changes) -> "DAPoseConfig":
@@ -287,7 +289,7 @@ class DAPoseConfig:
 #: while the joint error falls 118 -> 85 mm; -> 6.71 with no L_Pos).
 _POS_BALANCE = dict(w_pos3d=0.01, w_pos2d=0.1)
 #: The parameter prior of the trained presets (``w_pose_prior``, ``w_shape_prior``). Measured on the
-#: hand-only estimator (cpu preset, 4000 steps, session 17 of docs/reproduction.md): without it
+#: hand-only estimator (cpu preset, 4000 steps; docs/experiments.md, 2026-12-24): without it
 #: p's articulation / shape mean squares are 2.5 / 28 (meshes that are no hands); with these 0.29 /
 #: 0.94 (the data's: 0.07 / 1) and Procrustes-aligned error -1.4 mm, at +2.2 mm root-relative;
 #: ten times these (0.02 / 0.1) nearly freezes the mean hand and loses 29 mm root-relative under
@@ -295,9 +297,10 @@ _POS_BALANCE = dict(w_pos3d=0.01, w_pos2d=0.1)
 _PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 
 
-#: The twin term of the ``cpu`` preset (session 18 of docs/reproduction.md: at step 4000, against the
-#: same run without it, severe-occlusion root-relative error -5.3 mm, mild -1.2, hand-only level; in
-#: three pairs of runs, two of them before the prior, its gain under severe occlusion replicated).
+#: The twin term of the ``cpu`` preset (docs/experiments.md, 2026-12-24, "The prior runs to step
+#: 4000": at step 4000, against the same run without it, severe-occlusion root-relative error
+#: -5.3 mm, mild -1.2, hand-only level; in three pairs of runs, two of them without the prior, its
+#: gain under severe occlusion replicated).
 _TWIN = dict(w_twin=1.0)
 
 #: Optimisers of the test-time refinement: "gd" is Eq. 6's steepest descent, "adam" the same energy under Adam.
@@ -307,9 +310,10 @@ REFINE_OPTIMIZERS = ("gd", "adam")
 #: "eq6" is the paper's (Sec. 3.5: steepest descent, T = 50, gamma = 0.01, unit weights, every entry
 #: of p moves); "adam" is ours, the ``cpu`` preset's (not in the paper; chosen on 96 + 96 validation
 #: images, never the test sets; on the held-out HOI test set it lowers the shipped model's
-#: root-relative error by 10.5 mm where Eq. 6 lowers it by 1.6: docs/reproduction.md, seed 000, session 19);
-#: "adam24" is "adam" from 24 starting rotations (``refine_starts``; session 20: better Procrustes
-#: error, worse root-relative error under severe occlusion; no preset uses it).
+#: root-relative error by 10.5 mm where Eq. 6 lowers it by 1.6: docs/experiments.md, 2026-12-24);
+#: "adam24" is "adam" from 24 starting rotations (``refine_starts``; docs/experiments.md,
+#: 2026-12-24: better Procrustes error, worse root-relative error under severe occlusion; no preset
+#: uses it).
 REFINEMENTS = {
     "eq6": dict(refine_optimizer="gd", refine_steps=50, refine_gamma=0.01, refine_confidence=False, refine_depth=True,
                 refine_starts=1),
@@ -328,9 +332,10 @@ def _cpu() -> DAPoseConfig:
     # balanced batches: the labelled stream is the one a hand-only estimator of the same batch sees
     # (give hand= and hoi= / paired= folders; a hand-only run sets balanced_batches=false);
     # render_geometry_grad=False: better at equal steps on held-out HOI and hand-only images
-    # (docs/reproduction.md, seed 000, second run); the parameter prior keeps the meshes hands (session 17);
-    # the twin term (not in the paper, so not in the paper preset) is better under occlusion (session 18);
-    # the Adam refinement (not in the paper either) lowers root-relative errors 4-11 mm (session 19)
+    # (docs/experiments.md, 2026-12-14, balanced batches); the parameter prior keeps the meshes hands
+    # (docs/experiments.md, 2026-12-24); the twin term (not in the paper, so not in the paper preset)
+    # is better under occlusion (2026-12-24); the Adam refinement (not in the paper either) lowers
+    # root-relative errors 4-11 mm (2026-12-24)
     return DAPoseConfig(
         image_size=128, fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),

@@ -1,4 +1,4 @@
-"""Seed 000's training data (Table 2) from hoikit dataset folders.
+"""The training data of Baek et al. (CVPR 2020, Table 2) from hoikit dataset folders.
 
 A data spec names one folder per domain: ``"hand=DIR_A,hoi=DIR_B,paired=DIR_C"`` (any subset;
 a bare ``DIR`` is one domain inferred from its preset). Each folder is an ``hoikit.data`` store,
@@ -139,11 +139,11 @@ def fit_hand_extent(dataset: torch.utils.data.Dataset, crop_fill: float, image_s
     """Fit the camera prior to labelled training crops: the median of :func:`implied_hand_extent`
     over up to ``max_samples`` evenly spaced items of ``dataset`` that carry 3D joints.
 
-    Use it on D_Hand (the labelled domain), never on HOI images, whose 3D labels seed 000 does not
+    Use it on D_Hand (the labelled domain), never on HOI images, whose 3D labels Baek et al. do not
     use. The median, not the mean: a log-normal spread of depths at fixed crop fill would bias a
     mean upwards. (Measured on the ``cpu`` preset: the fit gives 0.169 for the default 0.18, and a
     hand-only estimator trained with it is level with the default one; the network learns the depth
-    offset either way. docs/reproduction.md, seed 000.)
+    offset either way: docs/experiments.md, 2026-12-14, "Depth errors and the camera prior".)
 
     Args:
         dataset: items as :class:`DomainDataset` gives them (``joints_3d`` (21, 3), ``K`` (3, 3),
@@ -208,7 +208,7 @@ class BalancedDomains(torch.utils.data.Dataset):
     appear once more per epoch than the rest.
 
     Args:
-        labelled: the samples that carry pose labels (seed 000's D_Hand).
+        labelled: the samples that carry pose labels (Baek et al.'s D_Hand).
         weak: the samples without (D_HOI and D_Paired).
         max_repeat: the cap on ``lcm(L, W) / max(L, W)``.
 

@@ -1,6 +1,6 @@
-"""Evaluation of seed 000 as in its Fig. 4: 3D PCK over 20-50 mm and its AUC, 2D PCK over 0-30 px,
-mean joint errors, fingertip-only variants, for the full model, without test-time refinement and
-for the initial mesh estimate (the x' path), binned by occlusion level.
+"""Evaluation of Baek et al. (CVPR 2020) as in their Fig. 4: 3D PCK over 20-50 mm and its AUC, 2D
+PCK over 0-30 px, mean joint errors, fingertip-only variants, for the full model, without test-time
+refinement and for the initial mesh estimate (the x' path), binned by occlusion level.
 
 :func:`evaluate_predictions` is the pure metric function (arrays in, numbers out) the CLI
 (``hoikit eval da-pose``) and the reproduction scripts share; :func:`run_evaluation` runs Sec. 3.5
@@ -103,7 +103,7 @@ def joint_metrics(pred3d: Any, gt3d: Any, pred2d: Any = None, gt2d: Any = None, 
         valid: optional (N, 21) bool, the annotated joints (default: all).
         pck_mm, pck_px: thresholds whose PCK is reported as a number.
         thresholds_3d, thresholds_2d: the curves the AUCs integrate (default: Zimmermann & Brox's
-            20-50 mm and 0-30 px, as seed 000 Fig. 4).
+            20-50 mm and 0-30 px, as Baek et al.'s Fig. 4).
 
     Returns:
         ``{name: value}``: ``mpjpe_mm`` (absolute camera-frame error), ``mpjpe_root_mm``

@@ -1,4 +1,4 @@
-"""Seed 000's losses, Eq. 1-5, with per-sample domain masks.
+"""The losses of Baek et al. (CVPR 2020), Eq. 1-5, with per-sample domain masks.
 
 Every supervised term is computed per sample and averaged over the samples that carry it
 (``masked_mean``); a sample without the label contributes exactly zero value and zero gradient

@@ -1,5 +1,5 @@
-"""The networks of seed 000 (Table 1, Fig. 2): the domain adaptation network f^DAN = g^MR o g^FPE,
-the GAN generator g^GAN and the discriminators d1^GAN, d2^GAN.
+"""The networks of Baek et al. (CVPR 2020; Table 1, Fig. 2): the domain adaptation network
+f^DAN = g^MR o g^FPE, the GAN generator g^GAN and the discriminators d1^GAN, d2^GAN.
 
 Data flow of one training pass (Fig. 2)::
 
@@ -8,8 +8,8 @@ Data flow of one training pass (Fig. 2)::
                    |        (m, t) --g_NR--> x'  --g_FPE--> (f', h') --g_HME--> y' (L_Pos on x')
                    \\------------------ (f, h, f', h') --g_GAN--> x'' --g_FPE--> (f'', h'')
 
-The parameter vector ``p`` (seed 000 Sec. 3.2 uses a 63-dimensional MANO vector, not split in the
-paper) is laid out by :class:`ParamLayout`::
+The parameter vector ``p`` (Baek et al.'s Sec. 3.2 uses a 63-dimensional MANO vector, not split in
+the paper) is laid out by :class:`ParamLayout`::
 
     p = [ global rotation (3, axis-angle, on top of cfg.mean_orientation; or 6 with rotation = "6d":
           the continuous 6D form of Zhou et al. 2019, first two columns minus the identity's)
@@ -285,7 +285,7 @@ class DAPoseOutput:
 
 
 class DAPoseNet(nn.Module):
-    """The generator side of seed 000: g_FPE, g_HME (+ g_MANO, g_Reg), g_Tex, g_NR and g_GAN.
+    """The generator side of Baek et al.: g_FPE, g_HME (+ g_MANO, g_Reg), g_Tex, g_NR and g_GAN.
 
     Args:
         cfg: :class:`DAPoseConfig`.

@@ -1,4 +1,4 @@
-"""``DAPosePipeline``: seed 000 as the shared trainer drives it (see ``hoikit.train.pipeline``).
+"""``DAPosePipeline``: Baek et al. (CVPR 2020) as the shared trainer drives it (see ``hoikit.train.pipeline``).
 
 Modules ``net`` (g_FPE, g_HME, g_Tex, g_NR, g_GAN), ``d1`` and ``d2``; optimisers ``generator``
 (``net``) and ``discriminator`` (``d1``, ``d2``). Phases (Sec. 3.4):
@@ -98,7 +98,7 @@ def _frozen(*modules: nn.Module) -> Iterator[None]:
 
 
 class DAPosePipeline:
-    """Seed 000's weakly-supervised domain adaptation for 3D hand pose, as a trainer pipeline.
+    """Baek et al.'s weakly-supervised domain adaptation for 3D hand pose, as a trainer pipeline.
 
     Args:
         cfg: :class:`DAPoseConfig`.

@@ -1,4 +1,4 @@
-"""Inference of seed 000 (Sec. 3.5) and its test-time refinement (Eq. 6).
+"""Inference of Baek et al. (CVPR 2020, Sec. 3.5) and its test-time refinement (Eq. 6).
 
 Inference follows the training graph without supervision::
 
@@ -21,7 +21,7 @@ Not in the paper: ``DAPoseConfig.refine_optimizer = "adam"`` runs the same energ
 (Kingma & Ba 2015; gamma is then its learning rate), and ``refine_confidence`` weights each joint
 by its heatmap peak (normalised to mean 1 per sample). Steepest descent with a step that is
 stable for every sample moves p little in 50 steps; Adam's per-entry step sizes reach the heatmap
-peaks' 2D positions much further (docs/reproduction.md, seed 000, session 19).
+peaks' 2D positions much further (docs/experiments.md, 2026-12-24, the ``adam`` refinement).
 ``refine_starts = n > 1`` (not in the paper) also starts the same refinement from p(0) with its
 global rotation turned by the first n - 1 non-identity rotations of the cube
 (:func:`rotated_starts`) and keeps, per sample, the start of least final energy.
@@ -219,7 +219,7 @@ class DAPosePrediction:
 @torch.no_grad()
 def infer(net: DAPoseNet, x: Tensor, K: Tensor, refine: bool = True, steps: int | None = None,
           gamma: float | None = None) -> DAPosePrediction:
-    """Seed 000's test-time pipeline on a batch of crops.
+    """Baek et al.'s test-time pipeline on a batch of crops.
 
     Args:
         net: the trained generator side.

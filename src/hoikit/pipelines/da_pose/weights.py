@@ -2,8 +2,8 @@
 weights (no optimiser state, no discriminators), small enough to ship inside the package.
 
 ``hoikit eval|predict da-pose --ckpt shipped`` (the default) uses :data:`SHIPPED`, trained with the
-command in ``docs/reproduction.md``; ``export_weights`` makes such a file from any checkpoint of
-``hoikit train da-pose``.
+command in ``docs/results.md`` ("The shipped model"); ``export_weights`` makes such a file from any
+checkpoint of ``hoikit train da-pose``.
 """
 
 from __future__ import annotations
