@@ -137,9 +137,10 @@ def test_coarse_to_fine_equals_dense_on_random_mlp():
 
 
 def test_coarse_to_fine_prunes_a_truncated_sdf():
-    # a decoder trained on clamped SDF values (seed 001's Eq. 12) reads about delta off the
-    # surface; cells up to 2 * delta wide must still be pruned (the half-diagonal test), which
-    # the largest-corner test alone cannot do: it evaluated 5.7x fewer points than dense here
+    # a decoder trained on clamped SDF values (Eq. 12 of the Sensors 2026 RGB-D paper) reads about
+    # delta off the surface; cells up to 2 * delta wide must still be pruned (the half-diagonal
+    # test), which the largest-corner test alone cannot do: it evaluated 5.7x fewer points than
+    # dense here
     delta = 0.005
     trunc = lambda p: sphere(p).clamp(-delta, delta)  # noqa: E731
     d = marching_cubes_dense(trunc, BOUNDS, 128)

@@ -161,7 +161,7 @@ def test_mano_parameters_give_the_meshes(dexycb, mano_dir):
 def test_filtered_split_list_and_contact_rule(dexycb, mano_dir, tmp_path):
     root, _ = dexycb
     with pytest.raises(FileNotFoundError, match=r"test_s0_5k\.json"):
-        open_dexycb(root, "s0_test")  # seed 001's filter: no list here and no MANO for the rule
+        open_dexycb(root, "s0_test")  # the Sensors 2026 RGB-D paper's filter: no list here and no MANO for the rule
     # the rule: right hand, 6 fps (f % 5 == 0), hand annotated, object within 5 mm of the hand mesh
     ds = open_dexycb(root, "s0_test", mano=mano_dir)
     assert [it[0] for it in ds._items] == [_index(4, c, 0) for c in range(8)]

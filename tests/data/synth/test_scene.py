@@ -61,7 +61,7 @@ def test_joints_project_onto_their_pixels(synth_dataset, preset):
             uv = uv[:, :2] / uv[:, 2:]
             assert np.abs(uv - _at(s.joints_2d, v)).max() < 1e-3
             # joints lie inside the hand, so each projects onto the hand's full silhouette; a visible one
-            # shows the hand or, within 30 mm in front of it, the object (seed 001's rule)
+            # shows the hand or, within 30 mm in front of it, the object (the Sensors 2026 RGB-D paper's rule)
             vis = _at(s.joint_visible, v)
             px = np.round(uv[vis]).astype(int)
             fg = _at(s.mask_hand, v) | (_at(s.mask_object, v) if s.mask_object is not None else 0)

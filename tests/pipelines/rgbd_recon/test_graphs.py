@@ -1,4 +1,5 @@
-"""Mesh hierarchies, shrink-wrapping and the GCN propagation matrix of seed 001 Sec. 3.2."""
+"""Mesh hierarchies, shrink-wrapping and the GCN propagation matrix of the Sensors 2026 RGB-D paper,
+Sec. 3.2."""
 
 import numpy as np
 import pytest

@@ -1,10 +1,10 @@
-"""Seed 001: RGB-D hand-object reconstruction with adaptive fusion, graph convolutions, mutual attention and SDF decoders.
+"""RGB-D hand-object reconstruction with adaptive fusion, graph convolutions, mutual attention and SDF decoders.
 
-"Hand-object reconstruction via multi-stage collaborative optimisation" (seed 001): an RGB-D crop
-goes through adaptive feature fusion, 2D/3D sparse node estimation with a physical optimisation
-GCN, sparse-to-dense hand and object meshes with dense mutual attention, and hand / object SDF
-decoders. ``make_pipeline`` and ``PRESETS`` register it with the shared trainer
-(``hoikit.train.registry.discover``) as ``rgbd-recon``.
+The Sensors 2026 RGB-D paper, "Graph-based and multi-stage constraints for hand–object
+reconstruction from a single RGB-D image": an RGB-D crop goes through adaptive feature fusion, 2D/3D
+sparse node estimation with a physical optimisation GCN, sparse-to-dense hand and object meshes with
+dense mutual attention, and hand / object SDF decoders. ``make_pipeline`` and ``PRESETS`` register
+it with the shared trainer (``hoikit.train.registry.discover``) as ``rgbd-recon``.
 """
 
 from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, object_occluded_joints, prepare_batch, rotate_batch

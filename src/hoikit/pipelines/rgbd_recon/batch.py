@@ -31,10 +31,10 @@ wrap and the box are computed in a frame the network can see (:mod:`.canonical`:
 object-frame box is ambiguous for symmetric objects), once per sample and cached (~0.1 s each).
 Samples without an object mesh keep the store's ``object_corners``.
 
-Augmentation (:func:`augment`, seed 001 Sec. 4.3): a random rotation of the crop about the
-principal point (:func:`rotate_batch`), which is exactly a rotation of the camera about its optical
-axis when pixels are square (``fx = fy``), so every 3D label rotates with ``R_z`` and depths are
-unchanged; and a colour jitter of the RGB image (:func:`color_jitter`).
+Augmentation (:func:`augment`, Sec. 4.3 of the Sensors 2026 RGB-D paper): a random rotation of the
+crop about the principal point (:func:`rotate_batch`), which is exactly a rotation of the camera
+about its optical axis when pixels are square (``fx = fy``), so every 3D label rotates with ``R_z``
+and depths are unchanged; and a colour jitter of the RGB image (:func:`color_jitter`).
 """
 
 from __future__ import annotations
@@ -64,11 +64,11 @@ _REQUIRED = ("rgb", "depth", "K", "joints_2d", "joints_3d", "object_corners")
 
 def object_occluded_joints(joints_2d: np.ndarray, joint_visible: np.ndarray, mask_object: np.ndarray) -> np.ndarray:
     """Joints hidden by the object: not visible, and the object's visible mask covers the joint's
-    pixel (the rounded projection, as the data engine's visibility test). Seed 001 Sec. 3.1.1
-    gates RGB on "hand occlusion by the operating object"; the data's ``joint_visible`` also
-    counts the hand hiding its own joints (a curled finger, the palm seen from the back), which
-    on hoikit's synthetic data is most of the occluded joints (median 8 occluded per frame, 1 by
-    the object).
+    pixel (the rounded projection, as the data engine's visibility test). The RGB-D paper
+    (Sec. 3.1.1) gates RGB on "hand occlusion by the operating object"; the data's ``joint_visible``
+    also counts the hand hiding its own joints (a curled finger, the palm seen from the back), which
+    on hoikit's synthetic data is most of the occluded joints (median 8 occluded per frame, 1 by the
+    object).
 
     Args:
         joints_2d: (21, 2) pixels; joint_visible: (21,) bool; mask_object: (H, W) visible object pixels.
@@ -109,7 +109,8 @@ class RGBDDataset(torch.utils.data.Dataset):
             lacking = [f for f in _REQUIRED if f not in have]
             if lacking:
                 raise ValueError(f"{root} lacks {lacking}; make RGB-D data with `hoikit data generate --preset rgbd "
-                                 f"--out DIR --num N` (seed 001 needs depth, joints and object boxes)")
+                                 f"--out DIR --num N` (the RGB-D method needs depth, joints and "
+                                 "object boxes)")
             fields = tuple(f for f in FIELDS if f in have)
         else:
             fields = FIELDS
@@ -338,8 +339,9 @@ def color_jitter(rgb: Tensor, strength: float, generator: torch.Generator | None
 
 
 def augment(b: RGBDBatch, rotate_deg: float, jitter: float, generator: torch.Generator | None = None) -> RGBDBatch:
-    """Seed 001 Sec. 4.3's training augmentation: :func:`rotate_batch` by ``U(-rotate_deg, rotate_deg)``
-    and :func:`color_jitter` of strength ``jitter`` (either 0: skipped). Returns a new batch."""
+    """The RGB-D paper's training augmentation (Sec. 4.3): :func:`rotate_batch` by
+    ``U(-rotate_deg, rotate_deg)`` and :func:`color_jitter` of strength ``jitter`` (either 0:
+    skipped). Returns a new batch."""
     out = RGBDBatch(**vars(b))
     if rotate_deg > 0:
         theta = (torch.rand(b.size, generator=generator) * 2 - 1) * math.radians(rotate_deg)

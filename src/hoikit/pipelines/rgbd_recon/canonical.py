@@ -7,8 +7,8 @@ shrink-wrap of the template in that frame -- are not a function of the input: a 
 them learns their mean, and the 8 corners collapse to the centre (the first 1500-step run did
 exactly this: corner error 9.3 cm while the centre error was 2-3 cm).
 
-What. Labels in a frame built only from things the network sees (seed 001 does not specify
-one; this is our choice):
+What. Labels in a frame built only from things the network sees (the Sensors 2026 RGB-D paper does
+not specify one; this is our choice):
 
 * origin ``c``: the object's centre (the data engine's object-frame origin, camera frame);
 * ``z``: the viewing direction ``c / |c|``;

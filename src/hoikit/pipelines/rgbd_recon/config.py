@@ -1,8 +1,8 @@
-"""Configuration of the ``rgbd_recon`` pipeline (seed 001) and its named presets.
+"""Configuration of the ``rgbd_recon`` pipeline (the Sensors 2026 RGB-D method) and its named presets.
 
 Presets: ``cpu-tiny`` (64x64 crops, a few channels: the 2-step tests), ``cpu`` (128x128: its 6000
 steps took 88 min on two cores, two threads, nothing else running; 2026-12-23), ``paper`` (256x256
-crops and the seed's sizes where it gives them: Adam 1e-4, batch 32, 1000 SDF points per object;
+crops and the paper's sizes where it gives them: Adam 1e-4, batch 32, 1000 SDF points per object;
 widths chosen so the dense-mesh network has about Table 1's 9.59 M parameters; for a GPU).
 """
 
@@ -15,8 +15,8 @@ from ...nn.conv import NORMS
 
 __all__ = ["RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS"]
 
-#: Input variants of seed 001 Table 6: RGB only, depth only, RGB-D with plain fusion, RGB-D with
-#: the adaptive feature fusion (spatial attention + occlusion soft mask; the full model).
+#: Input variants of the RGB-D paper's Table 6: RGB only, depth only, RGB-D with plain fusion, RGB-D
+#: with the adaptive feature fusion (spatial attention + occlusion soft mask; the full model).
 INPUT_MODES = ("rgb", "depth", "rgbd", "rgbd_aff")
 #: the form of the adaptive fusion's soft RGB mask: one weight per image (Eq. 3) or one per pixel.
 OCCLUSION_MASKS = ("image", "pixel")
@@ -26,15 +26,15 @@ OCCLUSION_LABELS = ("any", "object")
 
 @dataclass
 class RGBDReconConfig:
-    """Model, loss, augmentation and data settings of seed 001's RGB-D hand-object reconstruction.
+    """Model, loss, augmentation and data settings of the RGB-D paper's hand-object reconstruction.
 
     The defaults are the ``cpu-tiny`` sizes (a forward/backward in about a second on one core).
     """
 
     # ------------------------------------------------------------------ input and ablations
     image_size: int = 64
-    """Side of the square input crop, pixels (seed 001 Sec. 4.3: 256); divisible by 4 * 2 ** hg_depth.
-    Data at another size is resized (intrinsics scaled accordingly)."""
+    """Side of the square input crop, pixels (the RGB-D paper, Sec. 4.3: 256); divisible by
+    4 * 2 ** hg_depth. Data at another size is resized (intrinsics scaled accordingly)."""
     input_mode: str = "rgbd_aff"
     """One of :data:`INPUT_MODES` (Table 6)."""
     use_pom: bool = True
@@ -65,26 +65,26 @@ class RGBDReconConfig:
     """One of :data:`OCCLUSION_MASKS`. ``"image"`` (the default, the paper's Eq. 3): a per-joint
     occlusion predictor whose expected count of occluded joints gives one RGB weight per image.
     ``"pixel"`` (hoikit's variant, not in the paper): the predictor outputs an occlusion logit per
-    feature-map pixel, trained by the same BCE at the labelled joints' pixels, and the RGB
-    features are weighted per pixel by ``1 - sigmoid(logit)``, meant to hide RGB only where the hand
-    is hidden; ``occlusion_threshold`` and ``occlusion_sharpness`` do not apply. Measured (1000
-    steps, any-occluder labels): better than the old default, level with the new one but for a
-    worse SDF object Chamfer (+2.8 cm²), and it
-    learns a spatial gate (weights 0.66 / 0.59 / 0.74 on hand / object / background pixels)
-    rather than an occlusion map."""
+    feature-map pixel, trained by the same BCE at the labelled joints' pixels, and the RGB features
+    are weighted per pixel by ``1 - sigmoid(logit)``, meant to hide RGB only where the hand is
+    hidden; ``occlusion_threshold`` and ``occlusion_sharpness`` do not apply. Measured (1000 steps,
+    any-occluder labels; docs/experiments.md, 2026-12-15): better than ``"image"`` with the same
+    labels, level with the defaults (``"image"``, object-only labels) but for a worse SDF object
+    Chamfer (+2.8 cm²), and it learns a spatial gate (weights 0.66 / 0.59 / 0.74 on hand / object /
+    background pixels) rather than an occlusion map."""
     occlusion_label: str = "object"
     """One of :data:`OCCLUSION_LABELS`: the occlusion predictor's target. ``"any"``: the data's
-    visibility (a joint is occluded when the rendered depth at its pixel is more than 30 mm in
-    front of it, whatever covers it: on hoikit's data mostly the hand itself, median 8 occluded
-    joints per frame, 76-79 % of frames above Eq. 3's five). ``"object"``: only joints the object
-    hides (:func:`~hoikit.pipelines.rgbd_recon.batch.object_occluded_joints`; seed 001 Sec. 3.1.1
-    speaks of "hand occlusion by the operating object"; median 1 per frame, 13-15 % of frames
-    above five; the default). Needs ``mask_object`` in the data. With ``"any"`` the gate of Eq. 3
-    closes on most frames or (with the mask gradient) is learnt as a free gate; with
-    ``"object"`` and ``occlusion_mask_grad=False`` it closes on the few heavily occluded frames.
-    Measured at 1000 steps (docs/reproduction.md, seed 001, 2026-12-15): with training seed 0
-    better than the old default on every mesh metric (GCN CDo -2.9 cm², Eo -0.52 cm), with seed 1
-    level with it, so the gain is within the run-to-run spread."""
+    visibility (a joint is occluded when the rendered depth at its pixel is more than 30 mm in front
+    of it, whatever covers it: on hoikit's data mostly the hand itself, median 8 occluded joints per
+    frame, 76-79 % of frames above Eq. 3's five). ``"object"``: only joints the object hides
+    (:func:`~hoikit.pipelines.rgbd_recon.batch.object_occluded_joints`; the RGB-D paper's Sec. 3.1.1
+    speaks of "hand occlusion by the operating object"; median 1 per frame, 13-15 % of frames above
+    five; the default). Needs ``mask_object`` in the data. With ``"any"`` the gate of Eq. 3 closes
+    on most frames or (with the mask gradient) is learnt as a free gate; with ``"object"`` and
+    ``occlusion_mask_grad=False`` it closes on the few heavily occluded frames. Measured at 1000
+    steps (docs/experiments.md, 2026-12-15, "What the occlusion labels count"): with training seed 0
+    better than ``"any"`` with the mask gradient on every mesh metric (GCN CDo -2.9 cm², Eo
+    -0.52 cm), with seed 1 level with it, so the gain is within the run-to-run spread."""
     occlusion_threshold: float = 5.5
     """Eq. 3: the RGB weight is 1 - sigmoid(sharpness * (expected occluded joints - threshold)), so it
     tends to 0 with more than five occluded joints and to 1 otherwise."""
@@ -93,12 +93,12 @@ class RGBDReconConfig:
     occlusion_mask_grad: bool = False
     """Let the reconstruction losses reach the occlusion predictor through Eq. 3's soft mask (True),
     or train the predictor on its labels only (False, the default: the mask uses the detached
-    estimate, so the gate does what the labels say). Measured with ``occlusion_label="any"`` (the
-    default before the object-only labels): with True the predictor learns
-    little (held-out accuracy 0.62, it says "visible" almost everywhere) and the mask keeps RGB on
-    (weight 0.92). With False it learns more (0.69) and, since 76 % of the held-out frames have
-    more than five occluded joints, switches RGB off (weight 0.05), and the meshes get worse
-    (1000 steps, 50 paired samples: CDh +2.8 cm², CDo +9.4 cm², Eh +0.30 cm; docs/reproduction.md)."""
+    estimate, so the gate does what the labels say). Measured with ``occlusion_label="any"``: with
+    True the predictor learns little (held-out accuracy 0.62, it says "visible" almost everywhere)
+    and the mask keeps RGB on (weight 0.92). With False it learns more (0.69) and, since 76 % of the
+    held-out frames have more than five occluded joints, switches RGB off (weight 0.05), and the
+    meshes get worse (1000 steps, 50 paired samples: CDh +2.8 cm², CDo +9.4 cm², Eh +0.30 cm;
+    docs/experiments.md, 2026-12-14, "The occlusion gate")."""
 
     # ------------------------------------------------------------------ 2D pose and POM (Sec. 3.1.2)
     pom_channels: int = 32
@@ -142,7 +142,7 @@ class RGBDReconConfig:
     sdf_hidden: tuple[int, ...] = (128, 128, 128)
     """Hidden widths of each SDF decoder; the input is re-concatenated at the middle layer (DeepSDF)."""
     sdf_points: int = 128
-    """SDF samples per image and step during training (seed 001 Sec. 4.3: 1000 per object)."""
+    """SDF samples per image and step during training (the RGB-D paper, Sec. 4.3: 1000 per object)."""
 
     # ------------------------------------------------------------------ losses (Sec. 3.4, Eq. 9-12)
     w_2d: float = 1.0

@@ -1,4 +1,4 @@
-"""Feature extraction and adaptive RGB-D fusion (seed 001 Sec. 3.1.1, Fig. 2, Eq. 1-3).
+"""Feature extraction and adaptive RGB-D fusion (Sensors 2026 RGB-D paper, Sec. 3.1.1, Fig. 2, Eq. 1-3).
 
 Two stacked hourglasses of the same structure turn the RGB crop into texture features ``F_t`` and
 the depth crop into geometric features ``F_g``. With the adaptive fusion (``input_mode =
@@ -36,7 +36,7 @@ __all__ = ["FusionOutput", "AdaptiveFusion", "occlusion_weight", "pixel_occlusio
 
 
 def occlusion_weight(occluded_prob: Tensor, threshold: float = 5.5, sharpness: float = 3.0) -> Tensor:
-    """Soft RGB mask of seed 001 Eq. 3: ``1 - sigmoid(sharpness * (sum_j p_j - threshold))``.
+    """Soft RGB mask of the RGB-D paper's Eq. 3: ``1 - sigmoid(sharpness * (sum_j p_j - threshold))``.
 
     ``sum_j p_j`` is the expected number of occluded joints; the weight tends to 0 when more than
     five joints are occluded (threshold 5.5) and to 1 otherwise, smoothly so it trains.
@@ -53,7 +53,7 @@ def occlusion_weight(occluded_prob: Tensor, threshold: float = 5.5, sharpness: f
 
 
 def pixel_occlusion_weight(occlusion_map: Tensor) -> Tensor:
-    """Per-pixel soft RGB mask ``1 - sigmoid(logit)`` (hoikit's per-pixel form of seed 001 Eq. 3).
+    """Per-pixel soft RGB mask ``1 - sigmoid(logit)`` (hoikit's per-pixel form of the RGB-D paper's Eq. 3).
 
     Where the predictor says a hand point is hidden (logit > 0) the texture features are damped,
     elsewhere they pass; one weight per feature pixel instead of Eq. 3's one per image.
@@ -107,7 +107,7 @@ def normalize_depth(depth: Tensor, ref: Tensor, scale: float) -> Tensor:
 
 
 def sample_at(maps: Tensor, uv: Tensor, stride: int) -> Tensor:
-    """Bilinear samples of feature maps at image points (the ``B(.)`` of seed 001 Eq. 4).
+    """Bilinear samples of feature maps at image points (the ``B(.)`` of the RGB-D paper's Eq. 4).
 
     Args:
         maps: (B, C, h, w) features at ``stride`` image pixels per cell (cell k centred at image

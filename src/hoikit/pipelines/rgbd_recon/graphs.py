@@ -1,4 +1,5 @@
-"""Coarse-to-fine mesh graphs of seed 001's sparse-to-dense mesh recovery (Sec. 3.2, Table 1).
+"""Coarse-to-fine mesh graphs of the sparse-to-dense mesh recovery of the Sensors 2026 RGB-D paper
+(Sec. 3.2, Table 1).
 
 The dense mesh network grows the 29-node pose graph (21 joints + 8 box corners) through three
 stages of ``112 -> 445 -> 1778`` nodes: hand ``56 / 222 / 778`` and object ``56 / 223 / 1000``. Each
@@ -39,9 +40,9 @@ __all__ = [
     "fibonacci_sphere", "HAND_SIZES", "OBJECT_SIZES", "OBJECT_TEMPLATE_RADIUS",
 ]
 
-#: Vertex counts of the hand levels, coarse to fine (seed 001 Table 1).
+#: Vertex counts of the hand levels, coarse to fine (the RGB-D paper's Table 1).
 HAND_SIZES: tuple[int, int, int] = (56, 222, 778)
-#: Vertex counts of the object levels, coarse to fine (seed 001 Table 1).
+#: Vertex counts of the object levels, coarse to fine (the RGB-D paper's Table 1).
 OBJECT_SIZES: tuple[int, int, int] = (56, 223, 1000)
 #: Radius of the object template sphere, metres (a graspable object's scale).
 OBJECT_TEMPLATE_RADIUS: float = 0.05

@@ -1,4 +1,5 @@
-"""Seed 001's training losses (Sec. 3.4, Eq. 9-12), each term named and weighted in the config.
+"""The training losses of the Sensors 2026 RGB-D paper (Sec. 3.4, Eq. 9-12), each term named and
+weighted in the config.
 
 ``L = L_sparse + L_dense + L_surface`` (Eq. 9):
 

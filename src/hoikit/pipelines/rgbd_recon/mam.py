@@ -1,5 +1,5 @@
-"""Sparse-to-dense hand and object meshes with dense mutual attention (seed 001 Sec. 3.2, Fig. 5,
-Table 1, Eq. 4-8).
+"""Sparse-to-dense hand and object meshes with dense mutual attention (the Sensors 2026 RGB-D
+paper, Sec. 3.2, Fig. 5, Table 1, Eq. 4-8).
 
 Three stages grow the 29 sparse nodes to 112 (hand 56 + object 56), 445 (222 + 223) and 1778
 (778 + 1000) vertices on the fixed graphs of :mod:`.graphs`. Each stage:

@@ -1,4 +1,4 @@
-"""``RGBDReconNet``: seed 001's network end to end (Fig. 1).
+"""``RGBDReconNet``: the network of the Sensors 2026 RGB-D paper end to end (Fig. 1).
 
 RGB-D crop -> adaptive fusion (:mod:`.fusion`) -> coarse 2D, POM and 3D sparse nodes (:mod:`.pom`)
 -> three-stage sparse-to-dense meshes with mutual attention (:mod:`.mam`) -> hand / object SDF
@@ -92,7 +92,7 @@ class RGBDReconOutput:
 
 
 class RGBDReconNet(nn.Module):
-    """Seed 001's RGB-D hand-object reconstruction network.
+    """The RGB-D paper's hand-object reconstruction network.
 
     Args:
         cfg: :class:`RGBDReconConfig` (input mode and module switches included).

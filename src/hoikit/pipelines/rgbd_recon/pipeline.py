@@ -1,4 +1,5 @@
-"""``RGBDReconPipeline``: seed 001 as the shared trainer drives it (see ``hoikit.train.pipeline``).
+"""``RGBDReconPipeline``: the Sensors 2026 RGB-D method as the shared trainer drives it (see
+``hoikit.train.pipeline``).
 
 One module ``net`` (:class:`~.model.RGBDReconNet`), one optimiser ``net``; trained end to end on the
 weighted loss terms of :mod:`.losses` (Sec. 3.4), after an optional warm-up
@@ -58,7 +59,7 @@ def compute_losses(net: RGBDReconNet, b, cfg: RGBDReconConfig):
 
 
 class RGBDReconPipeline:
-    """Seed 001's RGB-D hand-object reconstruction as a trainer pipeline.
+    """The RGB-D paper's hand-object reconstruction as a trainer pipeline.
 
     Args:
         cfg: :class:`RGBDReconConfig`.

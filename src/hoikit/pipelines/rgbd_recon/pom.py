@@ -1,5 +1,5 @@
 """Sparse node estimation: 2D pose with the physical optimisation module and 3D pose regression
-(seed 001 Sec. 3.1.2-3.1.3, Fig. 3-4).
+(the Sensors 2026 RGB-D paper, Sec. 3.1.2-3.1.3, Fig. 3-4).
 
 The 29 sparse nodes are the 21 hand joints (hoikit / FreiHAND order) and the 8 corners of the
 object's bounding box (order of :func:`hoikit.data.synth.objects.box_corners`: corner ``4i + 2j + l``

@@ -193,7 +193,8 @@ def rgbd_recon_sections(examples: Sequence[ReportExample], results: Mapping[str,
     rows = [[name] + [getattr(r, a) for _, a in TABLE_COLUMNS] + [r.samples] for name, r in results.items()]
     items = [Text(note)] if note else []
     items.append(Table(rows, header=["meshes"] + [n for n, _ in TABLE_COLUMNS] + ["samples"],
-                       caption="Seed 001 Tables 2-4 columns (CD cm², F-scores, Eh / Eo cm, Cr %, Pd cm, Iv cm³)",
+                       caption="Columns of Tables 2-4 of the Sensors 2026 RGB-D paper "
+                               "(CD cm², F-scores, Eh / Eo cm, Cr %, Pd cm, Iv cm³)",
                        fmt="{:.3g}"))
     if results:
         fig = _contact_figure(results, Path(figure_dir) / "contact.png")
@@ -203,7 +204,8 @@ def rgbd_recon_sections(examples: Sequence[ReportExample], results: Mapping[str,
 
 
 def rgbd_recon_report(path: str | Path, examples: Sequence[ReportExample], results: Mapping[str, ReconMetrics],
-                      title: str = "hoikit rgbd_recon (seed 001)", subtitle: str = "", note: str = "") -> Path:
+                      title: str = "hoikit rgbd_recon (Sensors 2026 RGB-D method)", subtitle: str = "",
+                      note: str = "") -> Path:
     """Write the report (one self-contained HTML file; see the module docstring) and return its path."""
     from ...report.html import write_report
 

@@ -1,4 +1,5 @@
-"""Surface constraint module: hand and object SDF decoders (seed 001 Sec. 3.3, Fig. 6).
+"""Surface constraint module: hand and object SDF decoders (the Sensors 2026 RGB-D paper, Sec. 3.3,
+Fig. 6).
 
 Each decoder maps a 256-dimensional image feature and a 6-dimensional point feature to a signed
 distance (metres, negative inside). The point feature is the query point and its canonical twin,

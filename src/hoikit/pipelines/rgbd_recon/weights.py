@@ -2,8 +2,8 @@
 network's weights (no optimiser state), small enough to ship inside the package.
 
 ``hoikit eval|predict rgbd-recon --ckpt shipped`` (the default) uses :data:`SHIPPED`, trained with
-the command in ``docs/reproduction.md`` (seed 001); ``export_weights`` makes such a file from any
-checkpoint of ``hoikit train rgbd-recon``.
+the command in ``docs/results.md`` (the Sensors 2026 RGB-D method, "The shipped model");
+``export_weights`` makes such a file from any checkpoint of ``hoikit train rgbd-recon``.
 """
 
 from __future__ import annotations
