@@ -1,4 +1,4 @@
-"""Baselines of seed 002's pose fitting: HandModel mesh + silhouettes, and fitting with any scene."""
+"""Baselines of the pose fitting of Qu et al. (ICCV 2023): HandModel mesh + silhouettes, and fitting with any scene."""
 
 import pytest
 import torch

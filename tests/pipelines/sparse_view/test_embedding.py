@@ -1,4 +1,4 @@
-"""Bone-relative embedding of seed 002 A.2."""
+"""Bone-relative embedding of Qu et al. (ICCV 2023), A.2."""
 
 import math
 

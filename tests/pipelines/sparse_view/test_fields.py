@@ -1,4 +1,4 @@
-"""Neural hand / object fields, the HOI scene and render_views (seed 002 A.2)."""
+"""Neural hand / object fields, the HOI scene and render_views (Qu et al., ICCV 2023, A.2)."""
 
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""Online fitting (seed 002 A.6, A.7) against a known analytic scene: frames, videos, initialisation."""
+"""Online fitting (Qu et al., ICCV 2023, A.6, A.7) against a known analytic scene: frames, videos, initialisation."""
 
 import pytest
 import torch

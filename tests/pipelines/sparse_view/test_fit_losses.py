@@ -1,4 +1,4 @@
-"""Losses of seed 002's online fitting: analytic values, zeros, gradient directions."""
+"""Losses of the online fitting of Qu et al. (ICCV 2023): analytic values, zeros, gradient directions."""
 
 import math
 

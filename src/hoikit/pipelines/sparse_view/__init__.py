@@ -1,4 +1,4 @@
-"""Seed 002: novel-view synthesis and pose estimation for hand-object interaction from sparse views.
+"""Qu et al. (ICCV 2023): novel-view synthesis and pose estimation for hand-object interaction from sparse views.
 
 The offline stage (neural hand and object models trained on multi-view images, with per-sample
 pose refinement) is this package's trainer pipeline; ``make_pipeline`` and ``PRESETS`` register it

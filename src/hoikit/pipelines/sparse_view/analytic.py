@@ -1,7 +1,8 @@
-"""An analytic hand-object scene with the interface of the neural ``HOIScene`` (seed 002 online stage).
+"""An analytic hand-object scene with the interface of the neural ``HOIScene`` (the online stage of
+Qu et al., ICCV 2023).
 
 The hand is a union of tapered capsules around the 20 bones of the HALO-style skeleton
-(:func:`hoikit.hand.kinematics.forward_kinematics`, seed 002 A.3-A.5) plus three palm webs
+(:func:`hoikit.hand.kinematics.forward_kinematics`, Qu et al., A.3-A.5) plus three palm webs
 between neighbouring knuckles, joined by the smooth minimum ``-k log sum_i exp(-d_i / k)``
 (log-sum-exp; within ``k log 2`` of the exact union where two capsules meet). A tapered capsule
 around the segment ``a -> b`` with radii ``r_a``, ``r_b`` has ``d(x) = |x - a - h (b - a)| - (r_a + h
@@ -124,7 +125,7 @@ class AnalyticHOIScene(nn.Module):
 
     ``render(rays_o, rays_d, hand_pose, object_pose, **kw)``, ``hand_sdf(x, hand_pose)``,
     ``object_sdf(x, object_pose)`` as the neural ``HOIScene``; ``object_points`` (P, 3) are points on
-    the object's surface in its own frame (the fixed ``V_o`` of seed 002 A.6).
+    the object's surface in its own frame (the fixed ``V_o`` of Qu et al., A.6).
 
     Args:
         config: :class:`AnalyticSceneConfig`.
@@ -210,7 +211,7 @@ class AnalyticHOIScene(nn.Module):
 
     # ------------------------------------------------------------------ hand
     def hand_joints(self, hand_pose: HandPose) -> Tensor:
-        """(21, 3) joints of the pose, world frame (forward kinematics, seed 002 A.3)."""
+        """(21, 3) joints of the pose, world frame (forward kinematics, Qu et al., A.3)."""
         th, L = hand_pose.theta, hand_pose.L
         if th.shape != (36,) or L.shape != (20,):
             raise ValueError(f"hand_pose must hold theta (36,) and L (20,), got {tuple(th.shape)} and {tuple(L.shape)}")

@@ -1,4 +1,4 @@
-"""Baselines of seed 002's pose-fitting comparison (Table 1; supplement B.1).
+"""Baselines of the pose-fitting comparison of Qu et al. (ICCV 2023; Table 1, supplement B.1).
 
 - :func:`fit_mesh_silhouette`, the "parametric model" baseline ("I2L+CP+Mesh Fitting"): the
   hoikit HandModel mesh (MANO-like; no texture, so no colour loss, as in B.1: "the mask loss is the
@@ -120,7 +120,7 @@ def render_mesh_masks(hand_vertices: Tensor, hand_faces: Tensor, object_vertices
 def fit_mesh_silhouette(views: ObservedViews, init_joints: Tensor, init_object: ObjectPose, object_vertices: Tensor,
                         object_faces: Tensor, cfg: MeshFitConfig | None = None, model: HandModel | None = None,
                         side: str = "right") -> MeshFitResult:
-    """The parametric-model baseline of seed 002 B.1 (module docstring).
+    """The parametric-model baseline of Qu et al., B.1 (module docstring).
 
     Args:
         views: the fitting views (with ``mask_hand`` and ``mask_object``).
@@ -194,7 +194,7 @@ def _has_hand_sdf(scene, hand: HandPose) -> bool:
 
 def fit_scene_baseline(scene, views: ObservedViews, init_hand: HandPose, init_object: ObjectPose,
                        cfg: FitConfig | None = None) -> FitResult:
-    """Online fitting with any scene (e.g. the A-NeRF-style density hand, seed 002 Table 1
+    """Online fitting with any scene (e.g. the A-NeRF-style density hand, Qu et al.'s Table 1
     "LT+CP+A-NeRF"): :func:`.fit.fit_frame`, without the interaction loss when the scene's hand has
     no SDF (its ``hand_sdf`` raises ValueError)."""
     cfg = cfg or FitConfig()

@@ -1,8 +1,8 @@
-"""Configuration of the ``sparse_view`` offline stage (seed 002 Sec. 3.1, A.2, A.6) and its presets.
+"""Configuration of the ``sparse_view`` offline stage (Qu et al., ICCV 2023, Sec. 3.1, A.2, A.6) and its presets.
 
 Presets: ``cpu-tiny`` (tiny networks and few rays: the 2-step tests), ``cpu`` (96x96 views, small
 networks and a reduced embedding — 4 and 2 octaves instead of 10 and 7 — so that a model trains on
-a 2-core CPU in about an hour), ``paper`` (seed 002 A.2: shape MLP 8 x 256 with the skip in the
+a 2-core CPU in about an hour), ``paper`` (Qu et al., A.2: shape MLP 8 x 256 with the skip in the
 middle, colour MLP 4 x 256, 10 / 7 octaves, 64 + 64 samples in 4 up-sampling steps, 300k
 iterations with the VGG term from iteration 90k; for a GPU).
 """
@@ -36,35 +36,35 @@ class SparseViewConfig:
 
     # ------------------------------------------------------------------ hand / object networks (A.2)
     width: int = 32
-    """Shape MLP width (seed 002: 256)."""
+    """Shape MLP width (Qu et al.: 256)."""
     depth: int = 4
-    """Shape MLP linear layers, the input concatenated again at the middle one (seed 002: 8)."""
+    """Shape MLP linear layers, the input concatenated again at the middle one (Qu et al.: 8)."""
     colour_width: int = 32
-    """Colour MLP width (seed 002: 256)."""
+    """Colour MLP width (Qu et al.: 256)."""
     colour_depth: int = 2
-    """Colour MLP linear layers (seed 002: 4)."""
+    """Colour MLP linear layers (Qu et al.: 4)."""
     feature_dim: int = 16
     """Width of the shape feature passed to the colour MLP (256 in the paper preset)."""
     n_freq_v: int = 2
-    """Octaves of the bone distance v (seed 002: 10)."""
+    """Octaves of the bone distance v (Qu et al.: 10)."""
     n_freq_r: int = 1
-    """Octaves of the bone direction r (seed 002: 7)."""
+    """Octaves of the bone direction r (Qu et al.: 7)."""
     n_freq_x: int = 4
     """Octaves of the object-frame position (NeuS: 6)."""
     cutoff_k: float = 200.0
-    """Sharpness of the soft cutoff h = 1 - sigmoid(k (v - c)), 1/m (seed 002: 200)."""
+    """Sharpness of the soft cutoff h = 1 - sigmoid(k (v - c)), 1/m (Qu et al.: 200)."""
     density_hand: bool = False
-    """Train the A-NeRF-style density hand (the baseline of seed 002 Table A) instead of the SDF hand."""
+    """Train the A-NeRF-style density hand (the baseline of Qu et al.'s Table A) instead of the SDF hand."""
     init_inv_s: float = 200.0
     """Initial NeuS s (learnt), per metre."""
 
     # ------------------------------------------------------------------ rendering
     n_samples: int = 16
-    """Coarse samples per ray inside the fields' boxes (seed 002: 64)."""
+    """Coarse samples per ray inside the fields' boxes (Qu et al.: 64)."""
     n_importance: int = 16
-    """Up-sampled points per ray (seed 002: 64)."""
+    """Up-sampled points per ray (Qu et al.: 64)."""
     up_steps: int = 2
-    """NeuS up-sampling rounds (seed 002: 4)."""
+    """NeuS up-sampling rounds (Qu et al.: 4)."""
     up_inv_s: float = 640.0
     """s of the first up-sampling round, per metre (doubling each round)."""
     eval_chunk: int = 2048
@@ -86,11 +86,12 @@ class SparseViewConfig:
     vgg_linear_weights: str = ""
     """the lpips package's ``weights/v0.1/vgg.pth`` (supplied by the user)."""
     vgg_start: int = 0
-    """Step from which the perceptual term is on (seed 002: 90,000)."""
+    """Step from which the perceptual term is on (Qu et al.: 90,000)."""
     patch_size: int = 32
     """Side of the rendered patch of the perceptual term, pixels."""
     refine_pose: bool = True
-    """Learn per-sample pose offsets (seed 002 A.6: delta theta_hand, delta R_o, delta T_o); bone lengths stay fixed."""
+    """Learn per-sample pose offsets (Qu et al., A.6: delta theta_hand, delta R_o, delta T_o); bone
+    lengths stay fixed."""
     pose_lr: float = 2e-4
     """Learning rate of the pose offsets."""
     w_pose_reg: float = 1.0

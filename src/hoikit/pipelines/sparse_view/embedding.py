@@ -1,13 +1,13 @@
-"""Bone-relative embedding of sample points for the neural hand model (seed 002 A.2, after A-NeRF).
+"""Bone-relative embedding of sample points for the neural hand model (Qu et al., ICCV 2023, A.2, after A-NeRF).
 
 For a world point ``x`` and a hand pose ``(theta, L)``, :func:`hoikit.hand.kinematics.forward_kinematics`
 gives per joint ``j`` the transform ``B^-1_j`` (world -> canonical pose, in the frame of the bone
 ending at ``j``) and the canonical joint ``T_j``. The point's coordinates relative to joint ``j``
 are ``x_j = B^-1_j x - T_j`` (A-NeRF, Su et al. NeurIPS 2021, Sec. 3: the point in every bone's
-local frame), its distance ``v_j = |x_j|`` and direction ``r_j = x_j / v_j``. Seed 002 encodes both
+local frame), its distance ``v_j = |x_j|`` and direction ``r_j = x_j / v_j``. Qu et al. encode both
 (``lambda(v)`` with 10 frequencies, ``lambda(r)`` with 7) and multiplies them by the soft cutoff
 ``h_j = 1 - sigmoid(k (v_j - c_j))`` (k = 200, ``c`` = :data:`SPARSE_VIEW_CUTOFF`), so that a point
-is described by the bones near it only; A-NeRF cuts off ``v`` alone, seed 002 adds the cutoff of
+is described by the bones near it only; A-NeRF cuts off ``v`` alone, Qu et al. add the cutoff of
 ``r``, which keeps the fingers piece-wise rigid.
 
 Because ``B^-1`` and ``T`` only depend on the pose relative to the hand, a rigid motion of the hand
@@ -54,7 +54,7 @@ def embedding_dim(n_freq_v: int = 10, n_freq_r: int = 7) -> int:
 
 
 def soft_cutoff(v: Tensor, cutoff: Tensor, k: float = 200.0) -> Tensor:
-    """``h = 1 - sigmoid(k (v - c))`` (seed 002 A.2), ``v`` (..., 21) and ``cutoff`` (21,) metres."""
+    """``h = 1 - sigmoid(k (v - c))`` (Qu et al., A.2), ``v`` (..., 21) and ``cutoff`` (21,) metres."""
     return 1.0 - torch.sigmoid(k * (v - cutoff))
 
 
@@ -72,13 +72,13 @@ def posed_kinematics(theta: Tensor, L: Tensor, side: str = "right") -> Kinematic
 def bone_embedding(x: Tensor, theta: Tensor | None = None, L: Tensor | None = None, *, kin: KinematicsOutput | None = None,
                    k: float = 200.0, cutoff: Tensor | tuple[float, ...] = SPARSE_VIEW_CUTOFF, n_freq_v: int = 10,
                    n_freq_r: int = 7, side: str = "right") -> BoneEmbedding:
-    """The bone-relative embedding ``e^s`` of seed 002 A.2 (module docstring).
+    """The bone-relative embedding ``e^s`` of Qu et al., A.2 (module docstring).
 
     Args:
         x: (M, 3) world points, metres.
         theta: (36,) pose parameters, L: (20,) bone lengths (or pass ``kin``, the result of
             :func:`posed_kinematics`, to reuse it over several calls).
-        k: sharpness of the cutoff, 1/m (seed 002: 200).
+        k: sharpness of the cutoff, 1/m (Qu et al.: 200).
         cutoff: (21,) cutoff distances per joint, metres.
         n_freq_v, n_freq_r: positional-encoding octaves of the distance and the direction.
         side: the hand's side for the kinematics.

@@ -1,8 +1,8 @@
-"""Neural hand and object fields of seed 002 (A.2): SDF shape network + colour network.
+"""Neural hand and object fields of Qu et al. (ICCV 2023, A.2): SDF shape network + colour network.
 
-- :class:`HandField`: the shape network (an MLP, seed 002: 8 layers of width 256 with a skip to the
+- :class:`HandField`: the shape network (an MLP, Qu et al.: 8 layers of width 256 with a skip to the
   middle layer, softplus activations) maps the bone-relative embedding ``e^s``
-  (:mod:`.embedding`) to the SDF (metres) and a feature vector; the colour network (seed 002: 4
+  (:mod:`.embedding`) to the SDF (metres) and a feature vector; the colour network (Qu et al.: 4
   layers of width 256) maps ``e^s``, the encoded normal ``gamma(n)`` (``n`` = the SDF's autograd
   gradient, turned into the root-aligned hand frame so the colour does not change when the whole
   hand moves) and the feature to RGB.
@@ -62,7 +62,7 @@ class ShapeMLP(nn.Module):
     Args:
         geo_dim: width of the leading geometric input block ``p`` (3).
         in_dim: total input width (``p`` followed by encodings).
-        width, depth: hidden width and number of linear layers (seed 002: 256, 8).
+        width, depth: hidden width and number of linear layers (Qu et al.: 256, 8).
         feature_dim: width of the feature output.
         skip: index of the layer whose input is concatenated with the network input (IDR: 4).
         beta: softplus sharpness (NeuS / IDR: 100).
@@ -109,7 +109,7 @@ class ShapeMLP(nn.Module):
 
 
 class ColourMLP(nn.Module):
-    """RGB MLP (seed 002: 4 layers of width 256), ReLU hidden layers, sigmoid output."""
+    """RGB MLP (Qu et al.: 4 layers of width 256), ReLU hidden layers, sigmoid output."""
 
     def __init__(self, in_dim: int, width: int, depth: int):
         super().__init__()
@@ -139,13 +139,13 @@ def _sdf_and_gradient(fn, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
 
 
 class HandField(nn.Module):
-    """Seed 002's neural hand model (module docstring).
+    """Qu et al.'s neural hand model (module docstring).
 
     Args:
-        width, depth: shape MLP (seed 002: 256, 8).
-        colour_width, colour_depth: colour MLP (seed 002: 256, 4).
+        width, depth: shape MLP (Qu et al.: 256, 8).
+        colour_width, colour_depth: colour MLP (Qu et al.: 256, 4).
         feature_dim: shape feature width (256 in the paper preset).
-        n_freq_v, n_freq_r: embedding octaves (seed 002: 10, 7); n_freq_normal: of ``gamma(n)`` (4).
+        n_freq_v, n_freq_r: embedding octaves (Qu et al.: 10, 7); n_freq_normal: of ``gamma(n)`` (4).
         cutoff_k: cutoff sharpness (200 / m).
         ellipsoid_centre, ellipsoid_axes: initial shape in the root-aligned frame, metres.
         init_inv_s: initial NeuS ``s`` of this field, per metre (learnt as ``log s``).
@@ -201,7 +201,7 @@ class HandField(nn.Module):
 
 
 class ObjectField(nn.Module):
-    """Seed 002's neural object model in the object frame (module docstring).
+    """Qu et al.'s neural object model in the object frame (module docstring).
 
     Args:
         width, depth, colour_width, colour_depth, feature_dim: network sizes.
@@ -272,7 +272,7 @@ class ObjectField(nn.Module):
 
 
 class DensityHandField(nn.Module):
-    """A-NeRF-style density hand (the baseline of seed 002 Table A): embedding -> (sigma, colour).
+    """A-NeRF-style density hand (the baseline of Qu et al.'s Table A): embedding -> (sigma, colour).
 
     ``sigma = density_scale * softplus(raw - 1)`` per metre; the colour network sees the embedding,
     the feature and the encoded ray direction in the root-aligned frame (A-NeRF's view dependence).

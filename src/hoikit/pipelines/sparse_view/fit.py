@@ -1,4 +1,4 @@
-"""Online pose fitting of seed 002 (supplement A.6, A.7): hand theta (36) and object pose (9) per frame.
+"""Online pose fitting of Qu et al. (ICCV 2023; supplement A.6, A.7): hand theta (36) and object pose (9) per frame.
 
 With the scene's hand and object models fixed, ``fit_frame`` optimises the 36 hand parameters of
 :mod:`hoikit.hand.kinematics` (6D palm rotation, root translation, 27 angles; the bone lengths L
@@ -13,7 +13,7 @@ losses with A.7's sliding windows.
 
 The scene is anything with the three methods of :class:`FitScene` — the neural ``HOIScene`` of
 :mod:`.scene` or the analytic :class:`.analytic.AnalyticHOIScene`; an ``object_points`` attribute
-(P, 3), points on the object's surface in its own frame (seed 002's fixed ``V_o``), is used when
+(P, 3), points on the object's surface in its own frame (Qu et al.'s fixed ``V_o``), is used when
 present (else see :func:`object_points_of`).
 """
 
@@ -183,7 +183,7 @@ _POINTS_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def object_points_of(scene, dtype=torch.float32, device=None, max_points: int = 1000) -> Tensor:
-    """Points on the object's surface in its own frame (seed 002's fixed ``V_o``), (P, 3).
+    """Points on the object's surface in its own frame (Qu et al.'s fixed ``V_o``), (P, 3).
 
     The scene's ``object_points`` when it has them; else, for a scene with ``object_bounds(pose)``
     (the neural ``HOIScene``), the vertices of the zero level set of ``object_sdf`` at the identity
@@ -321,7 +321,7 @@ def make_result(params: FrameParams, init_hand: HandPose, init_object: ObjectPos
 
 def fit_frame(scene: FitScene, views: ObservedViews, init_hand: HandPose, init_object: ObjectPose,
               cfg: FitConfig | None = None, on_step: StepCallback | None = None) -> FitResult:
-    """Fit one frame's hand and object poses to its observed views (seed 002 A.6, online stage).
+    """Fit one frame's hand and object poses to its observed views (Qu et al., A.6, online stage).
 
     Args:
         scene: a :class:`FitScene` (its models are not changed).

@@ -1,9 +1,9 @@
-"""Evaluation of the online fitting (seed 002 Tables 1-3, 7, Fig. F; supplement B.1, B.4).
+"""Evaluation of the online fitting (Qu et al., ICCV 2023, Tables 1-3, 7, Fig. F; supplement B.1, B.4).
 
 - Hand pose: MPJPE in mm (:func:`hoikit.metrics.mpjpe`, no alignment: the fit is in world space).
 - Object pose: geodesic rotation error (degrees), translation error (mm) and the mean distance of
   the object's vertices under the two poses (mm, the ADD measure of Hinterstoisser et al. 2012).
-- Contact (seed 002's interaction analysis, measures of :mod:`hoikit.metrics.contact`): hand and
+- Contact (Qu et al.'s interaction analysis, measures of :mod:`hoikit.metrics.contact`): hand and
   object meshes extracted from the scene's SDFs by marching cubes (Lorensen & Cline 1987,
   scikit-image), then contact (yes/no), penetration depth (cm) and intersection volume (cm^3).
 - Videos (Fig. F): jitter = mean norm of the joints' (or object vertices') second differences,

@@ -1,6 +1,6 @@
-"""Initial poses for the online fitting (seed 002 A.6): noisy ground truth, or keypoints from photos.
+"""Initial poses for the online fitting (Qu et al., ICCV 2023, A.6): noisy ground truth, or keypoints from photos.
 
-Seed 002 initialises the hand from a keypoint estimator (LT, or MediaPipe on its own dataset, A.1)
+Qu et al. initialise the hand from a keypoint estimator (LT, or MediaPipe on their own dataset, A.1)
 and the object from CosyPose, then fits. Here:
 
 - :func:`noisy_init` (synthetic data): ground-truth joints with i.i.d. Gaussian noise of

@@ -1,4 +1,4 @@
-"""Losses of the online pose fitting of seed 002 (supplement A.6, A.7; main paper Sec. 3.2).
+"""Losses of the online pose fitting of Qu et al. (ICCV 2023; supplement A.6, A.7; main paper Sec. 3.2).
 
 Every function is pure: tensors in, a scalar tensor (or a small dataclass of them) out, on the
 input's device and dtype. Distances are metres, so the squared terms are metres^2; the weights of
@@ -70,7 +70,7 @@ def render_loss(
     color_weight: Tensor | None = None,
     eps: float = 1e-4,
 ) -> RenderLoss:
-    """Render loss of the online fitting (seed 002 A.6): L1 colour + mask term over sampled rays.
+    """Render loss of the online fitting (Qu et al., A.6): L1 colour + mask term over sampled rays.
 
     ``color = sum_r c_r |rgb_r - obs_r|_1 / (3 sum_r c_r)`` (``c_r = color_weight``, default 1).
     ``mask``: binary cross-entropy ``-(m log o + (1 - m) log(1 - o))`` of the rendered opacity ``o``
@@ -134,7 +134,7 @@ def pose_loss(
     joints: Tensor, joints_init: Tensor, object_vertices: Tensor | None = None,
     object_vertices_init: Tensor | None = None, w_hand: float = 1.0, w_object: float = 1.0,
 ) -> Tensor:
-    """Pose loss (seed 002 A.6): stay near the initialisation.
+    """Pose loss (Qu et al., A.6): stay near the initialisation.
 
     ``w_hand mean_j |J_j - J0_j|^2 + w_object mean_v |V_v - V0_v|^2`` (metres^2), where ``V = R_o V_o
     + T_o`` are the object's vertices under the current pose and ``V0`` under the initial one.
@@ -161,7 +161,7 @@ def pose_loss(
 
 
 def contact_loss(sdf_hand: Tensor, sdf_object: Tensor, threshold: float = 0.005) -> Tensor:
-    """Contact term of the interaction loss (seed 002 Sec. 3.2.2, A.6).
+    """Contact term of the interaction loss (Qu et al., Sec. 3.2.2, A.6).
 
     Query points ``x`` with ``|sdf_h(x)| + |sdf_o(x)| < threshold`` lie near both surfaces; the loss
     ``mean_{x in C} (|sdf_h(x)| + |sdf_o(x)|)`` pulls each of them onto both surfaces (for a point
@@ -187,7 +187,7 @@ def contact_loss(sdf_hand: Tensor, sdf_object: Tensor, threshold: float = 0.005)
 
 
 def penetration_loss(sdf_hand: Tensor, sdf_object: Tensor) -> Tensor:
-    """Penetration term of the interaction loss (seed 002 Sec. 3.2.2, A.6).
+    """Penetration term of the interaction loss (Qu et al., Sec. 3.2.2, A.6).
 
     ``mean_x min(relu(-sdf_h(x)), relu(-sdf_o(x)))`` over all query points: a point inside both
     shapes is pushed out of the one it is least deep in. Zero iff no query point lies inside both;
@@ -207,7 +207,7 @@ def penetration_loss(sdf_hand: Tensor, sdf_object: Tensor) -> Tensor:
 
 def interaction_loss(sdf_hand: Tensor, sdf_object: Tensor, w_contact: float = 1.0, w_penetration: float = 1.0,
                      threshold: float = 0.005) -> Tensor:
-    """Interaction loss ``w_contact * contact + w_penetration * penetration`` (seed 002 A.6), metres."""
+    """Interaction loss ``w_contact * contact + w_penetration * penetration`` (Qu et al., A.6), metres."""
     return (w_contact * contact_loss(sdf_hand, sdf_object, threshold)
             + w_penetration * penetration_loss(sdf_hand, sdf_object))
 
@@ -252,7 +252,7 @@ def sample_near_surfaces(joints: Tensor, object_points: Tensor, n: int, sigma: f
 
 def smoothness_loss(joints: Tensor, object_vertices: Tensor | None = None, order: int = 1,
                     w_hand: float = 1.0, w_object: float = 1.0) -> Tensor:
-    """Smoothness loss over neighbouring frames (seed 002 Sec. 3.2.3, A.7).
+    """Smoothness loss over neighbouring frames (Qu et al., Sec. 3.2.3, A.7).
 
     ``order=1``: ``mean_t mean_j |J_{t+1} - J_t|^2`` (plus the same for the object vertices);
     ``order=2``: squared accelerations ``|J_{t+1} - 2 J_t + J_{t-1}|^2``, which leave a constant
@@ -287,7 +287,7 @@ def smoothness_loss(joints: Tensor, object_vertices: Tensor | None = None, order
 
 
 def stable_contact_loss(hand_sdf_at_object: Tensor, tau: float = 0.005) -> Tensor:
-    """Stable-contact loss (seed 002 Sec. 3.2.3, A.6, Fig. F(b)): contacts persist between frames.
+    """Stable-contact loss (Qu et al., Sec. 3.2.3, A.6, Fig. F(b)): contacts persist between frames.
 
     ``hand_sdf_at_object[t, v]`` is the hand's SDF at object vertex ``v`` (fixed in object
     coordinates, ``V_t = R_o,t V_o + T_o,t``) in frame ``t``. A vertex is in contact in a frame when

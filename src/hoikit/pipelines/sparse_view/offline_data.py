@@ -1,4 +1,4 @@
-"""Multi-view training data of the offline stage (seed 002 A.1, A.6): views, poses and ray tables.
+"""Multi-view training data of the offline stage (Qu et al., ICCV 2023, A.1, A.6): views, poses and ray tables.
 
 A sample of a ``multiview`` or ``sequence`` store carries per view ``rgb``, the instance masks,
 ``K`` and the world -> camera extrinsics ``cam_R, cam_t`` (``x_cam = x @ cam_R.T + cam_t``), and the

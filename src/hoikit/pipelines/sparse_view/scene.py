@@ -1,9 +1,9 @@
-"""A hand-object scene of neural fields, posed and volume-rendered (seed 002 Sec. 3, A.5-A.6).
+"""A hand-object scene of neural fields, posed and volume-rendered (Qu et al., ICCV 2023, Sec. 3, A.5-A.6).
 
 :class:`HOIScene` holds a hand field (:class:`~.fields.HandField` or the density baseline
 :class:`~.fields.DensityHandField`) and an object field (:class:`~.fields.ObjectField`), either may
 be absent, and renders them together with :func:`hoikit.render.volume.render_sdf_fields` for a
-:class:`HandPose` (``theta (36,)``, ``L (20,)``, seed 002 A.5) and an :class:`ObjectPose` (6D
+:class:`HandPose` (``theta (36,)``, ``L (20,)``, Qu et al., A.5) and an :class:`ObjectPose` (6D
 rotation and translation, A.5: 9 parameters). Each field's renderer bounds come from its pose:
 the hand's joints' box grown by ``hand_margin`` (the skin, the palm and the wrist stay within
 3.5 cm of the joints' box on hoikit's hand), the object's frame box moved by its pose.
@@ -27,7 +27,7 @@ __all__ = ["HandPose", "ObjectPose", "HOIScene", "RenderedViews", "render_views"
 
 @dataclass
 class HandPose:
-    """A hand pose of seed 002 A.5: ``theta (36,)`` (6D palm rotation, wrist translation, 27 angles)
+    """A hand pose of Qu et al., A.5: ``theta (36,)`` (6D palm rotation, wrist translation, 27 angles)
     and the fixed bone lengths ``L (20,)``, metres."""
 
     theta: Tensor
@@ -44,7 +44,7 @@ class HandPose:
 
 @dataclass
 class ObjectPose:
-    """An object pose of seed 002 A.5: ``rot6d (6,)`` (Zhou et al. 2019, the first two columns of
+    """An object pose of Qu et al., A.5: ``rot6d (6,)`` (Zhou et al. 2019, the first two columns of
     ``R``) and ``T (3,)``, object -> world ``x = R x_o + T``."""
 
     rot6d: Tensor

@@ -1,4 +1,4 @@
-"""Online pose fitting of a video (seed 002 Sec. 3.2.3, supplement A.7): sliding windows.
+"""Online pose fitting of a video (Qu et al., ICCV 2023, Sec. 3.2.3, supplement A.7): sliding windows.
 
 Every frame has its own hand (36) and object (9) parameters. The loss of a window of frames is the
 mean of their frame losses (:func:`.fit.frame_objective`: render + pose + interaction + limits)
@@ -72,7 +72,7 @@ def window_starts(T: int, window: int, stride: int) -> list[int]:
 
 def fit_video(scene: FitScene, frames: Sequence[ObservedViews], inits: Sequence[tuple[HandPose, ObjectPose]],
               cfg: FitConfig | None = None, on_step: StepCallback | None = None) -> VideoFitResult:
-    """Fit the hand and object poses of a sequence of frames jointly (seed 002 A.7).
+    """Fit the hand and object poses of a sequence of frames jointly (Qu et al., A.7).
 
     Args:
         scene: a :class:`.fit.FitScene`.
