@@ -4,10 +4,11 @@ Fails on words that narrate the project's own development ("session 17", "shippe
 "until now", issue numbers, "no GPU was lent", ...) and on the internal names of the three methods
 ("seed 000/001/002": the docs name them by their papers). Each hit is reported as ``file:line``.
 
-The checked roots are :data:`ROOTS`. ``src``, ``tests`` and ``benchmarks`` are to be added to it
-once their docstrings and comments are cleaned. A dated record of experiments
-(``docs/experiments.md``) may say what was tried and how numbers evolved, but in dates and
-commands, never in these words.
+The checked roots are :data:`ROOTS`; ``benchmarks`` is to be added to it once its files are clean.
+``src`` and ``tests`` are checked by :func:`test_no_history_language_in_code`, all but
+``src/hoikit/cli/``, the files of :data:`PENDING` and this file (whose patterns and examples would
+match themselves). A dated record of experiments (``docs/experiments.md``) may say what was tried
+and how numbers evolved, but in dates and commands, never in these words.
 
 Run it on any file or folder, e.g. a file outside :data:`ROOTS`::
 
@@ -26,6 +27,34 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: Files and folders (relative to the repository root) whose text is checked.
 ROOTS = ("README.md", "docs")
+
+#: Folders of code (relative to the repository root) whose text is checked, all but
+#: :data:`CODE_EXCLUDED` and :data:`PENDING`.
+CODE_ROOTS = ("src", "tests")
+
+#: Folders and files under :data:`CODE_ROOTS` that are not checked: the CLI, and this file.
+CODE_EXCLUDED = ("src/hoikit/cli/", "tests/test_docs_language.py")
+
+#: Files still to be cleaned: once a file is clean, remove it from this tuple.
+PENDING = (
+    "src/hoikit/cli/da_pose.py",
+    "src/hoikit/cli/eval.py",
+    "src/hoikit/cli/main.py",
+    "src/hoikit/cli/predict.py",
+    "src/hoikit/cli/rgbd_recon.py",
+    "src/hoikit/cli/sparse_view.py",
+    "src/hoikit/cli/sparse_view_fit.py",
+    "src/hoikit/data/synth/scene.py",
+    "src/hoikit/metrics/protocols.py",
+    "src/hoikit/metrics/stats.py",
+    "src/hoikit/pipelines/rgbd_recon/evaluate.py",
+    "src/hoikit/pipelines/sparse_view/fit_run.py",
+    "src/hoikit/pipelines/sparse_view/pipeline.py",
+    "src/hoikit/pipelines/sparse_view/views.py",
+    "tests/pipelines/rgbd_recon/test_evaluate.py",
+    "tests/pipelines/sparse_view/test_pipeline.py",
+    "tests/train/test_cli.py",
+)
 
 #: Case-insensitive patterns, each with the reason it is refused.
 PATTERNS: dict[str, str] = {
@@ -91,6 +120,19 @@ def test_no_history_language(root):
     path = REPO / root
     assert path.exists(), f"{root} does not exist"
     hits = [h for f in text_files(path) for h in find_hits(f)]
+    assert not hits, f"{len(hits)} place(s) speak of the project's history or internal names:\n" + "\n".join(hits)
+
+
+def _checked_code(path: Path) -> bool:
+    name = path.resolve().relative_to(REPO).as_posix()
+    return name not in PENDING and not any(name == x or (x.endswith("/") and name.startswith(x)) for x in CODE_EXCLUDED)
+
+
+@pytest.mark.parametrize("root", CODE_ROOTS)
+def test_no_history_language_in_code(root):
+    path = REPO / root
+    assert path.exists(), f"{root} does not exist"
+    hits = [h for f in text_files(path) if _checked_code(f) for h in find_hits(f)]
     assert not hits, f"{len(hits)} place(s) speak of the project's history or internal names:\n" + "\n".join(hits)
 
 
