@@ -1,13 +1,13 @@
 #!/bin/bash
-# The GPU measurements the da_pose and rgbd_recon issues ask for, as one prepared run for a lent
-# device machine (~5 min on an H100; nothing here is needed on the CPU, where the same scripts run
+# The GPU measurements of da_pose and rgbd_recon, as one prepared run for a machine with one GPU
+# (~5 min on an H100; nothing here is needed on the CPU, where the same scripts run
 # with --device cpu):
 #   da_pose:    per-frame inference with and without Eq. 6's refinement, training images/s, at the
 #               cpu (128 px) and paper (256 px) presets (target: under 60 ms per frame with refinement);
 #   rgbd_recon: the network's forward and peak memory per preset (random weights), then the shipped
 #               model on three held-out frames: forward + coarse-to-fine meshing of both SDFs at
 #               128^3 per image, peak memory, and the dense meshes for comparison (target: under
-#               0.34 s per image; the seed's paper: 3.429 s and 4,125 MB on an RTX 4090).
+#               0.34 s per image; the RGB-D paper: 3.429 s and 4,125 MB on an RTX 4090).
 #
 # The device image has PyTorch, numpy, scipy and scikit-image but not all of hoikit's dependencies:
 # carry their wheels. Here, once, in the repository root:

@@ -4,7 +4,7 @@ Fails on words that narrate the project's own development ("session 17", "shippe
 "until now", issue numbers, "no GPU was lent", ...) and on the internal names of the three methods
 ("seed 000/001/002": the docs name them by their papers). Each hit is reported as ``file:line``.
 
-The checked roots are :data:`ROOTS`; ``benchmarks`` is to be added to it once its files are clean.
+The checked roots are :data:`ROOTS` and, for code, :data:`CODE_ROOTS`.
 ``src`` and ``tests`` are checked by :func:`test_no_history_language_in_code`, all but
 ``src/hoikit/cli/``, the files of :data:`PENDING` and this file (whose patterns and examples would
 match themselves). A dated record of experiments (``docs/experiments.md``) may say what was tried
@@ -26,7 +26,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 #: Files and folders (relative to the repository root) whose text is checked.
-ROOTS = ("README.md", "docs")
+ROOTS = ("README.md", "docs", "benchmarks")
 
 #: Folders of code (relative to the repository root) whose text is checked, all but
 #: :data:`CODE_EXCLUDED` and :data:`PENDING`.
