@@ -210,7 +210,7 @@ def test_predict_end_to_end(tmp_path, data, ckpt):
 def test_eval_end_to_end(tmp_path, data, ckpt, capsys):
     from hoikit.pipelines.rgbd_recon.weights import export_weights
 
-    w = export_weights(ckpt, tmp_path / "w.pt", meta={"note": "test"})  # the slim file evaluates the same
+    w = export_weights(ckpt, tmp_path / "w.pt", meta={"notes": "test"})  # the slim file evaluates the same
     args = _parser().parse_args(["rgbd-recon", "--ckpt", str(w), "--data", str(data), "--out", str(tmp_path),
                                  "--limit", "2", "--resolution", "16", "--samples", "500", "--report", "1"])
     assert args.func(args) == 0

@@ -10,7 +10,37 @@ from typing import Any, Sequence
 
 import torch
 
-__all__ = ["export_weights", "read_weights", "resolve_shipped"]
+__all__ = ["META_FIELDS", "REQUIRED_META", "check_meta", "export_weights", "read_weights", "resolve_shipped"]
+
+#: What a weights file records about itself (``meta``), the same fields for every pipeline.
+META_FIELDS: dict[str, str] = {
+    "command": "the training command (str)",
+    "data": "the commands that generated its training and evaluation data ({name: command})",
+    "seed": "the training seed (int)",
+    "steps": "the optimiser steps trained (int)",
+    "trained": "when, on what machine, and how long (str)",
+    "metrics": "held-out results ({set name: {metric: value}})",
+    "evaluation": "the command that gave ``metrics`` (str)",
+    "notes": "anything else a user should know (str)",
+}
+#: The fields every shipped weights file has.
+REQUIRED_META = ("command", "data", "seed", "steps", "metrics", "evaluation")
+
+
+def check_meta(meta: dict | None, required: tuple[str, ...] = ()) -> dict:
+    """``meta`` as a dict of :data:`META_FIELDS` only.
+
+    Raises:
+        ValueError: a field outside :data:`META_FIELDS`, or one of ``required`` missing.
+    """
+    meta = dict(meta or {})
+    unknown = sorted(set(meta) - set(META_FIELDS))
+    if unknown:
+        raise ValueError(f"weights meta: unknown fields {unknown}; the fields are {sorted(META_FIELDS)}")
+    missing = [k for k in required if k not in meta]
+    if missing:
+        raise ValueError(f"weights meta: missing {missing} (required: {list(required)})")
+    return meta
 
 
 def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: Sequence[str] = ("net",),
@@ -23,17 +53,18 @@ def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: S
         out: the weights file to write.
         fmt: the format tag stored in the file (what :func:`read_weights` checks).
         modules: the checkpoint's modules to keep.
-        meta: extra JSON-able facts to store (data, seed, metrics).
+        meta: JSON-able facts to store, fields of :data:`META_FIELDS` (command, data, seed, metrics, ...).
         command: the training command named in the error for a checkpoint lacking a module.
         pipeline_changes: fields of the stored pipeline config to replace, e.g. a test-time setting
             that differs from the training run's; each must already be in the config.
 
     Raises:
-        ValueError: the checkpoint lacks one of ``modules``, or ``pipeline_changes`` names a field
-            its pipeline config does not have.
+        ValueError: the checkpoint lacks one of ``modules``, ``pipeline_changes`` names a field
+            its pipeline config does not have, or ``meta`` a field outside :data:`META_FIELDS`.
     """
     from ..train import load_checkpoint
 
+    meta = check_meta(meta)
     ck = load_checkpoint(checkpoint)
     have = ck.get("modules") or {}
     lacking = [m for m in modules if m not in have]
@@ -55,7 +86,7 @@ def export_weights(checkpoint: str | Path, out: str | Path, fmt: str, modules: S
         cfg["pipeline"] = pc
         config = json.dumps(cfg) if isinstance(config, str) else cfg
     doc = {"format": fmt, "config": config, "step": int(ck["step"]),
-           "modules": {m: have[m] for m in modules}, "meta": dict(meta or {})}
+           "modules": {m: have[m] for m in modules}, "meta": meta}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")

@@ -282,8 +282,8 @@ def test_exported_weights_load_like_the_checkpoint(tmp_path, synth_dataset):
     pc = preset.pipeline.replace(train_data=f"hand={synth_dataset('hand-only')}", refine_steps=1)
     cfg = dataclasses.replace(preset, steps=1, batch_size=2, out_dir=str(tmp_path / "run"), tensorboard=False, pipeline=pc)
     res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline), name="da_pose").fit()
-    w = export_weights(res.checkpoint, tmp_path / "w.pt", meta={"note": "test"})
-    assert read_weights(w)["meta"] == {"note": "test"} and read_weights(res.checkpoint) is None
+    w = export_weights(res.checkpoint, tmp_path / "w.pt", meta={"notes": "test"})
+    assert read_weights(w)["meta"] == {"notes": "test"} and read_weights(res.checkpoint) is None
     assert w.stat().st_size < 0.6 * res.checkpoint.stat().st_size  # no optimiser state, no discriminators
     a, sa = load_net(res.checkpoint)
     b, sb = load_net(w)
@@ -303,6 +303,8 @@ def test_exported_weights_load_like_the_checkpoint(tmp_path, synth_dataset):
         assert ka == kc and torch.equal(va, vc)
     with pytest.raises(ValueError, match="no_such_field"):
         export_weights(res.checkpoint, tmp_path / "w3.pt", pipeline_changes={"no_such_field": 1})
+    with pytest.raises(ValueError, match=r"unknown fields \['note'\]"):  # one metadata schema for every pipeline
+        export_weights(res.checkpoint, tmp_path / "w3.pt", meta={"note": "test"})
     assert not (tmp_path / "w3.pt").exists()
 
 

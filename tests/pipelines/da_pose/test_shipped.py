@@ -18,13 +18,13 @@ def _x_path(net, ds) -> dict[str, float]:
 def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     assert SHIPPED.is_file() and SHIPPED.stat().st_size < 30e6
     meta = read_weights(SHIPPED)["meta"]
-    assert "hoikit train da-pose --preset cpu" in meta["trained_with"] and meta["seed"] == 0 and meta["step"] == 4000
+    assert "hoikit train da-pose --preset cpu" in meta["command"] and meta["seed"] == 0 and meta["steps"] == 4000
     net, step = load_net("shipped")
     assert step == 4000 and net.cfg.image_size == 128
     # predict / eval / demo refine with the cpu preset's recipe (docs/experiments.md, 2026-12-24), not Eq. 6
     from hoikit.pipelines.da_pose import REFINEMENTS
 
-    assert meta["refinement"] == "adam" and all(getattr(net.cfg, k) == v for k, v in REFINEMENTS["adam"].items())
+    assert "'adam'" in meta["notes"] and all(getattr(net.cfg, k) == v for k, v in REFINEMENTS["adam"].items())
     # 128x128 paired scenes of another seed than the training data's (seed 2), so unseen crops
     ds = EvalDataset(str(synth_dataset("paired", num=6, seed=7, image_size=128)), 128)
     trained = _x_path(net, ds)

@@ -27,7 +27,7 @@ def export_weights(checkpoint: str | Path, out: str | Path, meta: dict | None = 
     Args:
         checkpoint: the training checkpoint.
         out: the weights file to write.
-        meta: extra JSON-able facts to store (data, seed, metrics).
+        meta: facts to store, fields of :data:`hoikit.pipelines._weights.META_FIELDS`.
         pipeline_changes: :class:`DAPoseConfig` fields to store instead of the run's, e.g.
             ``REFINEMENTS["adam"]`` for a run trained before that recipe existed.
     """

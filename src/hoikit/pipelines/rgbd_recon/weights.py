@@ -26,7 +26,7 @@ def export_weights(checkpoint: str | Path, out: str | Path, meta: dict | None = 
     Args:
         checkpoint: the training checkpoint.
         out: the weights file to write.
-        meta: extra JSON-able facts to store (command, data, seed, metrics).
+        meta: facts to store, fields of :data:`hoikit.pipelines._weights.META_FIELDS`.
     """
     return _weights.export_weights(checkpoint, out, WEIGHTS_FORMAT, ("net",), meta, "hoikit train rgbd-recon")
 
