@@ -18,6 +18,7 @@ CUDA); ``batch_size`` stays the global batch.
 from .checkpoint import CheckpointError, find_latest, load_checkpoint, save_checkpoint
 from .config import TrainConfig, apply_overrides, config_to_dict, field_docs
 from .data import move_to
+from .device import parse_device, resolve_device
 from .distributed import DistInfo, setup_distributed
 from .logs import JsonlLogger, ProgressBar, read_jsonl
 from .optim import lr_factor
@@ -49,9 +50,11 @@ __all__ = [
     "load_checkpoint",
     "lr_factor",
     "move_to",
+    "parse_device",
     "read_jsonl",
     "register_pipeline",
     "resolve_config",
+    "resolve_device",
     "save_checkpoint",
     "seed_everything",
     "setup_distributed",

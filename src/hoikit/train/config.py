@@ -115,6 +115,13 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.steps == 0 and self.epochs == 0:
             raise ValueError("set steps or epochs (both are 0)")
+        b = self.betas
+        if (not isinstance(b, (tuple, list)) or len(b) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0 <= x < 1 for x in b)):
+            raise ValueError(f"betas must be two numbers in [0, 1), beta1,beta2 (e.g. 0.9,0.999); got {b!r}")
+        from .device import parse_device
+
+        parse_device(self.device, "device")
         if self.lr <= 0 or self.grad_clip < 0 or not 0 <= self.min_lr_ratio <= 1:
             raise ValueError(f"expected lr > 0, grad_clip >= 0 and 0 <= min_lr_ratio <= 1; got lr={self.lr}, "
                              f"grad_clip={self.grad_clip}, min_lr_ratio={self.min_lr_ratio}")

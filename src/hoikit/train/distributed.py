@@ -16,6 +16,8 @@ from typing import Any, Sequence
 import torch
 import torch.distributed as dist
 
+from .device import resolve_device
+
 __all__ = ["DistInfo", "setup_distributed", "teardown_distributed", "all_reduce_mean_", "broadcast_", "broadcast_object",
            "all_gather_object"]
 
@@ -49,14 +51,7 @@ class DistInfo:
 
 
 def _resolve_device(device: str, local_rank: int) -> torch.device:
-    if device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    if device == "cuda":
-        device = f"cuda:{local_rank}"
-    d = torch.device(device)
-    if d.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r} asked for, but CUDA is not available (use device=cpu or auto)")
-    return d
+    return resolve_device(device, "device", local_rank)
 
 
 def setup_distributed(device: str = "auto", backend: str = "auto") -> DistInfo:
