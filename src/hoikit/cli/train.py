@@ -115,6 +115,9 @@ def _run(args: argparse.Namespace) -> int:
         print(format_config(cfg), flush=True)
     if args.dry_run:
         return 0
+    from ..data.checks import check_output_dir
+
+    check_output_dir(cfg.out_dir, "--out-dir")
     try:
         result = Trainer(cfg, entry.factory, name=entry.name).fit()
     except NonFiniteLossError as e:
