@@ -46,7 +46,13 @@ from .canonical import canonical_object_box
 __all__ = [
     "Reconstruction", "ReconMetrics", "TABLE_COLUMNS", "FRAMES", "sample_metrics", "evaluate_reconstructions",
     "metric_table", "ground_truth_from_sample", "sdf_bounds", "mesh_sdf", "reconstructions_from_output",
+    "MAX_MESH_RESOLUTION", "check_mesh_resolution",
 ]
+
+#: Largest marching-cubes grid of the SDF meshes, points per axis: 512^3 grid points take about
+#: 3.5 GiB densely (28 bytes a point: float64 coordinates and a float32 value), 4x the side of the
+#: default 128.
+MAX_MESH_RESOLUTION = 512
 
 FRAMES = ("hand_root", "camera")
 
@@ -344,6 +350,23 @@ def mesh_sdf(sdf_fn, bounds, resolution: int = 128, coarse_to_fine: bool = True,
     return marching_cubes_dense(sdf_fn, bounds, resolution)
 
 
+def check_mesh_resolution(resolution, what: str = "resolution") -> int:
+    """``resolution`` when it is an integer in ``[3, MAX_MESH_RESOLUTION]`` grid points per axis.
+
+    Raises:
+        ValueError: anything else; above the bound, with the dense grid's memory.
+    """
+    r = resolution
+    if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 3 <= r <= MAX_MESH_RESOLUTION:
+        size = ""
+        if isinstance(r, (int, np.integer)) and not isinstance(r, bool) and r > MAX_MESH_RESOLUTION:
+            size = (f" (a {r}^3 grid has {float(r) ** 3:.3g} points, about {28 * float(r) ** 3 / 2 ** 30:.3g} GiB "
+                    "densely)")
+        raise ValueError(f"{what} {r!r}: expected an integer in 3..{MAX_MESH_RESOLUTION} grid points per axis{size}; "
+                         "fix: use 64-256 (default 128)")
+    return int(r)
+
+
 def reconstructions_from_output(net: Any, out: Any, mesher: str = "gcn", resolution: int = 128,
                                 coarse_to_fine: bool = True, pad: float = 0.02) -> list[Reconstruction]:
     """The reconstructions of one batch of a network's output.
@@ -360,6 +383,8 @@ def reconstructions_from_output(net: Any, out: Any, mesher: str = "gcn", resolut
     """
     if mesher not in ("gcn", "sdf"):
         raise ValueError(f"mesher: expected 'gcn' or 'sdf', got {mesher!r}")
+    if mesher == "sdf":
+        check_mesh_resolution(resolution)
     det = lambda x: x.detach().cpu().double().numpy()  # noqa: E731
     hv, ov, j, c = det(out.hand_vertices), det(out.object_vertices), det(out.joints), det(out.corners)
     oc = det(out.object_center) if getattr(out, "object_center", None) is not None else None
