@@ -47,7 +47,7 @@ def load_image(path) -> LoadedImage:
     if not path.exists():
         raise FileNotFoundError(f"no such image: {path}")
     if path.is_dir():
-        raise ValueError(f"{path} is a folder, not an image (use --dir for folders)")
+        raise ValueError(f"{path} is a folder, not an image file")
     try:
         with Image.open(path) as im:
             im.load()

@@ -163,10 +163,11 @@ def _check_bbox(bbox, H: int, W: int) -> tuple[float, float, float, float] | Non
     if b.shape != (4,) or not np.isfinite(b).all():
         raise ValueError(f"bbox must be 4 finite numbers (x, y, w, h) in pixels, got {bbox!r}")
     x, y, w, h = (float(v) for v in b)
+    box = f"(x, y, w, h) = ({x:g}, {y:g}, {w:g}, {h:g})"
     if w < 4 or h < 4:
-        raise ValueError(f"bbox (x, y, w, h) = {tuple(b)} is smaller than 4 x 4 pixels")
+        raise ValueError(f"bbox {box} is smaller than 4 x 4 pixels")
     if x + w <= 0 or y + h <= 0 or x >= W or y >= H:
-        raise ValueError(f"bbox (x, y, w, h) = {tuple(b)} lies outside the {W}x{H} image")
+        raise ValueError(f"bbox {box} lies outside the {W}x{H} image")
     return x, y, w, h
 
 
