@@ -29,18 +29,16 @@ from ..data.transforms import BOX_CONTEXT, crop_camera, crop_image, square_box
 from .predict import _write_json, _write_png
 
 __all__ = ["add_eval_parser", "configure_predict", "load_net", "crop_square", "crop_camera", "square_box",
-           "predict_photo", "DEFAULT_CONTEXT"]
+           "photo_box", "predict_photo", "DEFAULT_CONTEXT", "MIN_BBOX_SIDE"]
 
 #: Crop side over the bbox's longer side (the synthetic training crops' hand fill is 0.55-0.85).
 DEFAULT_CONTEXT = BOX_CONTEXT
 
 
 def _device(name: str):
-    import torch
+    from ..train.device import resolve_device
 
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    return resolve_device(name, "--device")
 
 
 def load_net(path: str | Path, device: str = "cpu"):
@@ -54,11 +52,12 @@ def load_net(path: str | Path, device: str = "cpu"):
     from ..pipelines.da_pose.weights import read_weights, resolve_checkpoint
     from ..train import load_checkpoint
 
+    dev = _device(device)
     path = resolve_checkpoint(path)
     if not Path(path).is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
     ckpt = read_weights(path) or load_checkpoint(path)
-    return net_from_checkpoint(ckpt, _device(device)), int(ckpt["step"])
+    return net_from_checkpoint(ckpt, dev), int(ckpt["step"])
 
 
 # ----------------------------------------------------------------------------- refinement choice
@@ -108,6 +107,9 @@ def _eval(args: argparse.Namespace) -> int:
         raise ValueError(f"--limit must be >= 1, got {args.limit}")
     if args.report < 0:
         raise ValueError(f"--report must be >= 0 examples, got {args.report}")
+    from ..data.checks import check_output_dir
+
+    check_output_dir(args.out, "--out")
     net, step = load_net(args.ckpt, args.device)
     ds = EvalDataset(args.data, net.cfg.image_size, crop=args.crop, context=args.context)
     if args.limit is not None and args.limit < len(ds):
@@ -236,6 +238,35 @@ def implausible_hand(spread: dict) -> str | None:
             "meshes: trust the joints, not the mesh (docs/reproduction.md, seed 000, session 17)")
 
 
+#: Smallest hand box side of ``--bbox``, pixels: a smaller box holds too few pixels of a hand for
+#: the crop (resized to the model's 64-128 px input) to show one.
+MIN_BBOX_SIDE = 16
+
+
+def photo_box(size: tuple[int, int], bbox=None, context: float = DEFAULT_CONTEXT) -> tuple[float, float, float]:
+    """:func:`square_box` of a photo of ``size = (H, W)`` around ``bbox = (x, y, w, h)``, after
+    checking the box: finite, at least :data:`MIN_BBOX_SIDE` pixels on its longer side and with
+    pixels inside the photo.
+
+    Raises:
+        ValueError: a box that fails those checks (naming ``--bbox``), or a non-positive context.
+    """
+    if bbox is None:
+        return square_box(size, None, context)
+    x, y, w, h = (float(v) for v in bbox)
+    H, W = size
+    text = f"{x:g},{y:g},{w:g},{h:g}"
+    if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
+        raise ValueError(f"--bbox {text}: expected finite x,y and positive w,h in pixels")
+    if max(w, h) < MIN_BBOX_SIDE:
+        raise ValueError(f"--bbox {text}: the box is {w:g}x{h:g} px, too small to show a hand; fix: give a box of at "
+                         f"least {MIN_BBOX_SIDE} px on its longer side around the whole hand (or no --bbox)")
+    if min(x + w, W) - max(x, 0.0) < 1.0 or min(y + h, H) - max(y, 0.0) < 1.0:
+        raise ValueError(f"--bbox {text}: the box holds no pixel of the {W}x{H} image; fix: give x,y,w,h in this "
+                         "image's pixels")
+    return square_box(size, (x, y, w, h), context)
+
+
 def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refine: bool = True) -> dict:
     """Crop, run Sec. 3.5 inference, and map the joints back to the photo.
 
@@ -258,7 +289,7 @@ def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refi
     from ..pipelines.da_pose import infer
 
     S = net.cfg.image_size
-    box = square_box(rgb.shape[:2], bbox, context)
+    box = photo_box(rgb.shape[:2], bbox, context)
     crop = crop_square(rgb, box, S)
     dev = next(net.parameters()).device
     Kt = torch.as_tensor(K, dtype=torch.float64)[None]
@@ -274,6 +305,7 @@ def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refi
 def _predict(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from ..data.checks import check_output_dir
     from ..detect.image import load_image
     from ..detect.reconstruct import DEFAULT_FOV_DEG, default_intrinsics
     from ..hand.joints import KEYPOINT_NAMES
@@ -288,9 +320,13 @@ def _predict(args: argparse.Namespace) -> int:
         raise ValueError(f"--fov must be in (1, 179) degrees, got {fov}")
     if not args.context > 0:
         raise ValueError(f"--context must be positive, got {args.context}")
+    if Path(args.image).is_dir():
+        raise ValueError(f"--image {args.image}: is a folder; fix: give one photo (predict da-pose reads one image)")
     img = load_image(args.image)
     rgb = img.rgb
     H, W = rgb.shape[:2]
+    photo_box((H, W), bbox, args.context)  # a bad box fails before the model loads
+    check_output_dir(args.out, "--out")
     if isinstance(K_arg, str):  # sidecar
         K_arg, cand = _sidecar_K(Path(args.image))
         if K_arg is None:

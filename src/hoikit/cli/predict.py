@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -33,6 +34,8 @@ def _floats(text: str, n: int, what: str, form: str) -> list[float]:
         raise ValueError(f"{what} must be {n} comma-separated numbers {form}, got {text!r}") from None
     if len(vals) != n:
         raise ValueError(f"{what} must be {n} comma-separated numbers {form}, got {len(vals)}: {text!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{what} {text}: NaN or inf among the numbers; fix: give {n} finite numbers {form}")
     return vals
 
 
@@ -50,10 +53,14 @@ def parse_K(text: str | None):
         K = np.asarray(K, dtype=np.float64).reshape(-1)
         if K.shape != (9,):
             raise ValueError(f"--K file {p} must hold a 3x3 matrix, got {K.size} numbers")
-        return K.reshape(3, 3)
+        K = K.reshape(3, 3)
+        if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ValueError(f"--K file {p}: the matrix must be finite with positive focal lengths K[0,0], K[1,1]; "
+                             f"got {K.tolist()}")
+        return K
     fx, fy, cx, cy = _floats(text, 4, "--K", "fx,fy,cx,cy (pixels)")
     if fx <= 0 or fy <= 0:
-        raise ValueError(f"--K focal lengths must be positive, got fx={fx}, fy={fy}")
+        raise ValueError(f"--K focal lengths must be positive, got fx={fx:g}, fy={fy:g}")
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
@@ -63,7 +70,7 @@ def parse_bbox(text: str | None):
         return None
     x, y, w, h = _floats(text, 4, "--bbox", "x,y,w,h (pixels)")
     if w <= 0 or h <= 0:
-        raise ValueError(f"--bbox width and height must be positive, got w={w}, h={h}")
+        raise ValueError(f"--bbox width and height must be positive, got w={w:g}, h={h:g}")
     return (x, y, w, h)
 
 
@@ -235,6 +242,8 @@ def predict_hand(images: list[Path], out: Path, K=None, bbox=None, max_hands: in
 
 def _collect(args) -> list[Path]:
     if args.image is not None:
+        if args.image.is_dir():
+            raise ValueError(f"--image {args.image}: is a folder; fix: use --dir {args.image} for a folder of photos")
         return [args.image]
     d = args.dir
     if not d.exists():
@@ -249,6 +258,7 @@ def _collect(args) -> list[Path]:
 
 
 def _hand(args: argparse.Namespace) -> int:
+    from ..data.checks import check_output_dir
     from ..detect import MediaPipeUnavailable
 
     images = _collect(args)
@@ -258,6 +268,16 @@ def _hand(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-hands must be at least 1, got {args.max_hands}")
     if args.fov is not None and not 1.0 < args.fov < 179.0:
         raise ValueError(f"--fov must be in (1, 179) degrees, got {args.fov}")
+    if args.image is not None:  # one image: its errors before any output
+        from ..detect import detection_attempts, load_image
+
+        size = load_image(args.image).rgb.shape[:2]
+        if bbox is not None:
+            try:
+                detection_attempts(size, bbox)
+            except ValueError as e:
+                raise ValueError(f"--bbox {args.bbox}: {e}; fix: give x,y,w,h of the hand in this image's pixels") from None
+    check_output_dir(args.out, "--out")
     others = 0
     if args.dir is not None:
         others = sum(1 for p in args.dir.iterdir() if p.is_file() and p.suffix.lower() not in IMAGE_SUFFIXES and not p.name.startswith("."))

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["configure_predict", "run_predict", "add_eval_parser", "load_rgb", "load_depth", "check_inputs",
-           "prepare_inputs", "load_net", "write_outputs"]
+           "prepare_inputs", "load_net", "write_outputs", "MIN_FRAME_SIDE"]
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -116,19 +116,33 @@ def load_depth(path, depth_scale: float | None = None, nan_as_missing: bool = Fa
     return d.astype(np.float32), scale
 
 
-def check_inputs(rgb: np.ndarray, depth: np.ndarray, K) -> np.ndarray:
+#: Smallest side of an RGB-D frame, pixels (the frame is resized to the model's input: 64 or 128 px).
+MIN_FRAME_SIDE = 16
+
+
+def check_inputs(rgb: np.ndarray, depth: np.ndarray | None, K) -> np.ndarray:
     """Validate a frame; returns K as a (3, 3) float64 array.
 
     Raises:
-        ValueError: missing K, sizes that differ, or a principal point outside the image.
+        ValueError: missing depth or K, a frame under :data:`MIN_FRAME_SIDE` pixels a side, sizes
+            that differ, a non-finite K, or a principal point outside the image.
     """
+    if depth is None or np.ndim(depth) != 2:
+        got = "none" if depth is None else f"shape {np.shape(depth)}"
+        raise ValueError(f"--depth: expected an (H, W) depth map in metres, got {got}; rgbd-recon needs RGB-D frames "
+                         "(hoikit data generate --preset rgbd, or a converted dataset with depth)")
     if K is None:
         raise ValueError("--K fx,fy,cx,cy is required: the model back-projects the depth with the colour camera's "
                          "intrinsics (from its calibration, e.g. the RealSense / Kinect SDK or the dataset's files)")
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3):
         raise ValueError(f"--K: expected a 3x3 matrix, got shape {K.shape}")
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"--K: expected finite intrinsics with positive focal lengths, got {K.tolist()}")
     H, W = rgb.shape[:2]
+    if min(H, W) < MIN_FRAME_SIDE:
+        raise ValueError(f"--rgb is {W}x{H} pixels; fix: give a frame of at least {MIN_FRAME_SIDE} px a side "
+                         "(the whole frame is resized to the model's input)")
     if depth.shape != (H, W):
         raise ValueError(f"--rgb is {W}x{H} but --depth is {depth.shape[1]}x{depth.shape[0]}; the depth must be "
                          "registered to the colour image (same size and camera): align it first (e.g. the sensor "
@@ -171,16 +185,17 @@ def load_net(path, device: str = "cpu"):
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: not a checkpoint of this pipeline, or weights that do not fit its config.
+        ValueError: not a checkpoint of this pipeline, weights that do not fit its config, or a
+            device this machine lacks.
     """
-    import torch
-
     from ..pipelines._config import config_from_dict
     from ..pipelines.rgbd_recon.config import RGBDReconConfig
     from ..pipelines.rgbd_recon.model import RGBDReconNet
     from ..pipelines.rgbd_recon.weights import read_weights, resolve_checkpoint
     from ..train import load_checkpoint
+    from ..train.device import resolve_device
 
+    dev = resolve_device(device, "--device")
     path = resolve_checkpoint(path)
     ckpt = read_weights(path) or load_checkpoint(path)
     cfg = json.loads(ckpt["config"]) if isinstance(ckpt["config"], str) else ckpt["config"]
@@ -197,7 +212,6 @@ def load_net(path, device: str = "cpu"):
         net.load_state_dict(state, strict=True)
     except RuntimeError as e:
         raise ValueError(f"the weights of {path} do not fit its config: {str(e).splitlines()[0]}") from e
-    dev = torch.device("cuda" if device == "auto" and torch.cuda.is_available() else ("cpu" if device == "auto" else device))
     return net.to(dev).eval(), int(ckpt["step"])
 
 
@@ -244,11 +258,12 @@ def run_predict(args: argparse.Namespace) -> int:
     """``hoikit predict rgbd-recon``."""
     import torch
 
-    from ..pipelines.rgbd_recon.evaluate import reconstructions_from_output
+    from ..data.checks import check_output_dir
+    from ..pipelines.rgbd_recon.evaluate import check_mesh_resolution, reconstructions_from_output
     from .predict import parse_K
 
-    if args.resolution < 3:
-        raise ValueError(f"--resolution must be >= 3 grid points per axis, got {args.resolution}")
+    check_mesh_resolution(args.resolution, "--resolution")
+    check_output_dir(args.out, "--out")
     rgb = load_rgb(args.rgb)
     depth, scale = load_depth(args.depth, args.depth_scale, args.nan_as_missing)
     K_arg = parse_K(args.K)
@@ -309,29 +324,36 @@ def _eval(args: argparse.Namespace) -> int:
     from ..pipelines.rgbd_recon.evaluate import (
         evaluate_reconstructions, ground_truth_from_sample, metric_table, reconstructions_from_output,
     )
+    from ..data.checks import check_output_dir
+    from ..pipelines.rgbd_recon.evaluate import check_mesh_resolution
     from .predict import _write_json
 
     if args.limit is not None and args.limit < 1:
         raise ValueError(f"--limit must be >= 1, got {args.limit}")
+    if args.report < 0:
+        raise ValueError(f"--report must be >= 0 examples, got {args.report}")
     meshers = [m.strip() for m in args.mesher.split(",") if m.strip()]
     if not meshers or any(m not in ("gcn", "sdf") for m in meshers):
         raise ValueError(f"--mesher must be gcn, sdf or gcn,sdf, got {args.mesher!r}")
+    if "sdf" in meshers:
+        check_mesh_resolution(args.resolution, "--resolution")
+    check_output_dir(args.out, "--out")
+    ds = HOIDataset(args.data)
+    if len(ds) == 0:
+        raise ValueError(f"--data {args.data}: the dataset holds no samples")
+    _frame_of(ds[0], args.data, 0)  # a folder without depth fails here, before the model loads
     net, step = load_net(args.ckpt, args.device)
     if "sdf" in meshers and net.scm is None:
         raise ValueError("--mesher sdf: this checkpoint has no SDF decoders (use_scm=False); use --mesher gcn")
-    ds = HOIDataset(args.data)
     n = len(ds) if args.limit is None else min(args.limit, len(ds))
     print(f"hoikit eval rgbd-recon: {n} samples of {args.data}, checkpoint step {step}, meshes {','.join(meshers)}", flush=True)
-    if args.report < 0:
-        raise ValueError(f"--report must be >= 0 examples, got {args.report}")
     preds = {m: [] for m in meshers}
     gts, inputs, t_net, t_mesh = [], [], 0.0, 0.0
     props: dict[str, list] = {"occluded_joints": [], "hidden_joints": [], "rgb_weight": []}
     dev = next(net.parameters()).device
     for i in range(n):
         s = ds[i]
-        rgb, depth = np.asarray(s.rgb), np.asarray(s.depth, np.float32)
-        K = check_inputs(rgb, depth, s.K)
+        rgb, depth, K = _frame_of(s, args.data, i)
         x, d, Kc = prepare_inputs(rgb, depth, K, net.cfg.image_size)
         t0 = time.perf_counter()
         with torch.no_grad():
@@ -371,6 +393,19 @@ def _eval(args: argparse.Namespace) -> int:
     if inputs:
         _write_report(out, inputs, preds, gts, results, args, step, n, t_net / n)
     return 0
+
+
+def _frame_of(s, data, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(rgb, depth, K)`` of a single-view RGB-D sample, checked (:func:`check_inputs`)."""
+    if s.rgb is None or s.depth is None or np.ndim(s.rgb) != 3:
+        lacking = [k for k in ("rgb", "depth") if getattr(s, k) is None] or ["a single view"]
+        raise ValueError(f"--data {data}: sample {i} lacks {' and '.join(lacking)}; fix: evaluate on single-view RGB-D "
+                         "data (hoikit data generate --preset rgbd, or a converted dataset with depth)")
+    rgb, depth = np.asarray(s.rgb), np.asarray(s.depth, np.float32)
+    try:
+        return rgb, depth, check_inputs(rgb, depth, s.K)
+    except ValueError as e:
+        raise ValueError(f"--data {data}: sample {i}: {e}") from None
 
 
 def _sample_properties(s) -> dict[str, float | None]:
