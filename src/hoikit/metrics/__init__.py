@@ -14,8 +14,8 @@ from .pose import (
 )
 from .protocols import PROTOCOLS, evaluate
 from .stats import (
-    AblationRow, AblationTable, Comparison, PairedDifference, ScoreComparison, ablation_table, compare_per_sample,
-    paired_difference, per_sample_scores, sample_mask,
+    AblationRow, AblationTable, Comparison, PairedDifference, ScoreComparison, ablation_table, check_bootstrap,
+    compare_per_sample, paired_difference, per_sample_scores, sample_mask,
 )
 
 __all__ = [
@@ -28,4 +28,5 @@ __all__ = [
     "align_prediction", "auc", "mpjpe", "pck_curve", "per_joint_errors", "procrustes_align", "rotation_error_deg",
     "PROTOCOLS", "evaluate", "PairedDifference", "paired_difference", "per_sample_scores", "sample_mask",
     "ScoreComparison", "Comparison", "compare_per_sample", "AblationRow", "AblationTable", "ablation_table",
+    "check_bootstrap",
 ]

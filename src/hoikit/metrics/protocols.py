@@ -115,6 +115,8 @@ def _rhd(out: dict, curves: dict, pj, gj, vis, pred: dict, gt: dict) -> None:
 
 
 def _fingertips(out: dict, curves: dict, pj, gj, vis, pred: dict, gt: dict) -> None:
+    # the other protocols' rule (hoikit.metrics.pose): NaN / inf only at joints `visible` marks False
+    P.per_joint_errors(pj, gj, visible=vis)
     tips = list(P.FINGERTIP_JOINTS)
     tv = np.ones((len(pj), len(tips)), dtype=bool) if vis is None else vis[:, tips]
     p, g = pj[:, tips], gj[:, tips]
@@ -127,6 +129,7 @@ def _fingertips(out: dict, curves: dict, pj, gj, vis, pred: dict, gt: dict) -> N
     _error_block(out, curves, err_ca, "tip_ca_mpjpe", "mm", THRESHOLDS_3D_0_100_MM)
     p2, g2 = _joints_2d(pred, gt)
     if p2 is not None:
+        P.per_joint_errors(p2, g2, visible=vis, unit_scale=1.0)
         err2 = np.where(tv, np.linalg.norm(p2[:, tips] - g2[:, tips], axis=-1), np.nan)
         _error_block(out, curves, err2, "tip_epe2d", "px", P.THRESHOLDS_2D_0_30_PX)
 

@@ -15,7 +15,36 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["PairedDifference", "paired_difference", "per_sample_scores", "sample_mask", "ScoreComparison", "Comparison",
-           "compare_per_sample", "AblationRow", "AblationTable", "ablation_table"]
+           "compare_per_sample", "AblationRow", "AblationTable", "ablation_table", "check_bootstrap",
+           "MIN_RESAMPLES", "MAX_BOOTSTRAP_BYTES"]
+
+#: Fewest bootstrap resamples: the percentile interval of fewer is too coarse to call a difference
+#: real (one resample gives a zero-width interval at a single resampled mean).
+MIN_RESAMPLES = 100
+#: Most memory one bootstrap may take: its (resamples, pairs) draw of int64 indices and the float64
+#: values they pick, 16 bytes per resample and pair.
+MAX_BOOTSTRAP_BYTES = 4 * 2**30
+
+
+def check_bootstrap(level: float, resamples: int, pairs: int = 0) -> None:
+    """Check a bootstrap's ``level`` (in (0, 1)) and ``resamples`` (at least :data:`MIN_RESAMPLES`,
+    and within :data:`MAX_BOOTSTRAP_BYTES` for ``pairs`` pairs); the messages name the
+    ``hoikit eval compare / ablation`` options.
+
+    Raises:
+        ValueError: a level outside (0, 1) or not a number, too few resamples, or a draw too big.
+    """
+    if isinstance(level, bool) or not isinstance(level, (int, float, np.integer, np.floating)) or not 0.0 < level < 1.0:
+        raise ValueError(f"--level {level}: the interval's coverage must lie in (0, 1); fix: e.g. --level 0.95")
+    if isinstance(resamples, bool) or not isinstance(resamples, (int, np.integer)) or resamples < MIN_RESAMPLES:
+        raise ValueError(f"--resamples {resamples}: too few bootstrap resamples for an interval; fix: use at least "
+                         f"{MIN_RESAMPLES} (default 4000)")
+    need = 16 * int(resamples) * int(pairs)
+    if need > MAX_BOOTSTRAP_BYTES:
+        most = MAX_BOOTSTRAP_BYTES // (16 * int(pairs))
+        raise ValueError(f"--resamples {resamples}: the bootstrap of {pairs} pairs would need about "
+                         f"{need / 2**30:.1f} GiB of memory (16 bytes per resample and pair); fix: use at most "
+                         f"{most} here (default 4000)")
 
 
 @dataclass(frozen=True)
@@ -64,26 +93,25 @@ def paired_difference(a: Any, b: Any, level: float = 0.95, resamples: int = 4000
         a, b: (N,) per-sample scores of two methods on the same N samples (e.g. mean joint error per
             image, mm). Pairs where either is NaN or inf are left out.
         level: coverage of the interval, in (0, 1).
-        resamples: bootstrap resamples of the N pairs.
+        resamples: bootstrap resamples of the N pairs (at least :data:`MIN_RESAMPLES`).
         seed: seed of the resampling (same inputs and seed: same interval).
 
     Returns:
         :class:`PairedDifference`.
 
     Raises:
-        ValueError: different lengths, not 1-D, a level outside (0, 1), fewer than 2 finite pairs.
+        ValueError: different lengths, not 1-D, fewer than 2 finite pairs, or a level or resamples
+            that :func:`check_bootstrap` rejects.
     """
     x, y = np.asarray(a, np.float64), np.asarray(b, np.float64)
     if x.ndim != 1 or x.shape != y.shape:
         raise ValueError(f"a and b must be 1-D per-sample scores of the same length, got shapes {x.shape} and {y.shape}")
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level must be in (0, 1), got {level}")
-    if resamples < 1:
-        raise ValueError(f"resamples must be >= 1, got {resamples}")
+    check_bootstrap(level, resamples)
     ok = np.isfinite(x) & np.isfinite(y)
     d = x[ok] - y[ok]
     if len(d) < 2:
         raise ValueError(f"need at least 2 pairs where both scores are finite, got {len(d)}")
+    check_bootstrap(level, resamples, len(d))
     rng = np.random.default_rng(seed)
     means = d[rng.integers(0, len(d), size=(resamples, len(d)))].mean(1)
     lo, hi = np.percentile(means, [50 * (1 - level), 50 * (1 + level)])
@@ -217,12 +245,15 @@ def compare_per_sample(a: Any, b: Any, keys: Sequence[str] = (), level: float = 
         :class:`Comparison`.
 
     Raises:
-        ValueError: no score in common (after ``keys``), a score with different sample counts, or
-            fewer than two samples satisfying ``where``.
+        ValueError: no score in common (after ``keys``), a score with different sample counts,
+            fewer than two samples satisfying ``where``, or a level or resamples that
+            :func:`check_bootstrap` rejects.
     """
+    check_bootstrap(level, resamples)
     sa, sb = _under(per_sample_scores(a), a_prefix), _under(per_sample_scores(b), b_prefix)
     pick = (lambda n: any(k in n for k in keys)) if keys else (lambda n: True)
     common = [n for n in sa if n in sb and pick(n)]
+    check_bootstrap(level, resamples, max((min(len(sa[n]), len(sb[n])) for n in common), default=0))
     if not common:
         what = f" matching {list(keys)}" if keys else ""
         raise ValueError(f"the two documents share no per-sample score{what} (A has {sorted(sa)[:6]}, B has "
@@ -324,6 +355,7 @@ def ablation_table(base: Any, variants: Sequence[tuple[str, Any]], keys: Sequenc
         ValueError: no variant, or any error of :func:`compare_per_sample` (different sample
             counts, no shared score, too few samples for ``where``).
     """
+    check_bootstrap(level, resamples)
     if not variants:
         raise ValueError("an ablation table needs at least one variant besides the base model")
     pick = (lambda n: any(k in n for k in keys)) if keys else (lambda n: True)
