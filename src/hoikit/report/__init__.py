@@ -5,10 +5,10 @@ from .ablation import ablation_figure
 from .curves import pck_figure
 from .html import PARTS_FORMAT, PARTS_VERSION, Image, Mesh3D, Row, Section, Table, Text, png_data_uri, render_report, write_report
 from .parts import combine_reports, read_parts
-from .mesh_figure import draw_mesh, gl_turntable_figure, save_figure, turntable_figure
+from .mesh_figure import FIGURE_SUFFIXES, draw_mesh, gl_turntable_figure, save_figure, turntable_figure
 
 __all__ = [
-    "ablation_figure", "draw_mesh", "gl_turntable_figure", "pck_figure", "save_figure", "turntable_figure",
+    "FIGURE_SUFFIXES", "ablation_figure", "draw_mesh", "gl_turntable_figure", "pck_figure", "save_figure", "turntable_figure",
     "Image", "Mesh3D", "Row", "Section", "Table", "Text", "png_data_uri", "render_report", "write_report",
     "read_parts", "combine_reports", "PARTS_FORMAT", "PARTS_VERSION",
 ]

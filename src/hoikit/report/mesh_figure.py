@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["draw_mesh", "gl_turntable_figure", "save_figure", "turntable_figure"]
+__all__ = ["FIGURE_SUFFIXES", "draw_mesh", "gl_turntable_figure", "save_figure", "turntable_figure"]
 
 _SKIN = np.array([0.93, 0.72, 0.60])
 
@@ -91,17 +91,34 @@ def turntable_figure(meshes: list[tuple[str, np.ndarray]], faces: np.ndarray, pa
     return save_figure(fig, path, dpi=90)
 
 
+#: File suffixes :func:`save_figure` writes, each in its own format.
+FIGURE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".pdf", ".svg")
+
+
 def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
-    """Save a matplotlib figure as PNG atomically (temporary file, then rename) and close it."""
+    """Save a matplotlib figure atomically (temporary file, then rename) in the format its suffix
+    names (:data:`FIGURE_SUFFIXES`) and close it.
+
+    Raises:
+        ValueError: another suffix (nothing is written).
+    """
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
     path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FIGURE_SUFFIXES:
+        plt.close(fig)
+        raise ValueError(f"{path}: cannot write a {path.suffix or 'suffix-less'} figure; end the name in "
+                         f"{', '.join(FIGURE_SUFFIXES)}")
+    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    try:
+        fig.savefig(tmp, dpi=dpi, format=suffix[1:].replace("jpg", "jpeg"))
+        tmp.replace(path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
     return path
 
 
