@@ -9,29 +9,40 @@ from pathlib import Path
 __all__ = ["add_parser", "load_arrays"]
 
 
-def load_arrays(path: Path) -> dict:
-    """Arrays of an .npz file as a dict (a missing or corrupt file gets a clear error)."""
+def load_arrays(path: Path, what: str = "--pred") -> dict:
+    """Arrays of an .npz file as a dict (a missing, empty, corrupt or non-.npz file gets a clear
+    error naming ``what``, the option that gave the path)."""
     import zipfile
 
     import numpy as np
 
     path = Path(path)
+    form = "an .npz with at least 'joints' (N, 21, 3) in metres (np.savez(path, joints=...))"
     if not path.is_file():
-        raise FileNotFoundError(f"no such file: {path} (expected an .npz with at least 'joints' (N, 21, 3) in metres)")
+        raise FileNotFoundError(f"{what}: no such file: {path} (expected {form})")
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+        why = "an empty file" if path.stat().st_size == 0 else f"unreadable: {str(e) or type(e).__name__}"
+        raise ValueError(f"{what} {path}: not a readable .npz file ({why}); fix: give {form}") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise ValueError(f"{what} {path}: holds one array (an .npy), not named arrays; fix: give {form}")
+    try:
+        with z:
             return {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError) as e:
-        raise ValueError(f"{path} is not a readable .npz file ({e})") from e
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
+        raise ValueError(f"{what} {path}: not a readable .npz file ({str(e) or type(e).__name__}); fix: give {form}") from None
 
 
 def _metrics(args: argparse.Namespace) -> int:
     from ..metrics.protocols import evaluate
     from ..report import pck_figure
 
-    pred, gt = load_arrays(args.pred), load_arrays(args.gt)
+    from ..data.checks import check_output_dir
+
+    pred, gt = load_arrays(args.pred, "--pred"), load_arrays(args.gt, "--gt")
+    out = check_output_dir(args.out, "--out")
     metrics, curves = evaluate(pred, gt, args.protocol, allow_open=args.allow_open, n_samples=args.samples)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     width = max(len(k) for k in metrics)
     print(f"protocol {args.protocol}: {int(metrics['samples'])} samples")
@@ -72,8 +83,11 @@ def _check_same_samples(a: dict, b: dict, what: str) -> None:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from ..data.checks import check_output_file
     from ..metrics.stats import compare_per_sample
 
+    if args.json:
+        check_output_file(args.json, "--json")
     a, b = _load_doc(args.a), _load_doc(args.b)
     if not args.ignore_data:
         _check_same_samples(a, b, "A and B")
@@ -116,8 +130,14 @@ def _named(arg: str) -> tuple[str, Path]:
 
 
 def _ablation(args: argparse.Namespace) -> int:
+    from ..data.checks import check_output_file
     from ..metrics.stats import ablation_table
+    from ..report.mesh_figure import FIGURE_SUFFIXES
 
+    if args.json:
+        check_output_file(args.json, "--json")
+    if args.plot:
+        check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
     base_name, base_path = _named(args.base)
     base = _load_doc(base_path)
     variants = []
@@ -179,8 +199,8 @@ def add_parser(sub) -> None:
                    help="compare only samples where a per-sample list satisfies this, e.g. 'occlusion>=0.6' (repeatable)")
     c.add_argument("--a-prefix", default="", help="compare A's scores under this prefix (e.g. sdf) ...")
     c.add_argument("--b-prefix", default="", help="... with B's under this one (e.g. gcn): one model's SDF meshes against another's GCN meshes")
-    c.add_argument("--level", type=float, default=0.95, help="interval coverage (default 0.95)")
-    c.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
+    c.add_argument("--level", type=float, default=0.95, help="interval coverage, in (0, 1) (default 0.95)")
+    c.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples, at least 100 (default 4000)")
     c.add_argument("--ignore-data", action="store_true", help="compare even if the recorded data paths differ")
     c.add_argument("--json", help="also write the rows to this JSON file")
     c.set_defaults(func=_compare)
@@ -196,11 +216,12 @@ def add_parser(sub) -> None:
                     help="keep scores whose name contains this (repeatable; the columns follow the keys' order)")
     ab.add_argument("--where", action="append", default=[], metavar="NAME OP VALUE",
                     help="only samples where a per-sample list satisfies this, e.g. 'occlusion>=0.6' (repeatable)")
-    ab.add_argument("--level", type=float, default=0.95, help="interval coverage (default 0.95)")
-    ab.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples (default 4000)")
+    ab.add_argument("--level", type=float, default=0.95, help="interval coverage, in (0, 1) (default 0.95)")
+    ab.add_argument("--resamples", type=int, default=4000, help="bootstrap resamples, at least 100 (default 4000)")
     ab.add_argument("--ignore-data", action="store_true", help="tabulate even if the recorded data paths differ")
     ab.add_argument("--json", help="also write the table to this JSON file")
-    ab.add_argument("--plot", help="also draw the table as a forest plot (PNG): a panel per score, a row per variant")
+    ab.add_argument("--plot", help="also draw the table as a forest plot (.png, .jpg, .pdf or .svg): a panel per score, "
+                                   "a row per variant")
     ab.set_defaults(func=_ablation)
 
     from .da_pose import add_eval_parser
