@@ -25,6 +25,8 @@ the v2 release, else the samples carry ``rgb`` and ``K`` and predictions go to C
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from ..schema import HOISample
@@ -73,6 +75,12 @@ class FreiHANDDataset(AdapterDataset):
         if self.mano_params is not None:
             self.mano_params = self._array(self.mano_params, (n, 61), f"{split}_mano.json", flat=True)
         self.num_unique = n
+        per_entry = 4 if split == "training" else 1  # training: 4 image versions per annotation
+        images = sum(1 for e in os.scandir(self.rgb_dir) if e.name.endswith(".jpg"))
+        if images > per_entry * n:
+            raise DatasetFormatError(f"FreiHAND size mismatch: {split}_K.json holds {n} entries but {split}/rgb holds "
+                                     f"{images} images (expected at most {per_entry * n}); the annotations and images "
+                                     f"come from different releases or a partial download: {hint}")
         if split == "training":
             require_dir(self.root / "training" / "mask", "FreiHAND training masks", hint)
         versions = list(range(4)) if sample_version == "all" else [SAMPLE_VERSIONS.index(sample_version)]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TextIO
 
+from ..checks import check_output_dir
 from ..store import StoreWriter, write_dataset
 from .scene import DataConfig, SynthSampleMaker, preset_config, preset_fields
 
@@ -42,8 +43,8 @@ def generate(out: str | Path, num: int, preset: str = "paired", seed: int = 0, s
         preset: a name of :data:`hoikit.data.synth.scene.PRESETS` (ignored when ``config`` is given).
         seed: the dataset's seed; sample ``i`` depends only on ``(seed, i)`` and the config.
         shards: ``(k, n)``: write only slice ``k`` of ``n`` (a cluster array job).
-        workers: local processes.
-        shard_size: samples per shard (default :func:`default_shard_size`).
+        workers: local processes (at least 1).
+        shard_size: samples per shard (default :func:`default_shard_size`; at least 1).
         config: a full :class:`DataConfig` instead of ``preset`` + ``overrides``.
         progress: draw the progress bar (samples/s, grasp acceptance, time split, ETA).
         compress: deflate shard members.
@@ -51,10 +52,20 @@ def generate(out: str | Path, num: int, preset: str = "paired", seed: int = 0, s
 
     Returns:
         the :class:`hoikit.data.StoreWriter`; ``.stats`` holds the summed statistics.
+
+    Raises:
+        ValueError: a bad config value (naming the field), ``num``, ``workers`` or ``shard_size``,
+            or an ``out`` that is a file or not writable; all before anything is written.
     """
     cfg = config if config is not None else preset_config(preset, **overrides)
     if num < 1:
-        raise ValueError(f"num must be >= 1, got {num}")
+        raise ValueError(f"--num {num}: expected at least 1 sample; fix: give a positive number")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers {workers}: expected at least 1 worker process; fix: --workers 1 (or the CPU count)")
+    if shard_size is not None and (isinstance(shard_size, bool) or not isinstance(shard_size, int) or shard_size < 1):
+        raise ValueError(f"--shard-size {shard_size}: expected at least 1 sample per shard; fix: leave it out (the "
+                         f"preset's default, {default_shard_size(cfg)}) or give a positive number")
+    check_output_dir(out, "--out")
     ss = shard_size or default_shard_size(cfg)
     if cfg.sequence_length and ss % cfg.sequence_length:
         raise ValueError(f"shard_size {ss} must be a multiple of sequence_length {cfg.sequence_length}")

@@ -32,6 +32,7 @@ from ...render.scene import MeshInstance
 from ..schema import HOISample
 from .appearance import BackgroundFolder, depth_sensor_noise, procedural_background, random_lights, skin_colors
 from .camera import crop_intrinsics_for, ring_rig, sample_view
+from .config_checks import check_data_config
 from .grasp import GraspConfig, random_hand_pose, synthesize_grasp
 from .objects import FAMILIES, random_object
 from .presets import PRESETS
@@ -82,11 +83,11 @@ class DataConfig:
     object_seed: int = 0
     """Seed of the object pool (a held-out benchmark uses another one)."""
     families: tuple[str, ...] = FAMILIES
-    """Object families the pool draws from."""
+    """Object families the pool draws from (one name: that family alone)."""
     left_prob: float = 0.0
     """Probability of a left hand (the mirrored model)."""
     hand_poses: tuple[str, ...] = ("random", "relaxed", "gesture")
-    """Kinds of hand-only poses, drawn uniformly."""
+    """Kinds of hand-only poses, drawn uniformly (one name: that kind alone)."""
     distance: tuple[float, float] = (0.35, 0.7)
     """Camera-to-hand distance range of crop cameras, metres."""
     fill: tuple[float, float] = (0.55, 0.85)
@@ -113,18 +114,10 @@ class DataConfig:
     """Crop-camera draws per sample for the occlusion range [min_occlusion, max_occlusion]."""
 
     def __post_init__(self) -> None:
-        if self.content not in ("hoi", "hand", "object"):
-            raise ValueError(f"content must be 'hoi', 'hand' or 'object', got {self.content!r}")
-        if self.image_size < 16:
-            raise ValueError(f"image_size must be >= 16, got {self.image_size}")
-        if self.num_views < 1:
-            raise ValueError(f"num_views must be >= 1, got {self.num_views}")
-        if not 0.0 <= self.min_occlusion <= self.max_occlusion <= 1.0 or self.view_tries < 1:
-            raise ValueError(f"need 0 <= min_occlusion <= max_occlusion <= 1 and view_tries >= 1, got "
-                             f"min_occlusion={self.min_occlusion}, max_occlusion={self.max_occlusion}, view_tries={self.view_tries}")
-        bad = [f for f in self.families if f not in FAMILIES]
-        if bad:
-            raise ValueError(f"unknown object families {bad}; choose from {list(FAMILIES)}")
+        for name in ("families", "hand_poses"):  # one name: a one-element list
+            if isinstance(getattr(self, name), str):
+                setattr(self, name, (getattr(self, name),))
+        check_data_config(self)
         self.families = tuple(self.families)
         self.hand_poses = tuple(self.hand_poses)
         self.distance, self.fill = tuple(self.distance), tuple(self.fill)
