@@ -47,13 +47,15 @@ def _generate(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace) -> int:
     from ..data import HOIDataset
+    from ..data.checks import check_output_file, resolve_index
+    from ..report.mesh_figure import FIGURE_SUFFIXES
     from ..report.samples import contact_sheet
 
     ds = HOIDataset(args.dir, check_complete=False)
-    if not 0 <= args.index < len(ds):
-        raise ValueError(f"--index {args.index} out of range: {args.dir} has {len(ds)} samples")
-    out = Path(args.out) if args.out else Path(args.dir) / "show" / f"sample_{args.index:06d}.png"
-    print(contact_sheet(ds[args.index], out))
+    index = resolve_index(args.index, len(ds), "--index", str(args.dir))
+    out = Path(args.out) if args.out else Path(args.dir) / "show" / f"sample_{index:06d}.png"
+    check_output_file(out, "--out", FIGURE_SUFFIXES)
+    print(contact_sheet(ds[index], out))
     return 0
 
 
@@ -63,7 +65,13 @@ def _stats(args: argparse.Namespace) -> int:
     from ..data import HOIDataset
     from ..report.samples import dataset_stats, stats_figure
 
+    from ..data.checks import check_output_file
+    from ..report.mesh_figure import FIGURE_SUFFIXES
+
     ds = HOIDataset(args.dir, check_complete=False)
+    out = Path(args.out) if args.out else Path(args.dir) / "stats.png"
+    check_output_file(out, "--out", FIGURE_SUFFIXES)
+    check_output_file(out.with_suffix(".json"), "--out (its .json)")
     st = dataset_stats(ds, limit=args.limit)
     print(f"{args.dir}: {st['samples']} samples ({ds.manifest.get('preset', ds.manifest.get('source', '?'))})")
     occ = st["occlusion"]
@@ -79,7 +87,6 @@ def _stats(args: argparse.Namespace) -> int:
         c, p = st["contact_fraction"], st["penetration_mm"]
         print(f"  contact: {c.mean():.1%} of hand vertices within 2 mm; max penetration mean {p.mean():.2f} mm, "
               f"p90 {np.percentile(p, 90):.2f} mm")
-    out = Path(args.out) if args.out else Path(args.dir) / "stats.png"
     print(f"  wrote {stats_figure(st, out)}")
     js = out.with_suffix(".json")
     tmp = js.with_name(js.name + ".tmp")
@@ -112,14 +119,16 @@ def add_parser(sub) -> None:
     s = ds.add_parser("show", help="PNG contact sheet of one sample", description="Draw every image and mask of a "
                       "sample, with its 2D joints, into a PNG.")
     s.add_argument("dir", type=Path, help="dataset directory")
-    s.add_argument("--index", type=int, default=0, help="sample index (default 0)")
-    s.add_argument("--out", type=Path, default=None, help="PNG path (default DIR/show/sample_<i>.png)")
+    s.add_argument("--index", type=int, default=0, help="sample index (default 0; negative counts from the end, -1: the last)")
+    s.add_argument("--out", type=Path, default=None,
+                   help="figure path, .png, .jpg, .pdf or .svg (default DIR/show/sample_<i>.png)")
     s.set_defaults(func=_show)
     t = ds.add_parser("stats", help="dataset statistics (occlusion, visibility, families, contact)",
                       description="Summarise a dataset; writes a PNG and a JSON beside it.")
     t.add_argument("dir", type=Path, help="dataset directory")
-    t.add_argument("--limit", type=int, default=None, help="use the first N samples only")
-    t.add_argument("--out", type=Path, default=None, help="PNG path (default DIR/stats.png)")
+    t.add_argument("--limit", type=int, default=None, help="use the first N samples only (N >= 1)")
+    t.add_argument("--out", type=Path, default=None,
+                   help="figure path, .png, .jpg, .pdf or .svg, the JSON beside it (default DIR/stats.png)")
     t.set_defaults(func=_stats)
     from .data_convert import add_convert_parser
 

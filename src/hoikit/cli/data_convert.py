@@ -48,7 +48,8 @@ def convert(name: str, root, split: str | None, out, shard_size: int = 64, optio
 
     Raises:
         ValueError / FileNotFoundError: unknown dataset or options, wrong root, missing files (from
-            the adapter, naming what was expected where), or an ``out`` made with other arguments.
+            the adapter, naming what was expected where), a ``workers`` or ``shard_size`` below 1,
+            an ``out`` that is a file or not writable, or one made with other arguments.
     """
     import inspect
 
@@ -66,6 +67,13 @@ def convert(name: str, root, split: str | None, out, shard_size: int = 64, optio
         raise ValueError(f"{name} has no option(s) {bad}; its options are {allowed}")
     if limit is not None and limit < 0:
         raise ValueError(f"--limit must be >= 0, got {limit}")
+    if workers < 1:
+        raise ValueError(f"--workers {workers}: expected at least 1 worker process; fix: --workers 1 (or the CPU count)")
+    if shard_size < 1:
+        raise ValueError(f"--shard-size {shard_size}: expected at least 1 sample per shard; fix: e.g. --shard-size 64")
+    from ..data.checks import check_output_dir
+
+    check_output_dir(out, "--out")
     root = str(Path(root).expanduser().resolve())
     maker = AdapterMaker(name, root, split, options)
     ds = maker.dataset

@@ -37,11 +37,11 @@ def _panels(s: HOISample, view: int | None):
 
 
 def contact_sheet(sample: HOISample, path: str | Path, max_views: int = 8, title: str | None = None) -> Path:
-    """PNG of every image and mask of a sample (one row per view), with the 2D joints on the RGB.
+    """A figure of every image and mask of a sample (one row per view), with the 2D joints on the RGB.
 
     Args:
         sample: the sample.
-        path: output PNG.
+        path: output figure, in the format of its suffix (:func:`~hoikit.report.save_figure`).
         max_views: rows drawn for a multi-view sample.
         title: figure title (default: the sample's id, source and object family).
 
@@ -104,9 +104,14 @@ def dataset_stats(ds, limit: int | None = None, contact_mm: float = 2.0) -> dict
     family); ``contact`` (per sample: hand vertices within ``contact_mm`` of the object, fraction;
     ``penetration_mm``: the deepest hand vertex inside the object, from the stored 1,000-vertex
     object mesh).
+
+    Raises:
+        ValueError: a ``limit`` below 1.
     """
     from ..data.synth.sdf import mesh_sdf
 
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1):
+        raise ValueError(f"--limit {limit}: expected at least 1 sample; fix: leave it out for every sample")
     n = len(ds) if limit is None else min(limit, len(ds))
     occ, vis, fams, contact, pen = [], [], {}, [], []
     for i in range(n):
@@ -134,7 +139,8 @@ def dataset_stats(ds, limit: int | None = None, contact_mm: float = 2.0) -> dict
 
 
 def stats_figure(stats: dict, path: str | Path) -> Path:
-    """PNG of :func:`dataset_stats`: occlusion histogram, per-joint visibility, families, contact."""
+    """A figure (the format of ``path``'s suffix) of :func:`dataset_stats`: occlusion histogram,
+    per-joint visibility, families, contact."""
     import matplotlib
 
     matplotlib.use("Agg")
