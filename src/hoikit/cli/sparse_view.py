@@ -22,7 +22,8 @@ import json
 import math
 from pathlib import Path
 
-__all__ = ["add_render_parser", "load_models", "read_pose", "read_cameras", "turntable_cameras", "run_render"]
+__all__ = ["add_render_parser", "load_models", "read_pose", "read_cameras", "turntable_cameras", "turntable_count",
+           "run_render"]
 
 
 def load_models(paths: list[str]):
@@ -33,8 +34,11 @@ def load_models(paths: list[str]):
     cfg = None
     for p in paths:
         if not str(p).startswith("shipped:") and not Path(p).is_file():
-            raise FileNotFoundError(f"no checkpoint at {p}")
-        scene, c, extra = load_scene(p)
+            raise FileNotFoundError(f"--model {p}: no checkpoint there")
+        try:
+            scene, c, extra = load_scene(p)
+        except ValueError as e:
+            raise ValueError(f"--model {p}: {e}") from None
         cfg = cfg or c
         if extra["content"] == "hand":
             if hand is not None:
@@ -58,9 +62,10 @@ def read_pose(spec: str, index: int = 0):
 
     path = Path(spec)
     if path.is_dir():
-        from ..data import HOIDataset
+        from ..data import HOIDataset, resolve_index
 
-        s = HOIDataset(path)[index]
+        ds = HOIDataset(path)
+        s = ds[resolve_index(index, len(ds), "--index", str(path))]
         hp = op = None
         if s.joints_3d is not None:
             th, L = joints_to_params(torch.as_tensor(np.asarray(s.joints_3d)).double()[None], side=s.hand_side or "right")
@@ -71,22 +76,51 @@ def read_pose(spec: str, index: int = 0):
         return hp, op, s
     if not path.is_file():
         raise FileNotFoundError(f"--pose {spec}: no such JSON file or dataset folder")
-    d = json.loads(path.read_text())
+    d = _read_json(path, "--pose")
+    form = ('{"hand": {"theta": [36], "L": [20]} or {"joints": [21 x [x, y, z]]}, "object": {"R": 3x3 or '
+            '"rot6d": [6], "T": [3]}}')
+    if not isinstance(d, dict) or ("hand" not in d and "object" not in d):
+        raise ValueError(f"--pose {spec} names neither 'hand' nor 'object'; fix: give {form}")
     hp = op = None
-    if "hand" in d:
-        h = d["hand"]
-        if "joints" in h:
-            th, L = joints_to_params(torch.tensor(h["joints"], dtype=torch.float64)[None])
-            hp = HandPose(th[0].float(), L[0].float())
-        else:
-            hp = HandPose(torch.tensor(h["theta"], dtype=torch.float32), torch.tensor(h["L"], dtype=torch.float32))
-    if "object" in d:
-        o = d["object"]
-        r6 = torch.tensor(o["rot6d"]) if "rot6d" in o else matrix_to_rotation_6d(torch.tensor(o["R"])[None])[0]
-        op = ObjectPose(r6.float(), torch.tensor(o["T"], dtype=torch.float32))
-    if hp is None and op is None:
-        raise ValueError(f"--pose {spec} names neither 'hand' nor 'object'")
+    try:
+        if "hand" in d:
+            h = d["hand"]
+            if "joints" in h:
+                J = _floats(h["joints"], (21, 3), "hand.joints", torch.float64)
+                th, L = joints_to_params(J[None])
+                hp = HandPose(th[0].float(), L[0].float())
+            else:
+                hp = HandPose(_floats(h["theta"], (36,), "hand.theta"), _floats(h["L"], (20,), "hand.L"))
+        if "object" in d:
+            o = d["object"]
+            r6 = (_floats(o["rot6d"], (6,), "object.rot6d") if "rot6d" in o
+                  else matrix_to_rotation_6d(_floats(o["R"], (3, 3), "object.R")[None])[0])
+            op = ObjectPose(r6.float(), _floats(o["T"], (3,), "object.T"))
+    except (KeyError, TypeError, ValueError) as e:
+        what = f"lacks {e}" if isinstance(e, KeyError) else str(e)
+        raise ValueError(f"--pose {spec}: {what}; fix: give {form}") from None
     return hp, op, None
+
+
+def _read_json(path: Path, what: str):
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        why = "an empty file" if path.stat().st_size == 0 else f"invalid JSON: {e}"
+        raise ValueError(f"{what} {path}: {why}; fix: give a JSON file (format: hoikit render sparse-view --help)") from None
+
+
+def _floats(value, shape: tuple[int, ...], name: str, dtype=None):
+    """A tensor (float32, or ``dtype``) of ``shape`` with finite values, from JSON numbers."""
+    import torch
+
+    try:
+        t = torch.tensor(value, dtype=dtype or torch.float32)
+    except (TypeError, ValueError, RuntimeError):
+        raise ValueError(f"{name} must be numbers of shape {list(shape)}, got {str(value)[:60]}") from None
+    if tuple(t.shape) != shape or not torch.isfinite(t).all():
+        raise ValueError(f"{name} must be finite numbers of shape {list(shape)}, got shape {list(t.shape)}")
+    return t
 
 
 def turntable_cameras(centre, n: int, size: int, radius: float = 0.45, elevation_deg: float = 20.0):
@@ -109,15 +143,31 @@ def turntable_cameras(centre, n: int, size: int, radius: float = 0.45, elevation
     return K.expand(n, 3, 3).clone(), torch.stack(c2w)
 
 
+def turntable_count(spec: str) -> int:
+    """N of ``--camera turntable:N`` (at least 1)."""
+    try:
+        n = int(spec.split(":", 1)[1])
+    except ValueError:
+        raise ValueError(f"--camera {spec}: expected turntable:N with N a number of cameras, e.g. turntable:8") from None
+    if n < 1:
+        raise ValueError(f"--camera {spec}: need at least one camera")
+    return n
+
+
 def read_cameras(spec: str, size: int, centre, sample=None):
-    """``(K (V, 3, 3), c2w (V, 4, 4), (H, W))`` of ``--camera``."""
+    """``(K (V, 3, 3), c2w (V, 4, 4), (H, W))`` of ``--camera`` (``centre`` is used by turntables only).
+
+    Raises:
+        ValueError: a bad spec, or a camera JSON without finite intrinsics of positive focal
+            length, rigid 4x4 poses or a positive size.
+    """
     import numpy as np
     import torch
 
+    if size < 1:
+        raise ValueError(f"--size {size}: expected a positive image side in pixels; fix: e.g. --size 256")
     if spec.startswith("turntable:"):
-        n = int(spec.split(":", 1)[1])
-        if n < 1:
-            raise ValueError(f"--camera {spec}: need at least one camera")
+        n = turntable_count(spec)
         K, c2w = turntable_cameras(centre, n, size)
         return K, c2w, (size, size)
     if spec == "data":
@@ -132,12 +182,33 @@ def read_cameras(spec: str, size: int, centre, sample=None):
     path = Path(spec)
     if not path.is_file():
         raise FileNotFoundError(f"--camera {spec}: not a JSON file, 'turntable:N' or 'data'")
-    d = json.loads(path.read_text())
+    d = _read_json(path, "--camera")
     cams = d if isinstance(d, list) else [d]
-    K = torch.tensor([c["K"] for c in cams], dtype=torch.float32)
-    c2w = torch.tensor([c["cam_to_world"] for c in cams], dtype=torch.float32)
-    H, W = cams[0].get("size", [size, size])
-    return K, c2w, (int(H), int(W))
+    form = '{"K": [[3x3]], "cam_to_world": [[4x4]], "size": [H, W]} or a non-empty list of such'
+    try:
+        if not cams or not all(isinstance(c, dict) for c in cams):
+            raise ValueError("no camera")
+        K = torch.stack([_floats(c["K"], (3, 3), "K") for c in cams])
+        c2w = torch.stack([_floats(c["cam_to_world"], (4, 4), "cam_to_world") for c in cams])
+        hw = cams[0].get("size", [size, size])
+        if not (isinstance(hw, list) and len(hw) == 2 and all(isinstance(x, int) and x > 0 for x in hw)):
+            raise ValueError(f"size must be two positive integers [H, W], got {hw!r}")
+    except (KeyError, ValueError) as e:
+        what = f"lacks {e}" if isinstance(e, KeyError) else str(e)
+        raise ValueError(f"--camera {spec}: {what}; fix: give {form}") from None
+    bad = [i for i in range(len(cams)) if not (K[i, 0, 0] > 0 and K[i, 1, 1] > 0 and K[i, 2, 2] != 0)]
+    if bad:
+        raise ValueError(f"--camera {spec}: camera {bad[0]} has focal lengths K[0][0]={K[bad[0], 0, 0]:g}, "
+                         f"K[1][1]={K[bad[0], 1, 1]:g} and K[2][2]={K[bad[0], 2, 2]:g}; fix: positive focal lengths in "
+                         "pixels and K[2][2] = 1")
+    R = c2w[:, :3, :3].double()
+    eye = torch.eye(3, dtype=torch.float64)
+    rigid = ((R.transpose(-1, -2) @ R - eye).abs().amax((-2, -1)) < 1e-3) & (torch.linalg.det(R) > 0)
+    if not rigid.all():
+        i = int((~rigid).nonzero()[0, 0])
+        raise ValueError(f"--camera {spec}: camera {i}'s cam_to_world is not a rigid motion (its 3x3 block must be a "
+                         "rotation); fix: give the camera-to-world pose [[R, t], [0, 0, 0, 1]]")
+    return K, c2w, (int(hw[0]), int(hw[1]))
 
 
 def run_render(args: argparse.Namespace) -> int:
@@ -145,9 +216,20 @@ def run_render(args: argparse.Namespace) -> int:
     import torch
     from PIL import Image
 
+    from ..data.checks import check_output_dir
+
     torch.set_num_threads(max(1, args.threads))
-    scene, cfg = load_models(args.model)
+    if args.size < 1:
+        raise ValueError(f"--size {args.size}: expected a positive image side in pixels; fix: e.g. --size 256")
+    if args.samples < 0:
+        raise ValueError(f"--samples {args.samples}: expected a number of samples per ray >= 1 (0: the model's)")
+    out = check_output_dir(args.out, "--out")
     hp, op, sample = read_pose(args.pose, args.index)
+    turntable = args.camera.startswith("turntable:")
+    cams = None if turntable else read_cameras(args.camera, args.size, None, sample)  # checked before the models load
+    if turntable:
+        turntable_count(args.camera)
+    scene, cfg = load_models(args.model)
     if scene.hand is None:
         hp = None
     if scene.obj is None:
@@ -155,13 +237,12 @@ def run_render(args: argparse.Namespace) -> int:
     if hp is None and op is None:
         raise ValueError("the pose has no part that the given models can draw (a hand pose for a hand model, ...)")
     centre = hp.joints().mean(0) if hp is not None else op.T
-    K, c2w, (H, W) = read_cameras(args.camera, args.size, centre.detach(), sample)
+    K, c2w, (H, W) = cams if cams is not None else read_cameras(args.camera, args.size, centre.detach(), sample)
     from ..pipelines.sparse_view import render_views
 
     n_s, n_i = (args.samples, args.samples) if args.samples else (cfg.n_samples, cfg.n_importance)
     rv = render_views(scene, hp, op, K, c2w, H, W, n_samples=n_s, n_importance=n_i, up_steps=cfg.up_steps,
                       up_inv_s=cfg.up_inv_s, background=args.background)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     to8 = lambda x: (x.permute(1, 2, 0).numpy() * 255).round().clip(0, 255).astype(np.uint8)  # noqa: E731
     tiles = []
@@ -200,7 +281,8 @@ def add_render_parser(sub) -> None:
     p.add_argument("--model", action="append", required=True, help="checkpoint of `hoikit train sparse-view`, or shipped:hand / shipped:object "
                                                                    "(the models hoikit ships); repeat for hand + object")
     p.add_argument("--pose", required=True, help="pose JSON file or a dataset folder (with --index)")
-    p.add_argument("--index", type=int, default=0, help="sample of a dataset --pose (default 0)")
+    p.add_argument("--index", type=int, default=0,
+                   help="sample of a dataset --pose (default 0; negative counts from the end, -1: the last)")
     p.add_argument("--camera", default="turntable:8", help="camera JSON, turntable:N or data (default turntable:8)")
     p.add_argument("--size", type=int, default=256, help="image side of turntable cameras (default 256)")
     p.add_argument("--samples", type=int, default=0, help="coarse = fine samples per ray (default: the model's config)")

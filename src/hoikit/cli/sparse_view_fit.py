@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
             if len(frames) != 2:
                 raise ValueError
         except ValueError:
-            raise SystemExit(f"--frames takes START:STOP (e.g. 0:8), got {args.frames!r}") from None
+            raise ValueError(f"--frames {args.frames}: expected START:STOP (e.g. 0:8)") from None
     cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, frames=frames, model=args.model, method=args.method,
                        object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
@@ -79,8 +79,9 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--method", choices=("scene", "mesh-silhouette"), default="scene",
                    help="'scene': fit the hand / object fields (default); 'mesh-silhouette': seed 002's parametric "
                         "baseline (the HandModel mesh and the object's mesh against the fitting views' masks)")
-    p.add_argument("--object-model", default=None, help="sparse_view object checkpoint (with a hand checkpoint)")
-    p.add_argument("--index", type=int, default=0, help="sample index of the frame (default 0)")
+    p.add_argument("--object-model", default=None, help="sparse_view object checkpoint (with a hand checkpoint as --model)")
+    p.add_argument("--index", type=int, default=0,
+                   help="sample index of the frame (default 0; negative counts from the end, -1: the last)")
     p.add_argument("--sequence", type=int, default=None, help="sequence id with --video (default: the first)")
     p.add_argument("--frames", default=None,
                    help="--video: fit only the clip START:STOP of the sequence (frame positions, a Python slice; default all)")

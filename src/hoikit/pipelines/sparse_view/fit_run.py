@@ -26,6 +26,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ...data.checks import check_output_dir
 from ...geometry import crop_intrinsics
 from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
@@ -89,8 +90,13 @@ def load_fit_scene(cfg: FitRunConfig, frame: FrameData):
 
     if cfg.object_model is None:
         raise ValueError("a neural hand model needs --object-model (a checkpoint trained on single objects) too")
-    hand, _, eh = load_scene(cfg.model)
-    obj, _, eo = load_scene(cfg.object_model)
+    loaded = []
+    for what, path in (("--model", cfg.model), ("--object-model", cfg.object_model)):
+        try:
+            loaded.append(load_scene(path))
+        except (ValueError, FileNotFoundError) as e:
+            raise type(e)(f"{what} {path}: {e}") from None
+    (hand, _, eh), (obj, _, eo) = loaded
     if eh["content"] != "hand" or eo["content"] != "object":
         raise ValueError(f"--model must be a hand checkpoint and --object-model an object one, got {eh['content']} and {eo['content']}")
     return HOIScene(hand=hand.hand, obj=obj.obj)
@@ -189,8 +195,10 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
         raise ValueError(f"method must be 'scene' or 'mesh-silhouette', got {cfg.method!r}")
     if cfg.method == "mesh-silhouette" and cfg.video:
         raise ValueError("the mesh-silhouette baseline fits single frames; drop --video")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if cfg.object_model is not None and (cfg.model == "analytic" or cfg.method != "scene"):
+        raise ValueError(f"--object-model {cfg.object_model}: used only with a neural hand checkpoint as --model "
+                         "(method 'scene'); fix: pass --model HAND_CHECKPOINT too, or drop --object-model")
+    out = check_output_dir(out, "--out")  # made when the results are written: a failed fit leaves nothing
     if cfg.method == "mesh-silhouette":
         return _run_mesh_baseline(data, out, cfg)
     if cfg.video:
@@ -266,6 +274,7 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
         if gt_m:
             metrics["ground_truth"] = gt_m
     run_cfg = asdict(cfg)
+    out.mkdir(parents=True, exist_ok=True)
     poses = {"config": run_cfg, "units": {"theta": "36 params of hoikit.hand.kinematics (6D, m, rad)", "L": "m",
                                           "object": "6D rotation + translation (m), object to world", "joints": "m, world"},
              "frames": [{"index": fr.index, "sequence_id": fr.sequence_id, "frame_index": fr.frame_index,
@@ -320,6 +329,7 @@ def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
                                               "object": "6D rotation + translation (m), object to world", "joints": "m, world"},
              "frames": [{"index": frame.index, "pose": r.pose.tolist(), "shape": r.shape.tolist(), "trans": r.trans.tolist(),
                          "object": torch.cat([r.object_pose.rot6d, r.object_pose.T]).tolist(), "joints": r.joints.tolist()}]}
+    out.mkdir(parents=True, exist_ok=True)
     (out / "poses.json").write_text(json.dumps(poses, indent=1))
     (out / "metrics.json").write_text(json.dumps(metrics_d, indent=2))
     return metrics_d

@@ -24,7 +24,9 @@ blacked out in both.
 from __future__ import annotations
 
 import logging
+import pickle
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -278,6 +280,11 @@ def load_scene(path: str | Path, map_location: str = "cpu") -> tuple[HOIScene, S
     Returns:
         ``(scene, config, extra)`` where ``extra`` holds ``content`` and, for objects, ``bbox`` /
         ``radius`` (the scene is in eval mode).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: an unknown shipped name, or a file that is not a readable checkpoint of this
+            pipeline.
     """
     import json
 
@@ -288,10 +295,22 @@ def load_scene(path: str | Path, map_location: str = "cpu") -> tuple[HOIScene, S
         path = Path(__file__).parent / "shipped" / SHIPPED[name]
     if not Path(path).is_file():
         raise FileNotFoundError(f"no sparse_view checkpoint at {path}")
-    ckpt = torch.load(path, map_location=map_location, weights_only=True)  # hoikit.train's format (plain tensors)
-    if not isinstance(ckpt, dict) or "modules" not in ckpt or "scene" not in ckpt["modules"]:
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)  # hoikit.train's format (plain tensors)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError, KeyError,
+            IndexError, TypeError, AttributeError, UnicodeDecodeError) as e:  # a text file, a truncated file, ...
+        first = str(e).splitlines()[0][:200] if str(e) else ""
+        raise ValueError(f"{path} is not a readable checkpoint ({Path(path).stat().st_size} bytes; "
+                         f"{type(e).__name__}{': ' + first if first else ''}); give a checkpoint of "
+                         "`hoikit train sparse-view`") from None
+    if not isinstance(ckpt, dict) or not isinstance(ckpt.get("modules"), dict) or "scene" not in ckpt["modules"]:
         raise ValueError(f"{path} is not a checkpoint of the sparse_view pipeline (no modules['scene'])")
-    cfg = config_from_dict(SparseViewConfig, json.loads(ckpt["config"]).get("pipeline") or {})
+    try:
+        pc = json.loads(ckpt["config"]).get("pipeline") or {}
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise ValueError(f"{path} holds no readable config ({type(e).__name__}); give a checkpoint of "
+                         "`hoikit train sparse-view`") from None
+    cfg = config_from_dict(SparseViewConfig, pc)
     state = ckpt["modules"]["scene"]
     content = "hand" if any(k.startswith("hand.") for k in state) else "object"
     bbox = state.get("obj.bbox")

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ...data import HOIDataset
+from ...data import HOIDataset, resolve_index
 from ...render.volume import camera_rays
 
 __all__ = [
@@ -147,14 +147,16 @@ def load_frame(data, index: int, dtype: torch.dtype = torch.float32) -> FrameDat
 
     Args:
         data: a dataset directory or an open :class:`hoikit.data.HOIDataset`.
-        index: sample index.
+        index: sample index (negative: from the end).
         dtype: floating dtype of the tensors.
 
     Raises:
-        ValueError: the sample is single-view or lacks images, masks or cameras.
+        ValueError: an index out of range, or a sample that is single-view or lacks images, masks
+            or cameras.
     """
     ds = _open(data)
-    s = ds[int(index)]
+    index = resolve_index(index, len(ds), "--index", str(ds.root))
+    s = ds[index]
     if s.num_views() is None:
         raise ValueError(f"sample {index} of {ds.root} is single-view; fitting needs a multi-view sample "
                          "(presets 'multiview' or 'sequence')")
