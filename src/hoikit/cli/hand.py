@@ -26,13 +26,14 @@ def run_demo(out: Path, model: str = "builtin", side: str = "right", poses=("fla
     import numpy as np
     import torch
 
+    from ..data.checks import check_output_dir
     from ..geometry import is_watertight
     from ..hand import HandModel, named_pose
     from ..report import gl_turntable_figure, turntable_figure
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_dir(out, "--out")
     hand = HandModel(side=side, model=model)
+    out.mkdir(parents=True, exist_ok=True)
     faces = hand.faces.numpy()
     meshes = []
     written = []
@@ -83,8 +84,11 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _template(args: argparse.Namespace) -> int:
+    from ..data.checks import check_output_file
     from ..hand.template.build import main as build_main
 
+    if args.out:
+        check_output_file(args.out, "--out")
     build_main(["--out", str(args.out)] if args.out else [])
     return 0
 

@@ -14,6 +14,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..data.checks import check_output_file
 from .html import (
     _CSS, _CSS_COMBINED, _PNG_URI, PARTS_FORMAT, PARTS_VERSION, Image, Mesh3D, Row, Section, Table, Text, _bundle_of,
     _esc, _mesh_data, _Renderer, _write, png_data_uri,
@@ -179,13 +180,15 @@ def combine_reports(out_path: str | Path, inputs: Sequence[str | Path], title: s
         The combined HTML file's path.
 
     Raises:
-        ValueError: no inputs, or an input's bundle is corrupt.
+        ValueError: no inputs, an input's bundle is corrupt, or an ``out_path`` that is a folder,
+            lies under a file or cannot be written.
         FileNotFoundError: an input or its bundle is missing.
     """
     inputs = [inputs] if isinstance(inputs, (str, Path)) else list(inputs)
     if not inputs:
         raise ValueError("combine_reports needs at least one input report (a report.html, its .parts.json "
                          "or a folder holding them), got none")
+    check_output_file(out_path, "--out")
     parts = [p for x in inputs for p in _load(x)[2]]
     r, toc, body = _Renderer(), [], []
     for k, (pt, ps, secs) in enumerate(parts, 1):
