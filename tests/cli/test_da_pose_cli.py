@@ -13,7 +13,7 @@ import torch
 import trimesh
 from PIL import Image
 
-from hoikit.cli.da_pose import crop_camera, crop_square, square_box
+from hoikit.cli.da_pose import MIN_BBOX_SIDE, crop_camera, crop_square, photo_box, square_box
 from hoikit.cli.main import main
 from hoikit.geometry.camera import project
 from hoikit.pipelines.da_pose import DAPosePipeline
@@ -232,6 +232,19 @@ def test_square_box():
         square_box((100, 200), (300, 20, 30, 40))
     with pytest.raises(ValueError, match="holds no pixel"):
         square_box((100, 200), (-50, 20, 50.5, 40))
+
+
+def test_photo_box_refuses_boxes_too_small_to_show_a_hand():
+    assert photo_box((100, 200), (10, 20, 30, 40), 1.5) == square_box((100, 200), (10, 20, 30, 40), 1.5)
+    assert photo_box((100, 200)) == square_box((100, 200))
+    assert photo_box((100, 200), (0, 0, MIN_BBOX_SIDE, 1), 1.4)[2] == pytest.approx(1.4 * MIN_BBOX_SIDE)
+    with pytest.raises(ValueError, match=r"--bbox 0,0,1,1: the box is 1x1 px, too small to show a hand; fix: .* at "
+                                         f"least {MIN_BBOX_SIDE} px"):
+        photo_box((100, 200), (0, 0, 1, 1))
+    with pytest.raises(ValueError, match="--bbox nan,0,10,10: expected finite"):
+        photo_box((100, 200), (float("nan"), 0, 10, 10))
+    with pytest.raises(ValueError, match="--bbox 300,20,30,40: the box holds no pixel of the 200x100 image"):
+        photo_box((100, 200), (300, 20, 30, 40))
 
 
 def test_predict_end_to_end(tmp_path, ckpt, photo, capsys):

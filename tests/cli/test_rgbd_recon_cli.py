@@ -107,6 +107,17 @@ def test_check_inputs_errors_name_the_fix():
         R.check_inputs(rgb, depth, bad)
     with pytest.raises(ValueError, match="3x3"):
         R.check_inputs(rgb, depth, np.eye(2))
+    with pytest.raises(ValueError, match=r"--depth: expected an \(H, W\) depth map in metres, got none"):
+        R.check_inputs(rgb, None, K)
+    with pytest.raises(ValueError, match=r"got shape \(\)"):
+        R.check_inputs(rgb, np.asarray(None, np.float32), K)  # a missing depth read as an array
+    nan = K.copy()
+    nan[0, 0] = np.nan
+    with pytest.raises(ValueError, match="--K: expected finite intrinsics with positive focal lengths"):
+        R.check_inputs(rgb, depth, nan)
+    with pytest.raises(ValueError, match=r"--rgb is 1x1 pixels; fix: give a frame of at least 16 px a side"):
+        R.check_inputs(np.zeros((1, 1, 3), np.uint8), np.ones((1, 1), np.float32),
+                       np.array([[1.0, 0, 0.5], [0, 1, 0.5], [0, 0, 1]]))
 
 
 def test_prepare_inputs_scales_intrinsics_with_the_image():

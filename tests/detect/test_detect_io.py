@@ -85,8 +85,8 @@ def test_api_images_must_be_rgb():
         detect_hands(rgb, max_hands=0)
     with pytest.raises(ValueError, match="bbox"):
         detect_hands(rgb, bbox=(1, 2, 3))
-    with pytest.raises(ValueError, match="outside"):
-        detect_hands(rgb, bbox=(100, 100, 10, 10))
+    with pytest.raises(ValueError, match=r"bbox \(x, y, w, h\) = \(100, 100, 10, 10\) lies outside"):  # plain numbers
+        detect_hands(rgb, bbox=np.array([100.0, 100.0, 10.0, 10.0]))
 
 
 # ----------------------------------------------------------------------------- attempts

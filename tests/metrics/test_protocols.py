@@ -142,6 +142,23 @@ def test_fingertip_protocols_use_only_the_annotated_tips(hands):
         evaluate({"joints": pred}, {"joints": gt, "visible": np.zeros((4, 21), bool)}, "do")
 
 
+@pytest.mark.parametrize("protocol", ["do", "ed", "freihand"])
+@pytest.mark.parametrize("joint", [0, 4])  # the wrist, the thumb tip
+def test_nan_at_a_visible_joint_is_rejected_as_by_the_other_protocols(hands, protocol, joint):
+    _, J, _, _ = hands
+    pred = J.copy()
+    pred[1, joint] = np.nan
+    msg = rf"pred contains NaN or inf at 1 visible joint\(s\) \(first: sample 1, joint {joint}\)"
+    with pytest.raises(ValueError, match=msg):
+        evaluate({"joints": pred}, {"joints": J}, protocol)
+    with pytest.raises(ValueError, match=msg.replace("pred", "gt")):
+        evaluate({"joints": J}, {"joints": pred}, protocol)
+    vis = np.ones((4, 21), bool)
+    vis[1, joint] = False  # unannotated there: allowed, as everywhere
+    m, _ = evaluate({"joints": pred}, {"joints": J, "visible": vis}, protocol)
+    assert all(np.isfinite(v) for v in m.values())
+
+
 def test_protocol_names_match_the_adapters():
     from hoikit.data.adapters import ADAPTERS, PROTOCOL_OF
     from hoikit.metrics.protocols import PROTOCOLS

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hoikit.metrics import ablation_table, compare_per_sample, paired_difference, per_sample_scores
+from hoikit.metrics import ablation_table, check_bootstrap, compare_per_sample, paired_difference, per_sample_scores
 
 
 def test_constant_difference_has_a_zero_width_interval():
@@ -44,6 +44,28 @@ def test_non_finite_pairs_are_left_out_and_bad_input_is_named():
         paired_difference([1.0, np.nan], [1.0, 2.0])
     with pytest.raises(ValueError, match="level"):
         paired_difference([1.0, 2.0], [0.0, 0.0], level=95)
+
+
+def test_bootstrap_settings_are_bounded_before_any_work():
+    d = np.arange(4.0)
+    for r in (1, 99, -1):
+        with pytest.raises(ValueError, match=f"--resamples {r}: too few bootstrap resamples .*; fix: use at least 100"):
+            paired_difference(d, np.zeros(4), resamples=r)
+    assert paired_difference(d, np.zeros(4), resamples=100).n == 4
+    # 10^9 resamples of 4 pairs: 64 GB of indices and values; refused with the estimate and the largest that fits
+    with pytest.raises(ValueError, match=r"--resamples 1000000000: the bootstrap of 4 pairs would need about 59.6 GiB "
+                                         r"of memory .*; fix: use at most 67108864 here"):
+        paired_difference(d, np.zeros(4), resamples=10**9)
+    check_bootstrap(0.95, 67108864, 4)
+    for level in (2.0, 0.0, 1.0, float("nan")):
+        with pytest.raises(ValueError, match=r"--level .*: the interval's coverage must lie in \(0, 1\)"):
+            check_bootstrap(level, 4000)
+    # checked before the table: documents whose scores are all equal (no row to bootstrap) still fail
+    doc = _doc({"x": [1.0, 2.0, 3.0]})
+    with pytest.raises(ValueError, match="--level 2"):
+        compare_per_sample(doc, doc, level=2.0)
+    with pytest.raises(ValueError, match="--resamples 1:"):
+        ablation_table(doc, [("v", doc)], resamples=1)
 
 
 def _doc(per_sample, data="data/x", samples=None):

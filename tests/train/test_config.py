@@ -41,6 +41,18 @@ def test_overrides_parse_types_and_nested_fields():
         TrainConfig(steps=0)
 
 
+@pytest.mark.parametrize("betas", ["0.9", "0.9,1.5", "-0.1,0.9", "0.9,0.99,0.999"])
+def test_betas_must_be_two_coefficients_in_0_1(betas):
+    with pytest.raises(ValueError, match=r"betas must be two numbers in \[0, 1\)"):
+        apply_overrides(TrainConfig(), {"betas": betas})
+
+
+def test_device_names_are_checked_when_the_config_is_made():
+    assert TrainConfig(device="cuda:3").device == "cuda:3"  # any machine may run it: not checked for presence
+    with pytest.raises(ValueError, match="device 'bogus': not a device; fix: use auto, cpu, cuda"):
+        TrainConfig(device="bogus")
+
+
 def test_config_dict_round_trip_is_json_and_flat():
     flat = flatten_config(config_to_dict(TrainConfig(lr=0.5, pipeline=ToyConfig(width=3))))
     assert flat["lr"] == 0.5 and flat["pipeline.width"] == 3 and flat["betas"] == [0.9, 0.999]

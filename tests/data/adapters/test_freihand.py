@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -111,6 +112,14 @@ def test_evaluation_split_and_errors(freihand, tmp_path, mano_dir):
         open_freihand(v2, "training")
     with pytest.raises(FileNotFoundError, match="FreiHAND_pub_v2"):
         open_freihand(tmp_path / "none", "training")
+    # intrinsics for fewer images than the folder holds: an error naming both counts, not fewer samples
+    short = tmp_path / "short"
+    shutil.copytree(root / "evaluation", short / "evaluation")
+    k = json.loads((root / "evaluation_K.json").read_text())
+    (short / "evaluation_K.json").write_text(json.dumps(k[:-1]))
+    with pytest.raises(DatasetFormatError, match=f"evaluation_K.json holds {N_EVAL - 1} entries but evaluation/rgb "
+                                                 f"holds {N_EVAL} images"):
+        open_freihand(short, "evaluation")
 
 
 def test_round_trip_through_store(freihand, mano_dir, tmp_path):

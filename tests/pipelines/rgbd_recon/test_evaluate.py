@@ -210,3 +210,13 @@ def test_reconstructions_from_real_network_output():
     assert m.samples == 2 and m.cd_hand_cm2 >= 0.0
     with pytest.raises(ValueError, match="mesher"):
         E.reconstructions_from_output(net, out, "voxels")
+
+
+def test_mesh_resolution_is_bounded():
+    assert E.check_mesh_resolution(3) == 3 and E.check_mesh_resolution(np.int64(E.MAX_MESH_RESOLUTION)) == 512
+    with pytest.raises(ValueError, match=r"--resolution 100000: expected an integer in 3\.\.512 grid points per axis "
+                                         r"\(a 100000\^3 grid has 1e\+15 points, about 2\.61e\+07 GiB densely\)"):
+        E.check_mesh_resolution(100000, "--resolution")
+    for bad in (2, 0, 64.0, True, "128"):
+        with pytest.raises(ValueError, match="resolution .*expected an integer in 3..512"):
+            E.check_mesh_resolution(bad)

@@ -240,3 +240,15 @@ def test_shipped_sequence_models_fit_an_unseen_frame(seq0):
     before, after = pose_errors(h0.joints(), o0, gt), pose_errors(res.joints, res.object_pose, gt)
     assert before["object_vertex_mm"] > 12 and after["object_vertex_mm"] < 0.6 * before["object_vertex_mm"]
     assert after["hand_mpjpe_mm"] < before["hand_mpjpe_mm"]
+
+
+def test_load_scene_names_a_file_that_is_no_checkpoint(tmp_path):
+    (tmp_path / "notes.pt").write_text("hello")
+    with pytest.raises(ValueError, match=r"notes\.pt is not a readable checkpoint \(5 bytes; KeyError"):
+        load_scene(tmp_path / "notes.pt")
+    torch.save({"modules": {}}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match=r"not a checkpoint of the sparse_view pipeline"):
+        load_scene(tmp_path / "other.pt")
+    torch.save({"modules": {"scene": {}}, "config": "{"}, tmp_path / "noconfig.pt")
+    with pytest.raises(ValueError, match="holds no readable config"):
+        load_scene(tmp_path / "noconfig.pt")

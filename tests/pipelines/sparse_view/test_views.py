@@ -116,3 +116,7 @@ def test_errors(synth_dataset, tmp_path):
         sequence_ids(synth_dataset("multiview"))
     with pytest.raises(FileNotFoundError):
         load_frame(tmp_path / "missing", 0)
+    mv = synth_dataset("multiview")
+    assert load_frame(mv, -1).index == 1  # from the end, as Python indexes
+    with pytest.raises(ValueError, match=r"--index 2: out of range, .* has 2 sample\(s\)"):
+        load_frame(mv, 2)
