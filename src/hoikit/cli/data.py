@@ -63,10 +63,9 @@ def _stats(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..data import HOIDataset
-    from ..report.samples import dataset_stats, stats_figure
-
     from ..data.checks import check_output_file
     from ..report.mesh_figure import FIGURE_SUFFIXES
+    from ..report.samples import dataset_stats, stats_figure
 
     ds = HOIDataset(args.dir, check_complete=False)
     out = Path(args.out) if args.out else Path(args.dir) / "stats.png"

@@ -35,10 +35,9 @@ def load_arrays(path: Path, what: str = "--pred") -> dict:
 
 
 def _metrics(args: argparse.Namespace) -> int:
+    from ..data.checks import check_output_dir
     from ..metrics.protocols import evaluate
     from ..report import pck_figure
-
-    from ..data.checks import check_output_dir
 
     pred, gt = load_arrays(args.pred, "--pred"), load_arrays(args.gt, "--gt")
     out = check_output_dir(args.out, "--out")

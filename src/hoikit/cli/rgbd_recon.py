@@ -321,11 +321,11 @@ def _eval(args: argparse.Namespace) -> int:
     import torch
 
     from ..data import HOIDataset
-    from ..pipelines.rgbd_recon.evaluate import (
-        evaluate_reconstructions, ground_truth_from_sample, metric_table, reconstructions_from_output,
-    )
     from ..data.checks import check_output_dir
-    from ..pipelines.rgbd_recon.evaluate import check_mesh_resolution
+    from ..pipelines.rgbd_recon.evaluate import (
+        check_mesh_resolution, evaluate_reconstructions, ground_truth_from_sample, metric_table,
+        reconstructions_from_output,
+    )
     from .predict import _write_json
 
     if args.limit is not None and args.limit < 1:
