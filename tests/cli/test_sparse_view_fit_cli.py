@@ -103,7 +103,7 @@ def test_fit_video_clip(synth_dataset, tmp_path):
     for bad in ("2:2", "0:9", "3:1"):
         with pytest.raises(ValueError, match="start:stop"):
             run(["fit", "sparse-view", "--data", str(data), "--out", str(tmp_path / "b"), "--video", "--frames", bad])
-    with pytest.raises(SystemExit, match="START:STOP"):
+    with pytest.raises(ValueError, match="--frames 0-3: expected START:STOP"):  # exit status 2 through the CLI
         run(["fit", "sparse-view", "--data", str(data), "--out", str(tmp_path / "b"), "--video", "--frames", "0-3"])
     with pytest.raises(ValueError, match="needs --video"):
         run(["fit", "sparse-view", "--data", str(data), "--out", str(tmp_path / "b"), "--frames", "0:2"])
