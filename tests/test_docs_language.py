@@ -44,15 +44,7 @@ PENDING = (
     "src/hoikit/cli/rgbd_recon.py",
     "src/hoikit/cli/sparse_view.py",
     "src/hoikit/cli/sparse_view_fit.py",
-    "src/hoikit/data/synth/scene.py",
-    "src/hoikit/metrics/protocols.py",
-    "src/hoikit/metrics/stats.py",
-    "src/hoikit/pipelines/rgbd_recon/evaluate.py",
     "src/hoikit/pipelines/sparse_view/fit_run.py",
-    "src/hoikit/pipelines/sparse_view/pipeline.py",
-    "src/hoikit/pipelines/sparse_view/views.py",
-    "tests/pipelines/rgbd_recon/test_evaluate.py",
-    "tests/pipelines/sparse_view/test_pipeline.py",
     "tests/train/test_cli.py",
 )
 

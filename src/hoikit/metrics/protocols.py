@@ -19,10 +19,10 @@ Protocols:
 * ``ho3d`` (Hampali et al. 2020): the FreiHAND set plus the scale-translation aligned joint error
   (ST-MPJPE) and its AUC.
 * ``dexycb`` (Chao et al. 2021): root-relative and Procrustes joint errors with 0..50 mm AUCs; with
-  meshes, the seed 001 surface and contact metrics below.
-* ``stb`` (Zhang et al. 2017, as Zimmermann & Brox 2017 evaluate it; seed 000 Fig. 4): root-relative
+  meshes, the surface and contact metrics of the Sensors 2026 RGB-D paper below.
+* ``stb`` (Zhang et al. 2017, as Zimmermann & Brox 2017 evaluate it; Baek et al., CVPR 2020, Fig. 4): root-relative
   joint error and the AUC over 20..50 mm.
-* ``obman`` (Hasson et al. 2019; the AlignSDF/gSDF protocol of seed 001 Tables 2-4): hand joint
+* ``obman`` (Hasson et al. 2019; the AlignSDF/gSDF protocol of the Sensors 2026 RGB-D paper's Tables 2-4): hand joint
   error Eh (cm), hand Chamfer (cm^2) and F-scores Fh@1/Fh@5, object Chamfer and Fo@5/Fo@10, object
   centre error Eo and box-corner error (cm), contact ratio Cr (%), penetration depth Pd (cm),
   intersection volume Iv (cm^3).
@@ -31,12 +31,12 @@ Protocols:
   ``joints_2d`` (N, 21, 2) pixels on both sides, the 2D error (px) and the 2D PCK AUC over 0..30 px.
   The root is keypoint 0 (the wrist in hoikit's order; Zimmermann & Brox used the palm centre).
 * ``do`` (Dexter+Object, Sridhar et al. 2016) and ``ed`` (EgoDexter, Mueller et al. 2017), the
-  fingertip benchmarks of seed 000 Fig. 4: only the five fingertips are annotated (``visible``
+  fingertip benchmarks of Baek et al.'s Fig. 4: only the five fingertips are annotated (``visible``
   marks the annotated ones, as ``hoikit.data.adapters`` writes them). 3D PCK over 0..100 mm and
   its AUC on the camera-space fingertip error (``tip_*``; GANerated / Iqbal et al. report absolute
   3D), the same after translating the prediction onto the annotated fingertips' centroid
   (``tip_ca_*``, for root-relative predictors), and with ``joints_2d`` the fingertip 2D error and
-  2D PCK AUC over 0..30 px (``tip_*2d*``; seed 000 Fig. 4(c) shows the 2D PCK on ED).
+  2D PCK AUC over 0..30 px (``tip_*2d*``; Baek et al.'s Fig. 4(c) shows the 2D PCK on ED).
 """
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ def _mesh_block(out: dict, pred: dict, gt: dict, allow_open: bool, n_samples: in
         out["object_center_error_cm"] = M.object_center_error_cm(pred["object_center"], gt["object_center"])
     if _get(pred, "object_corners") is not None and _get(gt, "object_corners") is not None:
         out["object_corner_error_cm"] = M.box_corner_error_cm(pred["object_corners"], gt["object_corners"])
-    # Contact metrics of the predicted hand against the predicted object (seed 001 Table 4).
+    # Contact metrics of the predicted hand against the predicted object (Table 4 of the Sensors 2026 RGB-D paper).
     if pv is not None and pf is not None and pov is not None and pof is not None:
         objs = [(o, pof) for o in pov]
         out["contact_ratio_pct"] = C.contact_ratio(list(pv), objs, allow_open=allow_open)

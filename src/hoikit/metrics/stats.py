@@ -334,7 +334,7 @@ def ablation_table(base: Any, variants: Sequence[tuple[str, Any]], keys: Sequenc
                    resamples: int = 4000, seed: int = 0, where: Sequence[str] = (), base_name: str = "base") -> AblationTable:
     """An ablation table: each variant's paired difference to one base model, for every shared score.
 
-    The layout of seed 001's Tables 5-7, with an interval per cell: rows are variants, columns
+    The layout of the Sensors 2026 RGB-D paper's Tables 5-7, with an interval per cell: rows are variants, columns
     scores, each cell ``variant - base`` over the same samples (:func:`compare_per_sample` of the
     variant against the base).
 

@@ -1,4 +1,4 @@
-"""Seed 001 Tables 2-4 metrics over reconstructions (pipelines/rgbd_recon/evaluate.py)."""
+"""Tables 2-4 metrics of the Sensors 2026 RGB-D paper over reconstructions (pipelines/rgbd_recon/evaluate.py)."""
 
 import math
 

@@ -204,7 +204,7 @@ def seq0(tmp_path_factory):
 
 
 def test_shipped_sequence_models_fit_an_unseen_frame(seq0):
-    """Seed 002's online stage with the shipped neural models: on frame 3 (not trained on) they draw
+    """The online stage of Qu et al. (ICCV 2023) with the shipped neural models: on frame 3 (not trained on) they draw
     the hand where it is, and fitting them from a noisy start recovers the object pose."""
     from hoikit.data import HOIDataset
     from hoikit.hand.kinematics import joints_to_params

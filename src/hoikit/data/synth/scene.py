@@ -10,10 +10,10 @@ any shard of a dataset can be generated anywhere, in any order, with the same by
 3. appearance: skin tone, object colour or texture, lights, a procedural clutter background or a
    crop of a user image;
 4. renders (:class:`hoikit.render.GLRenderer`): the HOI image, depth and instance masks, and the
-   same camera with the object removed (seed 000's paired hand-only twin, whose silhouette also
-   gives the occlusion ratio); optional depth-sensor noise (seed 001);
+   same camera with the object removed (the paired hand-only twin of Baek et al., CVPR 2020, whose silhouette also
+   gives the occlusion ratio); optional depth-sensor noise (the Sensors 2026 RGB-D paper);
 5. labels: 3D/2D joints, visibility (occluded when the rendered depth at the joint's pixel is
-   closer than the joint by more than 30 mm, seed 001), hand/object parameters, box corners, the
+   closer than the joint by more than 30 mm, the Sensors 2026 RGB-D paper), hand/object parameters, box corners, the
    1,000-vertex object, SDF samples (:mod:`.sdf`).
 """
 
@@ -74,8 +74,8 @@ class DataConfig:
     """Rigs (``num_views > 1``): keep the lights fixed in the world (drawn in view 0's camera frame,
     turned into every other camera's), so a surface point has the same shading from every view,
     as in a real capture. False lights every view from the same camera-frame directions, so the
-    shading turns with the camera and no view-independent colour model can fit it (the data of
-    hoikit before 2026-12-14; docs/reproduction.md)."""
+    shading turns with the camera and no view-independent colour model can fit it
+    (docs/experiments.md, 2026-12-14, world-fixed lights)."""
     sequence_length: int = 0
     """Frames per sequence (0: independent samples); sample i is frame i % T of sequence i // T."""
     num_objects: int = 64

@@ -1,6 +1,6 @@
-"""Evaluation of seed 001 as in its Tables 2-4: hand and object surface, pose and contact metrics.
+"""Evaluation of the Sensors 2026 RGB-D method as in its Tables 2-4: hand and object surface, pose and contact metrics.
 
-Columns (seed 001 Sec. 4.2, the AlignSDF / gSDF ObMan and DexYCB protocol of
+Columns (the paper's Sec. 4.2, the AlignSDF / gSDF ObMan and DexYCB protocol of
 :mod:`hoikit.metrics.mesh` and :mod:`hoikit.metrics.contact`):
 
 ======  ============================================================================================
@@ -56,7 +56,7 @@ MAX_MESH_RESOLUTION = 512
 
 FRAMES = ("hand_root", "camera")
 
-#: (seed 001 column, :class:`ReconMetrics` attribute) in the order of Tables 2-4.
+#: (the paper's column, :class:`ReconMetrics` attribute) in the order of Tables 2-4.
 TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("CDh", "cd_hand_cm2"), ("Fh@1", "fscore_hand_1mm"), ("Fh@5", "fscore_hand_5mm"),
     ("CDo", "cd_object_cm2"), ("Fo@5", "fscore_object_5mm"), ("Fo@10", "fscore_object_10mm"),

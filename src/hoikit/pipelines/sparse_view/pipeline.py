@@ -1,4 +1,4 @@
-"""The offline stage of seed 002 (Sec. 3.1, Eq. 5, A.6) as a pipeline of the shared trainer.
+"""The offline stage of Qu et al. (ICCV 2023; Sec. 3.1, Eq. 5, A.6) as a pipeline of the shared trainer.
 
 One model per run: a neural hand (:class:`~.fields.HandField`, or the A-NeRF-style density
 baseline) trained on the multi-view images of one hand, or a neural object
@@ -47,7 +47,7 @@ from .scene import HandPose, HOIScene, ObjectPose, render_views
 __all__ = ["SparseViewPipeline", "PoseOffsets", "PhaseSpec", "make_pipeline", "build_scene", "load_scene", "SHIPPED"]
 
 #: Models that ship with hoikit (``load_scene("shipped:hand")``), all ``cpu`` preset; commands and
-#: metrics in docs/reproduction.md:
+#: metrics in docs/results.md:
 #:
 #: - ``hand`` / ``object``: 96x96 views of one synthetic hand (400 steps) and one torus (600 steps),
 #:   lit from world-fixed lights;
@@ -88,7 +88,7 @@ def build_scene(cfg: SparseViewConfig, content: str, obj_bbox: Tensor | None = N
 
 
 class SparseViewPipeline:
-    """Seed 002's offline model training (module docstring).
+    """Qu et al.'s offline model training (module docstring).
 
     Args:
         cfg: :class:`SparseViewConfig`.
@@ -275,7 +275,7 @@ def load_scene(path: str | Path, map_location: str = "cpu") -> tuple[HOIScene, S
     """A trained scene from a trainer checkpoint of this pipeline.
 
     ``path`` may also be ``shipped:NAME`` for a model that ships with hoikit (:data:`SHIPPED`:
-    ``hand``, ``object``, ``seq0-hand``, ``seq0-object``; commands and metrics in docs/reproduction.md).
+    ``hand``, ``object``, ``seq0-hand``, ``seq0-object``; commands and metrics in docs/results.md).
 
     Returns:
         ``(scene, config, extra)`` where ``extra`` holds ``content`` and, for objects, ``bbox`` /

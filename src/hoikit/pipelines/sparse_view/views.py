@@ -1,11 +1,11 @@
-"""Observed views for the online fitting of seed 002, read from ``multiview`` / ``sequence`` datasets.
+"""Observed views for the online fitting of Qu et al. (ICCV 2023), read from ``multiview`` / ``sequence`` datasets.
 
 A frame of a ``multiview`` or ``sequence`` dataset (:mod:`hoikit.data.synth`, docs/data.md) holds
 per view ``rgb (V, H, W, 3)``, ``mask_hand``, ``mask_object``, ``K``, ``cam_R``, ``cam_t`` (world to
 camera: ``x_cam = x @ cam_R.T + cam_t``) and, in the rig's world frame, ``joints_3d``,
 ``object_R`` / ``object_t`` (object to world) and ``object_vertices`` / ``object_faces``.
 
-Following the novel-view protocol of seed 002 (B.1, "3 views are used for fitting ... the
+Following the novel-view protocol of Qu et al. (B.1, "3 views are used for fitting ... the
 remaining 5 views are used for testing"), :func:`choose_fit_views` picks 3 views whose camera
 centres are spread farthest apart and :func:`split_views` holds out the rest.
 """
@@ -233,7 +233,7 @@ def choose_fit_views(cam_R: Tensor, cam_t: Tensor, n: int = 3) -> list[int]:
 
 
 def split_views(views: ObservedViews, n_fit: int = 3, fit_ids=None) -> tuple[ObservedViews, ObservedViews | None]:
-    """Split the views into ``n_fit`` fitting views and the held-out rest (seed 002 B.1).
+    """Split the views into ``n_fit`` fitting views and the held-out rest (Qu et al., B.1).
 
     Args:
         views: all views of a frame.
