@@ -13,7 +13,9 @@ import torch
 import trimesh
 from PIL import Image
 
-from hoikit.cli.da_pose import MIN_BBOX_SIDE, crop_camera, crop_square, photo_box, square_box
+from hoikit.data.transforms import crop_camera, square_box
+from hoikit.data.transforms import crop_image as crop_square
+from hoikit.pipelines.da_pose.api import MIN_BBOX_SIDE, photo_box
 from hoikit.cli.main import main
 from hoikit.geometry.camera import project
 from hoikit.pipelines.da_pose import DAPosePipeline
@@ -165,7 +167,7 @@ def test_eval_on_a_converted_real_dataset_at_another_size(tmp_path, ckpt, capsys
     # the 2D error is measured in RHD's 320-pixel frame: the 64-pixel crop's K maps it back, so it is
     # the projection of the 3D prediction through RHD's own K, not through the crop's
     from hoikit.data import HOIDataset
-    from hoikit.cli.da_pose import load_net
+    from hoikit.pipelines.da_pose import load_net
     from hoikit.pipelines.da_pose.evaluate import EvalDataset, run_evaluation
 
     ds = EvalDataset(str(conv), 64)
@@ -351,7 +353,7 @@ def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, cap
 
 def test_implausible_hands_are_named():
     """The predict warning names the part of p that is out of the training hands' range."""
-    from hoikit.cli.da_pose import implausible_hand
+    from hoikit.pipelines.da_pose import implausible_hand
 
     assert implausible_hand({"param_articulation_ms": 0.3, "param_shape_ms": 0.9}) is None
     w = implausible_hand({"param_articulation_ms": 2.6, "param_shape_ms": 26.2})

@@ -1,20 +1,14 @@
-"""``hoikit eval da-pose`` and ``hoikit predict da-pose``: seed 000's trained model on a labelled
-dataset folder or on a photo.
+"""``hoikit eval da-pose`` and ``hoikit predict da-pose``: the trained model of Baek et al. (CVPR
+2020) on a labelled dataset folder or on a photo.
 
     hoikit eval da-pose --ckpt out/da_pose/cpu/checkpoints/step_00006000.pt --data bench/hoi --out out/eval_da
     hoikit predict da-pose --ckpt C --image hand.jpg --bbox 120,80,200,220 --out out/pred
 
-The model and its config come from the checkpoint (``hoikit.train`` format). :func:`add_eval_parser`
-adds the eval child (wired by :mod:`hoikit.cli.eval`), :func:`configure_predict` the predict child
-(registered with :func:`hoikit.cli.predict.add_predictor`).
-
-Cropping a photo (predict): with ``--bbox x,y,w,h`` (a box around the hand) the crop is the square of
-side ``context * max(w, h)`` centred on the box (default context 1.4: the training crops show the
-hand over 55-85% of their side); without it, the square of side ``max(H, W)`` centred on the image.
-Parts of the crop outside the photo are black. The square is resized to the model's input size and
-its intrinsics follow from ``hoikit.geometry.camera.crop_intrinsics``. Without ``--K`` the photo's
-camera is a centred pinhole with a 65 degree horizontal field of view (``--fov``; the default of
-``hoikit predict hand``, about that of phone main cameras and webcams).
+A thin layer over :mod:`hoikit.pipelines.da_pose.api` (loading, cropping, inference: its docstring
+says how a photo is cropped and which camera it gets without ``--K``) and
+:func:`hoikit.pipelines.da_pose.run_evaluation`. :func:`add_eval_parser` adds the eval child
+(wired by :mod:`hoikit.cli.eval`), :func:`configure_predict` the predict child (registered with
+:func:`hoikit.cli.predict.add_predictor`).
 """
 
 from __future__ import annotations
@@ -25,39 +19,10 @@ import sys
 import time
 from pathlib import Path
 
-from ..data.transforms import BOX_CONTEXT, crop_camera, crop_image, square_box
+from ..pipelines.da_pose.api import DEFAULT_CONTEXT, load_net, photo_box, predict_photo
 from .predict import _write_json, _write_png
 
-__all__ = ["add_eval_parser", "configure_predict", "load_net", "crop_square", "crop_camera", "square_box",
-           "photo_box", "predict_photo", "DEFAULT_CONTEXT", "MIN_BBOX_SIDE"]
-
-#: Crop side over the bbox's longer side (the synthetic training crops' hand fill is 0.55-0.85).
-DEFAULT_CONTEXT = BOX_CONTEXT
-
-
-def _device(name: str):
-    from ..train.device import resolve_device
-
-    return resolve_device(name, "--device")
-
-
-def load_net(path: str | Path, device: str = "cpu"):
-    """``(net, step)``: the :class:`~hoikit.pipelines.da_pose.DAPoseNet` of a training checkpoint (eval mode).
-
-    Raises:
-        FileNotFoundError: no such file.
-        ValueError: a corrupt checkpoint, or one of another pipeline.
-    """
-    from ..pipelines.da_pose.evaluate import net_from_checkpoint
-    from ..pipelines.da_pose.weights import read_weights, resolve_checkpoint
-    from ..train import load_checkpoint
-
-    dev = _device(device)
-    path = resolve_checkpoint(path)
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    ckpt = read_weights(path) or load_checkpoint(path)
-    return net_from_checkpoint(ckpt, dev), int(ckpt["step"])
+__all__ = ["add_eval_parser", "configure_predict"]
 
 
 # ----------------------------------------------------------------------------- refinement choice
@@ -211,97 +176,6 @@ def add_eval_parser(sub) -> None:
 
 
 # ----------------------------------------------------------------------------- predict
-def crop_square(rgb, box: tuple[float, float, float], out_size: int):
-    """The square ``box = (x0, y0, side)`` (edge coordinates) of an (H, W, 3) uint8 image resized to
-    ``out_size`` (antialiased bilinear; black outside the image): :func:`hoikit.data.transforms.crop_image`."""
-    return crop_image(rgb, box, out_size)
-
-
-#: Beyond these mean squares of p's articulation (rad^2) and shape coefficients a predicted hand
-#: is far from any the data engine makes (its grasps: ~0.07; its shapes beta ~ N(0, 1): ~1).
-PLAUSIBLE_ARTICULATION_MS = 1.0
-PLAUSIBLE_SHAPE_MS = 9.0
-
-
-def implausible_hand(spread: dict) -> str | None:
-    """A warning when :func:`~hoikit.pipelines.da_pose.evaluate.parameter_spread` of a prediction
-    is outside :data:`PLAUSIBLE_ARTICULATION_MS` / :data:`PLAUSIBLE_SHAPE_MS`, else None."""
-    bad = []
-    if spread["param_articulation_ms"] > PLAUSIBLE_ARTICULATION_MS:
-        bad.append(f"articulation mean square {spread['param_articulation_ms']:.2f} rad^2 (training hands: ~0.07)")
-    if spread["param_shape_ms"] > PLAUSIBLE_SHAPE_MS:
-        bad.append(f"shape coefficients' mean square {spread['param_shape_ms']:.1f} (training hands: ~1)")
-    if not bad:
-        return None
-    return ("the mesh is not a plausible hand: " + "; ".join(bad) + ". Weights trained without the parameter "
-            "prior (w_pose_prior, w_shape_prior; the shipped cpu weights predate it) fit the joints with such "
-            "meshes: trust the joints, not the mesh (docs/reproduction.md, seed 000, session 17)")
-
-
-#: Smallest hand box side of ``--bbox``, pixels: a smaller box holds too few pixels of a hand for
-#: the crop (resized to the model's 64-128 px input) to show one.
-MIN_BBOX_SIDE = 16
-
-
-def photo_box(size: tuple[int, int], bbox=None, context: float = DEFAULT_CONTEXT) -> tuple[float, float, float]:
-    """:func:`square_box` of a photo of ``size = (H, W)`` around ``bbox = (x, y, w, h)``, after
-    checking the box: finite, at least :data:`MIN_BBOX_SIDE` pixels on its longer side and with
-    pixels inside the photo.
-
-    Raises:
-        ValueError: a box that fails those checks (naming ``--bbox``), or a non-positive context.
-    """
-    if bbox is None:
-        return square_box(size, None, context)
-    x, y, w, h = (float(v) for v in bbox)
-    H, W = size
-    text = f"{x:g},{y:g},{w:g},{h:g}"
-    if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
-        raise ValueError(f"--bbox {text}: expected finite x,y and positive w,h in pixels")
-    if max(w, h) < MIN_BBOX_SIDE:
-        raise ValueError(f"--bbox {text}: the box is {w:g}x{h:g} px, too small to show a hand; fix: give a box of at "
-                         f"least {MIN_BBOX_SIDE} px on its longer side around the whole hand (or no --bbox)")
-    if min(x + w, W) - max(x, 0.0) < 1.0 or min(y + h, H) - max(y, 0.0) < 1.0:
-        raise ValueError(f"--bbox {text}: the box holds no pixel of the {W}x{H} image; fix: give x,y,w,h in this "
-                         "image's pixels")
-    return square_box(size, (x, y, w, h), context)
-
-
-def predict_photo(net, rgb, K, bbox=None, context: float = DEFAULT_CONTEXT, refine: bool = True) -> dict:
-    """Crop, run Sec. 3.5 inference, and map the joints back to the photo.
-
-    Args:
-        net: a :class:`~hoikit.pipelines.da_pose.DAPoseNet`.
-        rgb: (H, W, 3) uint8 photo.
-        K: (3, 3) intrinsics of the photo, pixels.
-        bbox: optional ``(x, y, w, h)`` around the hand.
-        context: crop side over the bbox's longer side.
-        refine: run Eq. 6.
-
-    Returns:
-        dict with ``pred`` (the :class:`~hoikit.pipelines.da_pose.DAPosePrediction` of the crop),
-        ``crop`` (S, S, 3) uint8, ``box`` (x0, y0, side) in edge coordinates, ``K_crop`` (3, 3), ``joints_2d`` (21, 2)
-        in photo pixels (the 3D joints projected through K), ``seconds``.
-    """
-    import torch
-
-    from ..geometry.camera import project
-    from ..pipelines.da_pose import infer
-
-    S = net.cfg.image_size
-    box = photo_box(rgb.shape[:2], bbox, context)
-    crop = crop_square(rgb, box, S)
-    dev = next(net.parameters()).device
-    Kt = torch.as_tensor(K, dtype=torch.float64)[None]
-    Kc = crop_camera(K, box, S).float()
-    x = torch.from_numpy(crop).permute(2, 0, 1)[None].float().div(255.0)
-    t0 = time.perf_counter()
-    pred = infer(net, x.to(dev), Kc.to(dev), refine=refine)
-    seconds = time.perf_counter() - t0
-    j2 = project(pred.joints.detach().cpu().double(), Kt)[0]
-    return {"pred": pred, "crop": crop, "box": box, "K_crop": Kc[0].double(), "joints_2d": j2, "seconds": seconds}
-
-
 def _predict(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -309,7 +183,6 @@ def _predict(args: argparse.Namespace) -> int:
     from ..detect.image import load_image
     from ..detect.reconstruct import DEFAULT_FOV_DEG, default_intrinsics
     from ..hand.joints import KEYPOINT_NAMES
-    from ..pipelines.da_pose.evaluate import parameter_spread
     from ..pipelines.da_pose.report import draw_skeleton, to_uint8
     from .hand import export_mesh
     from .predict import _sidecar_K, parse_bbox, parse_K
@@ -338,33 +211,31 @@ def _predict(args: argparse.Namespace) -> int:
     net, step = load_net(args.ckpt, args.device)
     _apply_refinement(net, args)
     r = predict_photo(net, rgb, K, bbox, args.context, refine=not args.no_refine)
-    pred = r["pred"]
+    pred = r.raw
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(args.image).stem
     files = {}
     for key, name in (("crop", None), ("x_prime", "x_prime"), ("x_dprime", "x_dprime"), ("z", "z")):
-        a = r["crop"] if name is None else to_uint8(getattr(pred, name)[0])
+        a = r.crop if name is None else to_uint8(getattr(pred, name)[0])
         files[key] = str(_write_png(out / f"{stem}_{key}.png", a))
-    x0, y0, side = r["box"]
+    x0, y0, side = r.box
     boxes = [(x0, y0, side, side)] + ([tuple(bbox)] if bbox is not None else [])
     zoom = max(1, math.ceil(480 / max(H, W)))
-    files["overlay"] = str(_write_png(out / f"{stem}_overlay.png", draw_skeleton(rgb, r["joints_2d"], zoom, boxes=boxes)))
-    files["mesh"] = str(export_mesh(pred.vertices[0].detach().cpu().double().numpy(), net.hme.hand.faces.cpu().numpy(),
-                                    out / f"{stem}_mesh.obj"))
+    files["overlay"] = str(_write_png(out / f"{stem}_overlay.png", draw_skeleton(rgb, r.joints_2d, zoom, boxes=boxes)))
+    files["mesh"] = str(export_mesh(r.vertices, r.faces, out / f"{stem}_mesh.obj"))
     e = pred.energy[:, 0]
-    spread = parameter_spread(pred.params.detach().cpu().double().numpy(), net.hme.layout)
-    warning = implausible_hand(spread)
+    spread, warning = r.spread, r.warning
     doc = {
         "image": str(args.image), "image_size": [H, W], "note": img.note, "checkpoint": str(args.ckpt), "step": step,
         "K": K.tolist(), "K_source": K_src, "bbox": list(bbox) if bbox is not None else None,
         "crop_box": [x0, y0, side, side], "context": args.context if bbox is not None else None,
-        "K_crop": r["K_crop"].tolist(), "model_input_size": net.cfg.image_size, "refined": not args.no_refine,
+        "K_crop": r.K_crop.tolist(), "model_input_size": net.cfg.image_size, "refined": not args.no_refine,
         "refinement": _refinement_fields(net.cfg) if not args.no_refine else None,
-        "refine_energy": [float(e[0]), float(e[-1])], "seconds": r["seconds"],
+        "refine_energy": [float(e[0]), float(e[-1])], "seconds": r.seconds,
         "joint_names": list(KEYPOINT_NAMES), "frame": "camera (OpenCV: x right, y down, z forward), metres",
-        "joints_2d": r["joints_2d"].tolist(), "joints_3d": pred.joints[0].detach().cpu().double().tolist(),
-        "joints_3d_no_refine": pred.joints_norefine[0].detach().cpu().double().tolist(),
+        "joints_2d": r.joints_2d.tolist(), "joints_3d": r.joints_3d.tolist(),
+        "joints_3d_no_refine": r.joints_3d_no_refine.tolist(),
         "joints_2d_crop": pred.joints_2d[0].detach().cpu().double().tolist(),
         "heatmap_confidence": pred.heatmap_confidence[0].detach().cpu().double().tolist(),
         "parameter_spread": spread, "warning": warning,
@@ -375,13 +246,13 @@ def _predict(args: argparse.Namespace) -> int:
     if args.report:
         from ..pipelines.da_pose.report import da_pose_report
 
-        x = pred.x_prime.new_tensor(r["crop"]).permute(2, 0, 1)[None] / 255.0
+        x = pred.x_prime.new_tensor(r.crop).permute(2, 0, 1)[None] / 255.0
         files["report"] = str(da_pose_report(x.cpu(), pred, out / f"{stem}_report.html", names=[Path(args.image).name],
                                              subtitle=f"{args.ckpt} (step {step})"))
     _write_json(js, doc)
     root = pred.joints[0, 0].detach().cpu()
     print(f"hoikit predict da-pose: {args.image} ({W}x{H}), crop {side:.0f} px at ({x0:.0f}, {y0:.0f}) -> "
-          f"{net.cfg.image_size} px; wrist at {root[2]:.3f} m depth; {1000 * r['seconds']:.0f} ms "
+          f"{net.cfg.image_size} px; wrist at {root[2]:.3f} m depth; {1000 * r.seconds:.0f} ms "
           f"({'with' if not args.no_refine else 'without'} refinement); K: {K_src}")
     for k, v in files.items():
         print(f"  {k}: {v}")

@@ -273,7 +273,7 @@ def test_exported_weights_load_like_the_checkpoint(tmp_path, synth_dataset):
 
     import torch
 
-    from hoikit.cli.da_pose import load_net
+    from hoikit.pipelines.da_pose import load_net
     from hoikit.pipelines.da_pose import DAPosePipeline
     from hoikit.pipelines.da_pose.weights import export_weights, read_weights, resolve_checkpoint
     from hoikit.train import Trainer, get_pipeline

@@ -5,7 +5,7 @@ with meshes that are hands."""
 import numpy as np
 import torch
 
-from hoikit.cli.da_pose import PLAUSIBLE_ARTICULATION_MS, PLAUSIBLE_SHAPE_MS, load_net
+from hoikit.pipelines.da_pose.api import PLAUSIBLE_ARTICULATION_MS, PLAUSIBLE_SHAPE_MS, load_net
 from hoikit.pipelines.da_pose import DAPoseNet
 from hoikit.pipelines.da_pose.evaluate import EvalDataset, run_evaluation
 from hoikit.pipelines.da_pose.weights import SHIPPED, read_weights

@@ -23,7 +23,10 @@ from .refine import (
 )
 from .synthetic import RandomHOIDataset, random_hand_params
 from .data import DomainDataset, fit_hand_extent, implied_hand_extent, mixed_dataset, parse_data_spec
-from .evaluate import evaluate_predictions, joint_metrics, run_evaluation
+from .evaluate import evaluate_predictions, joint_metrics, net_from_checkpoint, run_evaluation
+from .api import (
+    DEFAULT_CONTEXT, DAPoseModel, PhotoPrediction, implausible_hand, load, load_net, photo_box, predict_photo,
+)
 
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
@@ -49,5 +52,7 @@ __all__ = [
     "refine_to_heatmaps", "refine_weights",
     "RandomHOIDataset", "random_hand_params", "DomainDataset", "mixed_dataset", "parse_data_spec",
     "implied_hand_extent", "fit_hand_extent",
-    "evaluate_predictions", "joint_metrics", "run_evaluation",
+    "evaluate_predictions", "joint_metrics", "run_evaluation", "net_from_checkpoint",
+    "load", "load_net", "DAPoseModel", "PhotoPrediction", "predict_photo", "photo_box", "implausible_hand",
+    "DEFAULT_CONTEXT",
 ]
