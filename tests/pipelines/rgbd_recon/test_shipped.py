@@ -4,7 +4,7 @@ and reconstruct held-out synthetic frames far better than the same network untra
 import numpy as np
 import torch
 
-from hoikit.cli.rgbd_recon import check_inputs, load_net, prepare_inputs
+from hoikit.pipelines.rgbd_recon import check_inputs, load_net, prepare_inputs
 from hoikit.data import HOIDataset
 from hoikit.pipelines.rgbd_recon import RGBDReconNet
 from hoikit.pipelines.rgbd_recon.evaluate import ground_truth_from_sample
@@ -34,5 +34,5 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     trained = _joint_errors_cm(net, ds)
     untrained = _joint_errors_cm(RGBDReconNet(net.cfg).eval(), ds)
     # measured: 1.97 cm vs 5.84 cm mean joint error (camera frame, no alignment; 3.2 for the 1000-step
-    # model shipped until 2026-12-23, 3.5 for the one before 2026-12-15)
+    # model of docs/experiments.md, 3.5 for the 1000-step model with any-occluder labels)
     assert trained.mean() < 3.0 and trained.mean() < 0.5 * untrained.mean()

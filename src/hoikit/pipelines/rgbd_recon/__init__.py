@@ -39,6 +39,8 @@ PRESETS = {
                   out_dir="out/rgbd_recon/paper", pipeline=CONFIG_PRESETS["paper"]()),
 }
 
+from .api import RGBDPrediction, RGBDReconModel, check_inputs, load, load_depth, load_net, load_rgb, prepare_inputs
+
 __all__ = [
     "PRESETS", "make_pipeline", "RGBDReconPipeline", "PhaseSpec", "resolve_dataset", "compute_losses",
     "RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS",
@@ -55,4 +57,5 @@ __all__ = [
     "MeshHierarchy", "hand_hierarchy", "object_hierarchy", "shrink_wrap", "normalized_adjacency",
     "Reconstruction", "ReconMetrics", "sample_metrics", "evaluate_reconstructions", "metric_table",
     "ground_truth_from_sample", "mesh_sdf", "reconstructions_from_output",
+    "load", "load_net", "RGBDReconModel", "RGBDPrediction", "load_rgb", "load_depth", "check_inputs", "prepare_inputs",
 ]
