@@ -10,7 +10,8 @@ import pytest
 import torch
 from PIL import Image
 
-from hoikit.cli.sparse_view import add_render_parser, read_cameras, turntable_cameras
+from hoikit.cli.sparse_view import add_render_parser
+from hoikit.pipelines.sparse_view import read_cameras, turntable_cameras
 from hoikit.data import HOIDataset
 from hoikit.train import Trainer, get_pipeline
 

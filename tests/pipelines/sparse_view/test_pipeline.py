@@ -167,7 +167,7 @@ def test_models_from_a_hand_object_store(tmp_path, hoi_sequence, synth_dataset):
 def test_shipped_models_load_and_match_their_training_silhouettes(synth_dataset):
     """The shipped cpu hand model draws its training hand's silhouette (IoU > 0.8 on a held-out view)."""
 
-    from hoikit.cli.sparse_view import read_pose
+    from hoikit.pipelines.sparse_view import read_pose
     from hoikit.data import HOIDataset
     from hoikit.pipelines.sparse_view import HOIScene, cam_to_world, load_scene, render_views
     from hoikit.pipelines.sparse_view.pipeline import SHIPPED

@@ -35,7 +35,10 @@ PRESETS = {
                   pipeline=CONFIG_PRESETS["paper"]()),
 }
 
+from .api import load_models, read_cameras, read_pose, turntable_cameras, turntable_count
+
 __all__ = [
+    "load_models", "read_pose", "read_cameras", "turntable_cameras", "turntable_count",
     "PRESETS", "make_pipeline", "SparseViewPipeline", "SparseViewConfig", "CONFIG_PRESETS", "PhaseSpec", "PoseOffsets",
     "build_scene", "load_scene",
     "BoneEmbedding", "bone_embedding", "embedding_dim", "posed_kinematics", "soft_cutoff",
