@@ -81,7 +81,7 @@ def project(points, K) -> np.ndarray:
 def assert_round_trip(name: str, root, split: str, tmp_path: Path, options: dict | None = None, shard_size: int = 2,
                       workers: int = 1):
     """Convert through ``hoikit data convert``'s function into the store and compare every field."""
-    from hoikit.cli.data_convert import convert
+    from hoikit.data.adapters import convert
     from hoikit.data import HOIDataset
     from hoikit.data.adapters import open_dataset
 

@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from hoikit.cli.data_convert import add_convert_parser, convert
+from hoikit.cli.data_convert import add_convert_parser
+from hoikit.data.adapters import convert
 from hoikit.data import HOIDataset
 
 from .test_rhd import write_rhd

@@ -104,7 +104,7 @@ def test_round_trip_through_store(rhd, tmp_path):
 
 def test_maker_and_dataset_pickle(rhd):
     """``hoikit data convert --workers N`` and DataLoader workers pickle the maker / dataset."""
-    from hoikit.cli.data_convert import AdapterMaker
+    from hoikit.data.adapters import AdapterMaker
 
     root, _ = rhd
     m = AdapterMaker("rhd", str(root), "evaluation", {"depth": False})

@@ -27,6 +27,7 @@ from __future__ import annotations
 from typing import Callable
 
 from ._common import AdapterDataset, DatasetFormatError
+from .conversion import AdapterMaker, convert
 from .dexter_object import DexterObjectDataset, open_do
 from .dexycb import DexYCBDataset, open_dexycb
 from .ego_dexter import EgoDexterDataset, open_ed
@@ -37,6 +38,7 @@ from .rhd import RHDDataset, open_rhd
 from .stb import STBDataset, open_stb
 
 __all__ = [
+    "convert", "AdapterMaker",
     "ADAPTERS", "SPLITS", "PROTOCOL_OF", "open_dataset", "AdapterDataset", "DatasetFormatError",
     "open_obman", "open_dexycb", "open_ho3d", "open_freihand", "open_stb", "open_rhd", "open_do", "open_ed",
     "ObManDataset", "DexYCBDataset", "HO3DDataset", "FreiHANDDataset", "STBDataset", "RHDDataset",
