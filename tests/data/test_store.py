@@ -227,3 +227,73 @@ def test_a_worker_that_keeps_dying_is_named_and_written_shards_are_kept(tmp_path
     m = Maker()
     write_dataset(root, 8, m, shard_size=2, progress=False)
     assert m.calls == [4, 5]
+
+
+def test_a_second_writer_is_refused_and_writes_nothing(tmp_path):
+    from hoikit.jobs import FolderLockedError
+    from tests.jobs.helpers import holding
+
+    root = tmp_path / "d"
+    with holding(root) as other:
+        with pytest.raises(FolderLockedError, match=f"in use by another hoikit job: pid {other.pid} "):
+            write_dataset(root, 4, Maker(), shard_size=2, meta={"seed": 1}, progress=False)
+        assert sorted(p.name for p in root.iterdir()) == [".hoikit.lock"]  # no manifest, no shards
+    w = write_dataset(root, 4, Maker(), shard_size=2, meta={"seed": 1}, progress=False)
+    assert w.complete() and sorted(p.name for p in root.iterdir()) == ["manifest.json", "shards"]  # lock released
+
+
+def test_slices_share_the_folder_but_not_a_slice(tmp_path):
+    from hoikit.jobs import FolderLockedError
+    from tests.jobs.helpers import holding
+
+    root = tmp_path / "d"
+    with holding(root, shared=True):  # another slice job is running
+        write_dataset(root, 4, Maker(), shard_size=2, shards=(1, 2), progress=False)
+        with pytest.raises(FolderLockedError, match="in use by another hoikit job"):  # but not a whole-dataset job
+            write_dataset(root, 4, Maker(), shard_size=2, progress=False)
+    with holding(root, shared=True), holding(root, name=".hoikit-shard-0-of-2.lock") as same:
+        with pytest.raises(FolderLockedError, match=f"pid {same.pid} "):  # the same slice twice: refused
+            write_dataset(root, 4, Maker(), shard_size=2, shards=(0, 2), progress=False)
+    write_dataset(root, 4, Maker(), shard_size=2, shards=(0, 2), progress=False)
+    assert HOIDataset(root).num_shards == 2
+
+
+class Broken(Maker):
+    """A maker with a bad setting: every sample fails."""
+
+    def __call__(self, i):
+        raise ValueError("kind must be one of ('random', 'relaxed', 'gesture'), got 'g'")
+
+
+def test_a_run_that_fails_before_its_first_shard_leaves_nothing(tmp_path):
+    root = tmp_path / "d"
+    with pytest.raises(ValueError, match="kind must be one of"):
+        write_dataset(root, 4, Broken(), shard_size=2, meta={"seed": 1}, progress=False)
+    assert not root.exists()  # no manifest, no folder
+    (tmp_path / "e").mkdir()
+    with pytest.raises(ValueError, match="kind must be one of"):
+        write_dataset(tmp_path / "e", 4, Broken(), shard_size=2, progress=False)
+    assert list((tmp_path / "e").iterdir()) == []  # a folder that was there stays, empty
+    # the corrected rerun, with other parameters, is not refused
+    assert write_dataset(root, 4, Maker(), shard_size=2, meta={"seed": 2}, progress=False).complete()
+
+
+def test_a_manifest_without_shards_is_replaced_by_a_new_run(tmp_path):
+    StoreWriter(tmp_path, 4, 2, meta={"seed": 1})  # a run killed before it finished a shard
+    w = write_dataset(tmp_path, 6, Maker(), shard_size=3, meta={"seed": 2}, progress=False)
+    assert w.complete() and HOIDataset(tmp_path).manifest["seed"] == 2
+    with pytest.raises(ValueError, match="differs in"):  # a manifest with shards is a dataset: kept
+        write_dataset(tmp_path, 6, Maker(), shard_size=3, meta={"seed": 3}, progress=False)
+
+
+def test_shards_follow_the_worker_count():
+    from hoikit.data import shard_size_for
+
+    assert shard_size_for(4, 256, workers=2) == 2  # a small set: one shard per worker
+    assert shard_size_for(5, 256, workers=2) == 3
+    assert shard_size_for(1000, 256, workers=2) == 256  # a big one: the full shard size
+    assert shard_size_for(4, 256, workers=1) == 256  # one worker: as without workers
+    assert shard_size_for(600, 256, workers=3) == 256  # 3 shards for 3 workers already
+    assert shard_size_for(1, 256, workers=4) == 1
+    assert shard_size_for(6, 4, workers=4, multiple=4) == 4  # whole sequences per shard
+    assert shard_size_for(24, 32, workers=2, multiple=4) == 12

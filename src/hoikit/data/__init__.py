@@ -2,7 +2,7 @@
 the dataset adapters."""
 
 from .schema import FIELDS, SCHEMA_VERSION, FieldSpec, HOISample
-from .store import CorruptShardError, HOIDataset, StoreWriter, read_manifest, write_dataset
+from .store import CorruptShardError, HOIDataset, StoreWriter, read_manifest, shard_size_for, write_dataset
 
 __all__ = ["FIELDS", "SCHEMA_VERSION", "FieldSpec", "HOISample",
-           "CorruptShardError", "HOIDataset", "StoreWriter", "read_manifest", "write_dataset"]
+           "CorruptShardError", "HOIDataset", "StoreWriter", "read_manifest", "shard_size_for", "write_dataset"]

@@ -17,6 +17,13 @@ corrupted shard is detected when read (:meth:`HOIDataset.verify` checks all of t
 Sample ``i`` of a generated dataset must depend only on ``(seed, i)`` (the data engine seeds it
 so), which makes the shards independent: ``shards=(k, n)`` writes every shard ``j`` with
 ``j % n == k`` (a cluster array job), ``workers`` local processes share the pending shards.
+
+:func:`write_dataset` holds the directory's lock (:mod:`hoikit.jobs.lock`) while it writes: a
+second job on the same directory is refused, naming the first, except that the slices of one
+dataset (``shards=(k, n)``, different ``k``) may run together. Its workers end with it (SIGKILL
+included); on SIGINT / SIGTERM it stops them, keeps the finished shards and raises
+:class:`hoikit.jobs.JobStopped`. A run that fails before it finished a shard leaves nothing behind
+(no manifest), so a corrected rerun starts afresh.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import signal
 import sys
 import time
 import zipfile
@@ -34,10 +42,11 @@ from typing import Any, Callable, Iterable, Sequence, TextIO
 import numpy as np
 
 from .. import __version__
+from ..jobs import FolderLock, JobStopped, die_with_parent, signal_name
 from .schema import FIELDS, SCHEMA_VERSION, HOISample
 
 __all__ = ["StoreWriter", "HOIDataset", "CorruptShardError", "write_dataset", "read_manifest", "parse_shard_spec",
-           "MANIFEST", "FORMAT"]
+           "shard_size_for", "MANIFEST", "FORMAT"]
 
 MANIFEST = "manifest.json"
 FORMAT = "hoikit-store"
@@ -56,6 +65,27 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def _atomic_create_bytes(path: Path, data: bytes) -> bool:
+    """Write ``path`` atomically unless it exists (then leave it): False when it existed."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    try:
+        os.link(tmp, path)  # fails on an existing path: two writers never both create it
+    except FileExistsError:
+        return False
+    except OSError:  # a filesystem without hard links
+        if path.exists():
+            return False
+        os.replace(tmp, path)
+        return True
+    finally:
+        tmp.unlink(missing_ok=True)
+    return True
 
 
 def _json_bytes(obj: Any) -> bytes:
@@ -116,6 +146,24 @@ def parse_shard_spec(spec: str | None) -> tuple[int, int] | None:
     return i, n
 
 
+def shard_size_for(num_samples: int, max_shard_size: int, workers: int = 1, multiple: int = 1) -> int:
+    """Samples per shard: ``max_shard_size``, smaller when that would give fewer shards than
+    ``workers`` (each worker gets a shard, and each finished one is kept on a kill).
+
+    Args:
+        num_samples: samples of the dataset.
+        max_shard_size: the largest shard wanted.
+        workers: local worker processes.
+        multiple: the shard size stays a multiple of this (a sequence's length).
+    """
+    if max_shard_size < 1 or multiple < 1:
+        raise ValueError(f"need max_shard_size >= 1 and multiple >= 1, got {max_shard_size}, {multiple}")
+    if -(-num_samples // max_shard_size) >= workers:
+        return max_shard_size
+    per_worker = -(-max(1, num_samples) // max(1, workers))
+    return max(multiple, min(max_shard_size, -(-per_worker // multiple) * multiple))
+
+
 def _encode_shard(samples: Sequence[HOISample], first: int, compress: bool) -> bytes:
     buf = io.BytesIO()
     comp = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
@@ -153,6 +201,14 @@ class StoreWriter:
         meta: what produced the data: ``source`` (e.g. ``"synth"``, ``"dexycb"``), ``preset``,
             ``config`` (a JSON-able dict), ``seed``; stored in the manifest.
         compress: deflate array members (level 1; ~2x smaller images, slower writes).
+        replace_empty: a manifest of other parameters whose dataset has no shard yet (a run killed
+            before it finished one) is replaced rather than refused; only for a caller that holds
+            the directory alone.
+
+    It takes no lock: :func:`write_dataset` holds the directory's lock around it.
+
+    Attributes:
+        created: this writer made the manifest (the directory held no dataset).
 
     Raises:
         ValueError: ``root`` already holds a dataset made with different parameters (resuming
@@ -160,7 +216,7 @@ class StoreWriter:
     """
 
     def __init__(self, root: str | Path, num_samples: int, shard_size: int, meta: dict | None = None,
-                 compress: bool = False):
+                 compress: bool = False, replace_empty: bool = False):
         if num_samples < 0:
             raise ValueError(f"num_samples must be >= 0, got {num_samples}")
         if shard_size < 1:
@@ -176,19 +232,25 @@ class StoreWriter:
         }
         (self.root / "shards").mkdir(parents=True, exist_ok=True)
         p = self.root / MANIFEST
-        if p.exists():
+        self.created = False
+        if not p.exists():
+            manifest["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+            self.created = _atomic_create_bytes(p, _json_bytes(manifest))
+        if self.created:
+            self.manifest = manifest
+        else:
             old = read_manifest(self.root)
             ignore = {"hoikit_version", "created"}
             diff = sorted(k for k in set(old) | set(manifest) if k not in ignore and old.get(k) != manifest.get(k))
+            if diff and replace_empty and not any((self.root / "shards").glob("*.zip")):
+                manifest["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+                _atomic_write_bytes(p, _json_bytes(manifest))
+                old, diff, self.created = manifest, [], True
             if diff:
                 raise ValueError(f"{self.root} already holds a dataset made with other parameters (differs in "
                                  f"{', '.join(diff)}); to resume, pass exactly the same arguments; otherwise choose "
                                  "another --out or delete the directory")
             self.manifest = old
-        else:
-            manifest["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-            _atomic_write_bytes(p, _json_bytes(manifest))
-            self.manifest = manifest
 
     def shard_path(self, i: int) -> Path:
         return self.root / "shards" / f"{i:05d}.zip"
@@ -230,6 +292,23 @@ class StoreWriter:
                 n += 1
         return n
 
+    def done_count(self) -> int:
+        """How many shards exist."""
+        return sum(self.is_done(i) for i in range(self.num_shards))
+
+    def remove_if_empty(self) -> bool:
+        """Delete the manifest and the ``shards`` folder when no shard exists (a run that wrote
+        nothing leaves nothing); True when removed. Call it only while holding the directory alone."""
+        if self.done_count():
+            return False
+        self.remove_stale_temps(range(self.num_shards))
+        (self.root / MANIFEST).unlink(missing_ok=True)
+        try:
+            (self.root / "shards").rmdir()
+        except OSError:
+            pass
+        return True
+
 
 class _Progress:
     """A one-line stderr progress bar: done/total, samples/s, ETA and extra statistics."""
@@ -260,9 +339,12 @@ class _Progress:
             self.stream.flush()
 
 
-def _worker_init() -> None:
-    """One thread per worker process for every library that would start its own pool (torch,
-    OpenMP, libigl, Mesa's llvmpipe): k workers on k cores instead of k x cores threads."""
+def _worker_init(parent: int | None = None) -> None:
+    """A generation worker: it ends with its parent (:func:`hoikit.jobs.die_with_parent`; SIGINT
+    is left to the parent, which stops its workers itself), and it runs one thread for every
+    library that would start its own pool (torch, OpenMP, libigl, Mesa's llvmpipe): k workers on k
+    cores instead of k x cores threads."""
+    die_with_parent(parent)
     for var in ("OMP_NUM_THREADS", "IGL_NUM_THREADS", "LP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:
@@ -289,11 +371,24 @@ def _run_shard(args) -> tuple[int, int, dict]:
 POOL_RESTARTS = 2
 
 
+def _stop_pool(pool) -> None:
+    """End a pool now: cancel what has not started and kill the workers (a shard in the making is
+    lost; its temporary file is removed by the caller)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+    for p in procs:
+        p.join(timeout=10)
+
+
 def _run_pool(w: StoreWriter, make_sample, todo: list[int], workers: int, account, shards) -> None:
     """Run the pending shards on ``workers`` spawned processes. A worker that dies (a native crash,
     the OOM killer) breaks the pool: the shards it left unwritten are retried on a fresh pool, up to
     :data:`POOL_RESTARTS` times, then a RuntimeError names them. Written shards are never redone.
-    (``multiprocessing.Pool`` would silently replace the dead worker and wait forever for its shard.)"""
+    (``multiprocessing.Pool`` would silently replace the dead worker and wait forever for its shard.)
+    Any other exception (a bad sample, an interrupt) kills the workers before it propagates."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
@@ -301,15 +396,18 @@ def _run_pool(w: StoreWriter, make_sample, todo: list[int], workers: int, accoun
     ctx = mp.get_context("spawn")  # a fresh interpreter per worker: no inherited GL / torch threads
     for attempt in range(POOL_RESTARTS + 1):
         futures, seen = [], set()
+        pool = ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_worker_init,
+                                   initargs=(os.getpid(),))
         try:
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_worker_init) as pool:
-                futures = [pool.submit(_run_shard, (w, make_sample, i)) for i in todo]
-                for fut in as_completed(futures):
-                    _, n, st = fut.result()
-                    seen.add(fut)
-                    account(n, st)
+            futures = [pool.submit(_run_shard, (w, make_sample, i)) for i in todo]
+            for fut in as_completed(futures):
+                _, n, st = fut.result()
+                seen.add(fut)
+                account(n, st)
+            pool.shutdown()
             return
         except BrokenProcessPool as e:
+            _stop_pool(pool)
             for fut in futures:  # shards finished before the break still count
                 if fut not in seen and fut.done() and not fut.cancelled() and fut.exception() is None:
                     account(*fut.result()[1:])
@@ -322,6 +420,9 @@ def _run_pool(w: StoreWriter, make_sample, todo: list[int], workers: int, accoun
                     f"kept: rerun the same command to resume, with --workers 1 to see the crash") from e
             print(f"\nwarning: a generation worker died; restarting the pool for the {len(todo)} unwritten shards",
                   file=sys.stderr, flush=True)
+        except BaseException:
+            _stop_pool(pool)
+            raise
 
 
 def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int], HOISample], shard_size: int = 64,
@@ -344,8 +445,47 @@ def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int
 
     Returns:
         the :class:`StoreWriter` (``complete()`` says whether every shard exists).
+
+    Raises:
+        hoikit.jobs.FolderLockedError: another job writes ``root`` (the message names it).
+        hoikit.jobs.JobStopped: SIGINT / SIGTERM (or a ``KeyboardInterrupt``); the finished
+            shards are kept and the workers are gone.
+        ValueError: ``root`` holds a dataset made with other parameters, or a bad sample.
     """
-    w = StoreWriter(root, num_samples, shard_size, meta, compress)
+    locks = [FolderLock(root, shared=shards is not None)]
+    if shards is not None:  # slices of one dataset run together; one job per slice
+        locks.append(FolderLock(root, name=f".hoikit-shard-{shards[0]}-of-{shards[1]}.lock"))
+    w = None
+    try:
+        for lock in locks:
+            lock.acquire()
+        w = StoreWriter(root, num_samples, shard_size, meta, compress, replace_empty=shards is None)
+        _fill(w, make_sample, shards, workers, progress, stats_line, stream)
+    except BaseException as e:
+        if w is None:
+            raise
+        w.remove_stale_temps(w.pending(shards))  # the shards in the making when it failed
+        empty = []  # rolled back: this run made the manifest and no shard exists
+
+        def rollback() -> None:
+            empty.append(w.remove_if_empty())
+
+        for lock in reversed(locks):
+            lock.release(cleanup=rollback if w.created and lock is locks[0] else None)
+        if isinstance(e, KeyboardInterrupt):
+            signum = e.signum if isinstance(e, JobStopped) else int(signal.SIGINT)
+            kept = (f"nothing was written to {w.root}" if any(empty) else
+                    f"{w.done_count()} of {w.num_shards} shards of {w.root} are written and kept; rerun the same "
+                    "command to finish")
+            raise JobStopped(signum, f"generation stopped by {signal_name(signum)}: {kept}") from None
+        raise
+    finally:
+        for lock in reversed(locks):
+            lock.release()
+    return w
+
+
+def _fill(w: StoreWriter, make_sample, shards, workers: int, progress: bool, stats_line, stream) -> None:
     todo = w.pending(shards)
     w.remove_stale_temps(todo)  # left by a killed earlier run
     bar = _Progress(sum(len(w.shard_range(i)) for i in todo), stream, progress)
@@ -365,8 +505,7 @@ def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int
             _run_pool(w, make_sample, todo, workers, account, shards)
     finally:
         bar.close()
-    w.stats = total
-    return w
+        w.stats = total
 
 
 @dataclass

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import TextIO
 
-from ..store import StoreWriter, write_dataset
+from ..store import MANIFEST, StoreWriter, shard_size_for, write_dataset
 from .scene import DataConfig, SynthSampleMaker, preset_config, preset_fields
 
 __all__ = ["generate", "default_shard_size"]
@@ -16,6 +17,19 @@ def default_shard_size(cfg: DataConfig) -> int:
     if cfg.sequence_length:
         return cfg.sequence_length  # one sequence per shard: its grasp is synthesised once
     return max(8, 256 // cfg.num_views)
+
+
+def _resumed_shard_size(out: Path, num: int, cfg: DataConfig) -> int | None:
+    """The shard size of the ``num``-sample dataset already in ``out`` (a resume keeps it whatever
+    ``workers`` is)."""
+    try:
+        m = json.loads((Path(out) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    ss = m.get("shard_size") if isinstance(m, dict) and m.get("num_samples") == num else None
+    if not isinstance(ss, int) or ss < 1 or (cfg.sequence_length and ss % cfg.sequence_length):
+        return None
+    return ss
 
 
 def _stats_line(st: dict) -> str:
@@ -43,7 +57,8 @@ def generate(out: str | Path, num: int, preset: str = "paired", seed: int = 0, s
         seed: the dataset's seed; sample ``i`` depends only on ``(seed, i)`` and the config.
         shards: ``(k, n)``: write only slice ``k`` of ``n`` (a cluster array job).
         workers: local processes.
-        shard_size: samples per shard (default :func:`default_shard_size`).
+        shard_size: samples per shard (default :func:`default_shard_size`, split so that there are at
+            least ``workers`` shards; a resume keeps the shard size of the dataset in ``out``).
         config: a full :class:`DataConfig` instead of ``preset`` + ``overrides``.
         progress: draw the progress bar (samples/s, grasp acceptance, time split, ETA).
         compress: deflate shard members.
@@ -55,7 +70,8 @@ def generate(out: str | Path, num: int, preset: str = "paired", seed: int = 0, s
     cfg = config if config is not None else preset_config(preset, **overrides)
     if num < 1:
         raise ValueError(f"num must be >= 1, got {num}")
-    ss = shard_size or default_shard_size(cfg)
+    ss = shard_size or _resumed_shard_size(out, num, cfg) or shard_size_for(num, default_shard_size(cfg), workers,
+                                                                       cfg.sequence_length or 1)
     if cfg.sequence_length and ss % cfg.sequence_length:
         raise ValueError(f"shard_size {ss} must be a multiple of sequence_length {cfg.sequence_length}")
     meta = {"source": "synth", "preset": cfg.preset, "seed": int(seed), "config": cfg.to_dict(), "fields": preset_fields(cfg)}
