@@ -109,3 +109,22 @@ def test_eval_compare_errors_are_clear(tmp_path, capsys):
     assert main(["eval", "compare", str(a), str(other)]) == 2
     assert "different data" in capsys.readouterr().err
     assert main(["eval", "compare", str(a), str(other), "--ignore-data"]) == 0
+
+
+@pytest.mark.parametrize("argv", [
+    ["eval", "metrics", "--pred", "p.npz", "--gt", "g.npz", "--protocol", "freihand"], ["eval", "da-pose", "--data", "d"],
+    ["eval", "rgbd-recon", "--data", "d"], ["predict", "hand", "--image", "x.jpg"],
+    ["predict", "da-pose", "--image", "x.jpg"], ["predict", "rgbd-recon", "--rgb", "x.png", "--depth", "d.png"],
+    ["fit", "sparse-view", "--data", "d"], ["render", "sparse-view", "--model", "m.pt", "--pose", "p.json"],
+    ["hand", "demo"]], ids=lambda a: " ".join(a[:2]))
+def test_a_folder_in_use_by_another_job_is_refused(tmp_path, capsys, argv):
+    """Every command that writes an output folder holds its lock: a second job on it stops at once
+    with one line naming the first, before reading its inputs or writing anything."""
+    from tests.jobs.helpers import holding
+
+    out = tmp_path / "out"
+    with holding(out) as other:
+        assert main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"hoikit: error: {out} is in use by another hoikit job: pid {other.pid} ")
+    assert sorted(p.name for p in out.iterdir()) == [".hoikit.lock"]  # the killed holder's, nothing else

@@ -49,3 +49,84 @@ def test_bad_arguments_are_named(tmp_path, capsys):
     assert "unknown data config fields ['colour']" in capsys.readouterr().err
     assert main(["data", "show", str(tmp_path / "nope")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def _start_generate(out, *extra):
+    """``hoikit data generate`` of many small hand-only samples on 2 workers, in its own session."""
+    import os
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "hoikit.cli.main", "data", "generate", "--preset", "hand-only", "--num", "400",
+           "--out", str(out), "--workers", "2", "--shard-size", "2", "--no-progress", "--set", "image_size=32", *extra]
+    return subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _wait_for(cond, timeout=120.0, what=""):
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def _kill_session(p):
+    import os
+    import signal
+
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+
+
+def test_killed_generation_leaves_no_process_behind(tmp_path):
+    """SIGKILL of `data generate --workers 2`: its workers and the resource tracker end too, and
+    no shard is written after the kill."""
+    import signal
+    import time
+
+    from tests.jobs.helpers import alive, children, cmdline
+
+    out = tmp_path / "ds"
+    p = _start_generate(out)
+    try:
+        workers = lambda: [c for c in children(p.pid) if "spawn_main" in cmdline(c)]  # noqa: E731
+        _wait_for(lambda: len(workers()) == 2 and any((out / "shards").glob("*.zip")), what="2 working workers")
+        kids = children(p.pid)
+        assert any("resource_tracker" in cmdline(c) for c in kids)
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        _wait_for(lambda: not any(alive(c) for c in kids), timeout=5, what=f"the children {kids} to end")
+        written = sorted(out.glob("shards/*.zip"))
+        time.sleep(0.5)
+        assert sorted(out.glob("shards/*.zip")) == written  # nobody writes on
+        assert len(written) < 200
+    finally:
+        _kill_session(p)
+
+
+def test_sigterm_stops_generation_with_one_line_and_keeps_its_shards(tmp_path):
+    import signal
+
+    from tests.jobs.helpers import alive, children
+
+    out = tmp_path / "ds"
+    p = _start_generate(out)
+    try:
+        _wait_for(lambda: any((out / "shards").glob("*.zip")), what="a first shard")
+        kids = children(p.pid)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 143, err
+        assert not any(alive(c) for c in kids)
+        done = len(list(out.glob("shards/*.zip")))
+        assert err.strip().splitlines() == [
+            f"hoikit: generation stopped by SIGTERM: {done} of 200 shards of {out} are written and kept; rerun the "
+            "same command to finish"]
+        assert 0 < done < 200 and not list(out.glob("shards/.*"))  # no temporary file of an unfinished shard
+        assert not (out / ".hoikit.lock").exists()
+    finally:
+        _kill_session(p)

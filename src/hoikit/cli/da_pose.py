@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from ..data.transforms import BOX_CONTEXT, crop_camera, crop_image, square_box
+from ._lock import writes_folder
 from .predict import _write_json, _write_png
 
 __all__ = ["add_eval_parser", "configure_predict", "load_net", "crop_square", "crop_camera", "square_box",
@@ -205,7 +206,7 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--report", type=int, default=4, metavar="N",
                    help="examples shown in report.html (default 4; 0: no report)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
-    p.set_defaults(func=_eval)
+    p.set_defaults(func=writes_folder(_eval))
 
 
 # ----------------------------------------------------------------------------- predict
@@ -374,4 +375,4 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
     p.epilog = ("Writes <stem>_crop.png (the model input x), _x_prime.png, _x_dprime.png, _z.png, _overlay.png (the "
                 "skeleton on the photo, crop and bbox in yellow), _mesh.obj (camera frame, metres) and _joints.json "
                 "(2D in photo pixels, 3D in metres). Exit status 0, or 2 on an error.")
-    p.set_defaults(func=_predict)
+    p.set_defaults(func=writes_folder(_predict))

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_parser", "load_arrays"]
 
 
@@ -166,7 +168,7 @@ def add_parser(sub) -> None:
     m.add_argument("--out", type=Path, default=Path("out/eval"), help="output folder (default: out/eval)")
     m.add_argument("--allow-open", action="store_true", help="accept open meshes (MANO) in the contact metrics")
     m.add_argument("--samples", type=int, default=30000, help="surface samples per mesh for Chamfer/F-score")
-    m.set_defaults(func=_metrics)
+    m.set_defaults(func=writes_folder(_metrics))
 
     c = es.add_parser("compare", help="paired differences of two evaluations on the same samples",
                       description="Per-sample paired differences A - B, with percentile-bootstrap intervals, of every "

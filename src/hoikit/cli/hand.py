@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_parser", "run_demo", "export_mesh"]
 
 
@@ -97,7 +99,7 @@ def add_parser(sub) -> None:
     d.add_argument("--out", type=Path, default=Path("out/hand_demo"), help="output folder (default: out/hand_demo)")
     d.add_argument("--model", default="builtin", help="'builtin' or the path of MANO_RIGHT.pkl / MANO_LEFT.pkl")
     d.add_argument("--side", default="right", choices=("right", "left"))
-    d.set_defaults(func=_demo)
+    d.set_defaults(func=writes_folder(_demo))
     i = hs.add_parser("info", help="print the model's size, keypoints and skeleton", description="Describe a hand model.")
     i.add_argument("--model", default="builtin", help="'builtin' or a MANO pickle path")
     i.add_argument("--side", default="right", choices=("right", "left"))

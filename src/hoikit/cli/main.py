@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 
 from .. import __version__
+from ..jobs import FolderLockedError, JobStopped, raise_on_signals
 from . import eval as eval_cmd
 from . import data, hand, train
 from . import predict, report, sparse_view, sparse_view_fit
@@ -35,12 +38,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a command. Bad input and an output folder in use by another job: exit 2 with one line;
+    SIGINT / SIGTERM: one line saying what was kept, exit 130 / 143."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as e:
+        with raise_on_signals():
+            return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, FolderLockedError) as e:
         print(f"hoikit: error: {e}", file=sys.stderr)
         return 2
+    except JobStopped as e:
+        print(f"hoikit: {e}", file=sys.stderr, flush=True)
+        code = e.exit_code
+    except KeyboardInterrupt:
+        print("hoikit: interrupted", file=sys.stderr, flush=True)
+        code = 130
+    if argv is None:  # the process ends now: another Ctrl-C during its shutdown ends it at once, quietly
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, lambda signum, frame: os._exit(128 + signum))
+    return code
 
 
 if __name__ == "__main__":

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_parser", "add_predictor", "predict_hand", "parse_K", "parse_bbox", "IMAGE_SUFFIXES"]
 
 #: File suffixes taken as images in ``--dir`` mode.
@@ -297,7 +299,7 @@ def _configure_hand(h: argparse.ArgumentParser) -> None:
     h.add_argument("--max-hands", type=int, default=2, help="at most this many hands per image (default 2)")
     h.add_argument("--fov", type=float, default=None, help="horizontal field of view (degrees) when --K is not given (default 65)")
     h.add_argument("--quiet", action="store_true", help="no progress bar")
-    h.set_defaults(func=_hand)
+    h.set_defaults(func=writes_folder(_hand))
 
 
 add_predictor("hand", "3D hand meshes from photos: MediaPipe keypoints + HandModel fit", _configure_hand)

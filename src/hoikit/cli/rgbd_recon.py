@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._lock import writes_folder
+
 __all__ = ["configure_predict", "run_predict", "add_eval_parser", "load_rgb", "load_depth", "check_inputs",
            "prepare_inputs", "load_net", "write_outputs"]
 
@@ -298,7 +300,7 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dense", action="store_true", help="evaluate the SDF on the full grid (default: coarse-to-fine)")
     p.add_argument("--no-sdf", action="store_true", help="write the GCN meshes only (skip marching cubes)")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default cpu)")
-    p.set_defaults(func=run_predict)
+    p.set_defaults(func=writes_folder(run_predict))
 
 
 # ----------------------------------------------------------------------------- eval
@@ -452,4 +454,4 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default cpu)")
     p.add_argument("--report", type=int, default=0, metavar="N",
                    help="also write report.html showing the first N samples (meshes in 3D, contact maps; default 0: none)")
-    p.set_defaults(func=_eval)
+    p.set_defaults(func=writes_folder(_eval))

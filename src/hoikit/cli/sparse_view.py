@@ -22,6 +22,8 @@ import json
 import math
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_render_parser", "load_models", "read_pose", "read_cameras", "turntable_cameras", "run_render"]
 
 
@@ -207,4 +209,4 @@ def add_render_parser(sub) -> None:
     p.add_argument("--background", type=float, default=0.0, help="grey level behind the models (default 0: black)")
     p.add_argument("--threads", type=int, default=1, help="CPU threads (default 1)")
     p.add_argument("--out", type=Path, default=Path("out/render_sparse_view"), help="output folder")
-    p.set_defaults(func=run_render)
+    p.set_defaults(func=writes_folder(run_render))

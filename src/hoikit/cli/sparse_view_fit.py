@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_fit_parser", "run", "write_fit_report"]
 
 
@@ -105,4 +107,4 @@ def add_fit_parser(sub) -> None:
                    help="render fit_strip.png's views at 1/N of the image size (N^2 fewer rays; default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the ray draws")
-    p.set_defaults(func=run)
+    p.set_defaults(func=writes_folder(run))

@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from ...geometry import crop_intrinsics
+from ...jobs import FolderLock
 from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
 from .fit_eval import (contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors,
@@ -181,6 +182,9 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
     ``progress`` draws a progress bar of the optimisation on stderr and says when the (slower, with
     neural models) scoring of the frames starts.
 
+    ``out`` is locked while it is written (:class:`hoikit.jobs.FolderLock`): a second job on it is
+    refused, naming this one.
+
     Returns:
         the metrics written to ``metrics.json``.
     """
@@ -189,8 +193,11 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
         raise ValueError(f"method must be 'scene' or 'mesh-silhouette', got {cfg.method!r}")
     if cfg.method == "mesh-silhouette" and cfg.video:
         raise ValueError("the mesh-silhouette baseline fits single frames; drop --video")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out):
+        return _run_fit(data, Path(out), cfg, progress)
+
+
+def _run_fit(data, out: Path, cfg: FitRunConfig, progress: bool) -> dict:
     if cfg.method == "mesh-silhouette":
         return _run_mesh_baseline(data, out, cfg)
     if cfg.video:
