@@ -1,10 +1,17 @@
 """``hoikit train``: listing, the resolved config, overrides, a run, resume, errors."""
 
 import argparse
-import re
 import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
+import torch
 
 from hoikit.cli import train as train_cli
 from hoikit.train import load_checkpoint, read_jsonl
@@ -65,3 +72,57 @@ def test_errors_are_clear(tmp_path, capsys):
     assert train_cli.main(["toy", "--out-dir", str(tmp_path), "--set", "nan_at=2"]) == 3
     err = capsys.readouterr().err
     assert "training stopped: loss 'a' is nan at step 2" in err and "no checkpoint was written" in err
+
+
+ROOT = Path(__file__).resolve().parents[2]
+SLOW_TOY = ["toy", "--preset", "tiny", "--steps", "30", "--set", "step_sleep=0.03", "--no-progress"]
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_stops_training_with_a_checkpoint_and_the_resume_is_exact(tmp_path, sig, code):
+    """SIGINT / SIGTERM mid-run (checkpoint_every 0): one line, exit 130 / 143, a checkpoint of the
+    step it stopped at; resuming from it ends bit-identical to a straight run."""
+    run = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    p = subprocess.Popen([sys.executable, "-m", "hoikit.cli.main", "train", "--import", "tests.train.toy", *SLOW_TOY,
+                          "--out-dir", str(run)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "config.json").exists():  # written just before the first step
+            assert p.poll() is None and time.monotonic() < deadline, p.stderr.read() if p.poll() is not None else ""
+            time.sleep(0.01)
+        time.sleep(0.3)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    ckpts = sorted((run / "checkpoints").glob("step_*.pt"))
+    assert len(ckpts) == 1, err
+    step = load_checkpoint(ckpts[0])["step"]
+    assert 1 <= step < 30
+    assert p.returncode == code
+    assert err.splitlines() == [f"hoikit: training stopped by {sig.name} at step {step} of 30; checkpoint {ckpts[0]}; "
+                                "continue with --resume last"]
+    recs = read_jsonl(run / "log.jsonl")
+    assert recs[-1] == {"kind": "stop", "step": step, "signal": sig.name, "checkpoint": str(ckpts[0])}
+    assert [r["step"] for r in recs if r["kind"] == "train"] == list(range(1, step + 1))
+    assert not (run / ".hoikit.lock").exists()
+
+    assert _run([*SLOW_TOY, "--out-dir", str(run), "--resume", "last"]) == 0
+    assert _run([*SLOW_TOY, "--out-dir", str(tmp_path / "straight")]) == 0
+    a = load_checkpoint(run / "checkpoints" / "step_00000030.pt")
+    b = load_checkpoint(tmp_path / "straight" / "checkpoints" / "step_00000030.pt")
+    for kind in ("modules", "optimizers"):
+        fa, fb = _flat(a[kind]), _flat(b[kind])
+        assert fa.keys() == fb.keys() and all(torch.equal(fa[k], fb[k]) for k in fa), kind
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif torch.is_tensor(v) or isinstance(v, (int, float)):
+            out[f"{prefix}{k}"] = torch.as_tensor(v)
+    return out

@@ -3,6 +3,7 @@
 import io
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -211,3 +212,53 @@ def test_bad_pipelines_and_configs_raise_clear_errors(tmp_path):
         Trainer(toy_config(tmp_path, batch_size=32), make_toy)
     with pytest.raises(ValueError, match="precision must be one of fp32, bf16, fp16; got 'fp8'"):
         toy_config(tmp_path, precision="fp8")
+
+
+def test_a_fresh_run_into_a_folder_holding_a_run_is_refused_unless_overwrite(tmp_path):
+    from hoikit.train import find_latest
+
+    Trainer(toy_config(tmp_path, steps=4, checkpoint_every=2), make_toy).fit()
+    before = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    with pytest.raises(ValueError, match=r"holds a training run \(2 checkpoints up to step 4\); continue it with "
+                                         r"--resume last, start afresh with --overwrite"):
+        Trainer(toy_config(tmp_path, steps=3), make_toy)
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == before  # untouched
+    assert Trainer(toy_config(tmp_path, steps=6, resume="last"), make_toy).fit().step == 6  # a resume is fine
+    # --overwrite: the old run's checkpoints, log and evaluations go first; one run in the folder
+    r = Trainer(toy_config(tmp_path, steps=3, overwrite=True), make_toy).fit()
+    assert r.step == 3 and find_latest(tmp_path).name == "step_00000003.pt"
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["step_00000003.pt"]
+    recs = read_jsonl(tmp_path / "log.jsonl")
+    assert [x["kind"] for x in recs].count("start") == 1
+    assert [x["step"] for x in recs if x["kind"] == "train"] == [1, 2, 3]
+    with pytest.raises(ValueError, match="overwrite=true starts afresh .* cannot resume"):
+        toy_config(tmp_path, overwrite=True, resume="last")
+
+
+def test_a_run_that_failed_before_its_first_step_is_no_run(tmp_path):
+    class Bad(ToyPipeline):
+        def training_step(self, batch, ctx):
+            raise ValueError("bad batch")
+
+    with pytest.raises(ValueError, match="bad batch"):
+        Trainer(toy_config(tmp_path), lambda c: Bad(c.pipeline)).fit()
+    assert (tmp_path / "log.jsonl").exists() and not (tmp_path / "checkpoints").exists()
+    Trainer(toy_config(tmp_path, steps=2), make_toy).fit()  # not refused; its log replaces the failed one's
+    assert [x["kind"] for x in read_jsonl(tmp_path / "log.jsonl")].count("start") == 1
+
+
+def test_the_run_folder_is_locked_while_a_trainer_works_on_it(tmp_path):
+    from hoikit.jobs import FolderLockedError
+    from tests.jobs.helpers import holding
+
+    with holding(tmp_path / "run") as other:
+        with pytest.raises(FolderLockedError, match=f"in use by another hoikit job: pid {other.pid} "):
+            Trainer(toy_config(tmp_path / "run"), make_toy)
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".hoikit.lock"]  # nothing written
+    tr = Trainer(toy_config(tmp_path / "run", steps=4), make_toy)
+    lock = tmp_path / "run" / ".hoikit.lock"
+    assert json.loads(lock.read_text())["pid"] == os.getpid()  # held from construction
+    tr.fit(stop_at=2)
+    assert not lock.exists()  # free during a pause
+    tr.fit()
+    assert not lock.exists()  # and after the run

@@ -7,6 +7,7 @@ tests.train.toy toy --preset tiny`` works from the repository root.
 from __future__ import annotations
 
 import random
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,8 @@ class ToyConfig:
     """Poison only on this DDP rank (-1: every rank)."""
     per_sample_eval: bool = False
     """``evaluate`` also returns each evaluation sample's squared error of head a (``per_sample``)."""
+    step_sleep: float = 0.0
+    """Seconds each ``main`` step sleeps (a run that lasts long enough to be signalled mid-way)."""
 
 
 class ToyData(torch.utils.data.Dataset):
@@ -113,6 +116,8 @@ class ToyPipeline:
         self.calls.append((ctx.step, ctx.optimizer, ctx.phase))
         x = batch["x"]
         if ctx.optimizer == "main":
+            if self.c.step_sleep:
+                time.sleep(self.c.step_sleep)
             h = self.net.trunk(x)
             pa = self.net.head_a(h)
             self.last_dtype = pa.dtype

@@ -95,6 +95,9 @@ class TrainConfig:
     """Output folder: ``log.jsonl``, ``config.json``, ``checkpoints/``, ``tb/``, ``eval/`` (per-sample scores)."""
     resume: str = ""
     """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run)."""
+    overwrite: bool = False
+    """A fresh run into an ``out_dir`` that holds a run deletes that run's checkpoints, log, config,
+    evaluations and TensorBoard events first (without it such a run is refused)."""
     branch: bool = False
     """With ``resume``: continue that checkpoint's run (weights, optimisers, data order, RNG) under
     changed settings, into a fresh ``out_dir``: an ablation branched from a shared warm-up. The
@@ -120,6 +123,9 @@ class TrainConfig:
                              f"grad_clip={self.grad_clip}, min_lr_ratio={self.min_lr_ratio}")
         if self.branch and not self.resume:
             raise ValueError("branch=true needs resume=CHECKPOINT (the run to branch from)")
+        if self.overwrite and self.resume and not self.branch:
+            raise ValueError("overwrite=true starts afresh and deletes the run in out_dir; it cannot resume it "
+                             f"(resume={self.resume!r})")
         if self.pipeline is not None and not dataclasses.is_dataclass(self.pipeline):
             raise ValueError(f"pipeline must be a dataclass instance or None, got {type(self.pipeline).__name__}")
 
@@ -129,6 +135,7 @@ class TrainConfig:
 RESUME_FREE_FIELDS = frozenset({
     "device", "steps", "epochs", "eval_every", "eval_batch_size", "checkpoint_every", "keep_checkpoints",
     "log_every", "progress", "tensorboard", "out_dir", "resume", "branch", "num_workers", "deterministic",
+    "overwrite",
 })
 
 

@@ -7,14 +7,16 @@ import os
 import random
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from ..jobs import FolderLock, FolderLockedError, JobStopped, StopRequest, signal_name
 from . import distributed as D
 from .checkpoint import (CheckpointError, checkpoint_path, config_mismatches, find_latest, load_checkpoint,
                          preserve_rng, prune_checkpoints, rng_state, save_checkpoint, set_rng_state)
@@ -25,7 +27,13 @@ from .optim import LRSchedule, build_optimizer
 from .pipeline import PhasePlan, StepContext
 from .step import NonFiniteLossError, autocast_context, make_scaler, run_update
 
-__all__ = ["Trainer", "TrainResult", "seed_everything"]
+__all__ = ["Trainer", "TrainResult", "seed_everything", "RUN_OUTPUTS"]
+
+#: What a run writes into its ``out_dir`` (``overwrite`` deletes these files of an old run).
+RUN_OUTPUTS = ("checkpoints", "log.jsonl", "config.json", "eval", "tb")
+_RUN_FILES = (("checkpoints", "step_*.pt"), ("checkpoints", ".step_*.pt.tmp*"), ("", "log.jsonl"),
+              ("", "log.jsonl.tmp"), ("", "config.json"), ("", "config.json.tmp"), ("eval", "step_*.json"),
+              ("eval", "step_*.json.tmp"), ("tb", "events.out.tfevents.*"))
 
 
 def seed_everything(seed: int) -> None:
@@ -69,10 +77,16 @@ class Trainer:
             initialisation is seeded too).
         name: the pipeline's registry name (stored in checkpoints and the log).
 
+    The trainer holds ``out_dir``'s lock (:class:`hoikit.jobs.FolderLock`) from construction to
+    the end of each :meth:`fit` (and again from the start of the next one): a second job on the
+    folder is refused, naming this one.
+
     Raises:
-        ValueError: a bad pipeline (no modules, unknown phase optimisers, ...) or an impossible
-            config (batch size not divisible by the number of ranks, fp16 on a CPU).
+        ValueError: a bad pipeline (no modules, unknown phase optimisers, ...), an impossible
+            config (batch size not divisible by the number of ranks, fp16 on a CPU), or a fresh
+            run (no ``resume``) into an ``out_dir`` that holds a run, without ``overwrite``.
         CheckpointError: ``cfg.resume`` names a corrupt checkpoint or one from another config.
+        hoikit.jobs.FolderLockedError: another job writes ``out_dir``.
     """
 
     def __init__(self, cfg: TrainConfig, pipeline: Any | Callable[[TrainConfig], Any], name: str = ""):
@@ -82,8 +96,34 @@ class Trainer:
         W = self.dist.world_size
         if cfg.batch_size % W:
             raise ValueError(f"batch_size {cfg.batch_size} (global) is not divisible by the {W} DDP processes")
-        if cfg.deterministic:
-            torch.use_deterministic_algorithms(True, warn_only=True)
+        self.out_dir = Path(cfg.out_dir)
+        self._lock = FolderLock(self.out_dir) if self.dist.is_main else None
+        self._claim_out_dir(check=True)
+        try:
+            with self._kernels():
+                self._build(pipeline)
+        except BaseException:
+            self._release_out_dir()
+            raise
+
+    @contextmanager
+    def _kernels(self) -> Iterator[None]:
+        """With ``cfg.deterministic``, torch's deterministic kernels (warn-only) for the block; the
+        process's setting is restored afterwards."""
+        if not self.cfg.deterministic:
+            yield
+            return
+        before = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+        if self.device.type == "cuda":  # cuBLAS is deterministic only with a fixed workspace
+            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        try:
+            yield
+        finally:
+            torch.use_deterministic_algorithms(before[0], warn_only=before[1])
+
+    def _build(self, pipeline: Any) -> None:
+        cfg, W = self.cfg, self.dist.world_size
         seed_everything(cfg.seed)
         if isinstance(pipeline, type) or (callable(pipeline) and not hasattr(pipeline, "training_step")):
             pipeline = pipeline(cfg)  # a factory (a class taking the config counts as one)
@@ -114,7 +154,6 @@ class Trainer:
         self.total_steps = cfg.steps or cfg.epochs * self.stream.batches_per_epoch
         self.schedules = {k: LRSchedule(o, cfg, self.total_steps) for k, o in self.optimizers.items()}
         self.step, self.metrics, self.last_losses = 0, {}, {}
-        self.out_dir = Path(cfg.out_dir)
         self.log_path = self.out_dir / "log.jsonl"
         self.last_checkpoint: Path | None = None
         self._eval_loader: DeviceLoader | None = None
@@ -130,6 +169,67 @@ class Trainer:
         self._logger: JsonlLogger | None = None
         self._tb = None
         self._started = self._closed = False
+
+    # -- the output folder -------------------------------------------------------------------------
+    def _fresh_run(self) -> bool:
+        """Whether this run starts a new run in ``out_dir`` (no resume, or a branch from elsewhere)."""
+        r = self.cfg.resume
+        if not r:
+            return True
+        if not self.cfg.branch or r == "last":
+            return False
+        return Path(r).resolve().parent.parent != self.out_dir.resolve()  # else _resume refuses it
+
+    def _existing_run(self) -> str:
+        """What of a run ``out_dir`` holds, in words: its checkpoints, or the logged steps of a run
+        that wrote none ("" when neither: a run that failed before its first step is no run)."""
+        steps = [int(p.stem[5:]) for p in (self.out_dir / "checkpoints").glob("step_*.pt") if p.stem[5:].isdigit()]
+        if steps:
+            return f"{len(steps)} checkpoint{'s' if len(steps) > 1 else ''} up to step {max(steps)}"
+        log = self.out_dir / "log.jsonl"
+        if log.is_file():
+            with open(log) as f:
+                if any('"kind": "train"' in line or '"kind":"train"' in line for line in f):
+                    return f"{log.name} of a run without a checkpoint"
+        return ""
+
+    def _claim_out_dir(self, check: bool = False) -> None:
+        """Lock ``out_dir`` (rank 0) and, with ``check``, refuse a fresh run into a folder that
+        holds one; every rank raises when rank 0 does."""
+        problem: BaseException | None = None
+        if self._lock is not None:
+            try:
+                self._lock.acquire()
+                held = self._existing_run() if check and self._fresh_run() else ""
+                if held and not self.cfg.overwrite:
+                    resume = "continue it with --resume last, " if find_latest(self.out_dir) else ""
+                    raise ValueError(
+                        f"{self.out_dir} holds a training run ({held}); {resume}start afresh with --overwrite "
+                        f"(deletes its {', '.join(RUN_OUTPUTS)}), or choose another --out-dir")
+            except (FolderLockedError, ValueError) as e:
+                self._release_out_dir()
+                problem = e
+        if self.dist.distributed:
+            text = D.broadcast_object(None if problem is None else (type(problem).__name__, str(problem)))
+            if problem is None and text is not None:
+                kind, msg = text
+                problem = FolderLockedError(msg, self.out_dir, []) if kind == "FolderLockedError" else ValueError(msg)
+        if problem is not None:
+            raise problem
+
+    def _clear_run(self) -> None:
+        """Delete the files a run wrote into ``out_dir`` (only those: other files stay)."""
+        for folder, pattern in _RUN_FILES:
+            d = self.out_dir / folder
+            for p in d.glob(pattern) if d.is_dir() else ():
+                if p.is_file():
+                    p.unlink()
+            if folder and d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
+
+    def _release_out_dir(self) -> None:
+        if self._lock is not None:
+            self._lock.release()
 
     # -- checkpoints -------------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -263,6 +363,8 @@ class Trainer:
             m.train()
         if not self.dist.is_main:
             return
+        if self._fresh_run():  # one run per folder: an old one goes (refused in __init__ unless overwrite)
+            self._clear_run()
         self.out_dir.mkdir(parents=True, exist_ok=True)
         tmp = self.out_dir / "config.json.tmp"
         tmp.write_text(json.dumps(config_to_dict(self.cfg), indent=2))
@@ -332,41 +434,67 @@ class Trainer:
         Returns:
             The :class:`TrainResult`.
 
+        SIGINT or SIGTERM stops the run after the step in flight (a second signal: at once): it
+        writes a checkpoint of that step whatever ``checkpoint_every`` is, logs a ``stop`` record
+        and raises :class:`hoikit.jobs.JobStopped`; ``resume="last"`` continues from there.
+
         Raises:
             NonFiniteLossError: a loss was NaN/inf; nothing was written for that step.
+            hoikit.jobs.JobStopped: stopped by SIGINT / SIGTERM (its message names the checkpoint).
+            hoikit.jobs.FolderLockedError: another job took ``out_dir`` during a pause.
         """
         if self._closed:
             raise RuntimeError("this trainer has finished and closed; build a new one (resume='last') to train on")
         t_start = time.perf_counter()
         end = self.total_steps if stop_at is None else min(stop_at, self.total_steps)
+        self._claim_out_dir()  # held since construction, or again after a pause
         if not self._started:
             self._start()
         main, cfg = self.dist.is_main, self.cfg
         bar = ProgressBar(self.total_steps, self.step, enabled=cfg.progress and main)
         window: list[dict] = []
-        ok, consistent = False, True
+        ok, consistent, stopped, saved_at = False, True, 0, -1
         try:
-            while self.step < end:
-                rec = self._train_step()
-                self.last_losses = rec["losses"]
-                bar.update(self.step, rec["losses"], rec["step_s"], rec["samples_per_s"], rec["phase"])
-                window.append(rec)
-                if len(window) >= cfg.log_every or self.step == end:
-                    rec = _mean_record(window, cfg.batch_size) if len(window) > 1 else rec
-                    rec["time_s"] = time.perf_counter() - t_start
+            with StopRequest() as stop, self._kernels():
+                while self.step < end:
+                    rec = self._train_step()
+                    self.last_losses = rec["losses"]
+                    bar.update(self.step, rec["losses"], rec["step_s"], rec["samples_per_s"], rec["phase"])
+                    window.append(rec)
+                    if len(window) >= cfg.log_every or self.step == end:
+                        rec = _mean_record(window, cfg.batch_size) if len(window) > 1 else rec
+                        rec["time_s"] = time.perf_counter() - t_start
+                        if main:
+                            self._log(rec)
+                        window = []
+                    if (cfg.eval_every and self.step % cfg.eval_every == 0) or self.step == self.total_steps:
+                        self._log_eval(self.evaluate())
+                    if (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0) or self.step == end:
+                        self.save_checkpoint()
+                        saved_at = self.step
+                    stopped = self._stop_signal(stop) if self.step < self.total_steps else 0
+                    if stopped:
+                        break
+                if stopped:
+                    if window and main:  # the records of the steps since the last one written
+                        self._log({**_mean_record(window, cfg.batch_size), "time_s": time.perf_counter() - t_start})
+                    if saved_at != self.step:
+                        self.save_checkpoint()
                     if main:
-                        self._log(rec)
-                    window = []
-                if (cfg.eval_every and self.step % cfg.eval_every == 0) or self.step == self.total_steps:
-                    self._log_eval(self.evaluate())
-                if (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0) or self.step == end:
-                    self.save_checkpoint()
+                        self._log({"kind": "stop", "step": self.step, "signal": signal_name(stopped),
+                                   "checkpoint": str(self.last_checkpoint)})
             ok = True
         except NonFiniteLossError as e:
             if main and self._logger is not None:
                 self._logger.write({"kind": "error", "step": e.step, "loss": e.loss, "value": str(e.value),
                                     "checkpoint": str(e.checkpoint) if e.checkpoint else None})
             raise
+        except JobStopped as e:  # a second signal, mid-step
+            consistent = False
+            last = (f"the last checkpoint is {self.last_checkpoint}" if self.last_checkpoint else
+                    "no checkpoint was written")
+            raise JobStopped(e.signum, f"training stopped at once by a second {signal_name(e.signum)} during step "
+                                       f"{self.step + 1}; {last}") from None
         except BaseException:
             consistent = False  # maybe this rank only: no barrier that the others might never reach
             raise
@@ -377,10 +505,24 @@ class Trainer:
             if self._tb is not None:
                 self._tb.flush()
             finished = ok and self.step >= self.total_steps
-            if finished or not ok:
+            if finished or not ok or stopped:
                 self.close(barrier=consistent)
+            else:  # a pause: the folder is free until the next fit()
+                self._release_out_dir()
+        if stopped:
+            raise JobStopped(stopped, f"training stopped by {signal_name(stopped)} at step {self.step} of "
+                                      f"{self.total_steps}; checkpoint {self.last_checkpoint}; continue with "
+                                      "--resume last")
         return TrainResult(self.step, self.stream.state()[0], dict(self.last_losses), dict(self.metrics), self.last_checkpoint,
                            self.log_path, time.perf_counter() - t_start, self.step >= self.total_steps)
+
+    def _stop_signal(self, stop: StopRequest) -> int:
+        """The stop signal any rank received (0: none); under DDP a collective every rank calls."""
+        if not self.dist.distributed:
+            return stop.signum
+        flag = torch.tensor([stop.signum], dtype=torch.int64, device=self.device)
+        torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+        return int(flag.item())
 
     def _log_eval(self, metrics: dict) -> None:
         if metrics and self.dist.is_main:
@@ -397,6 +539,7 @@ class Trainer:
         self._closed = True
         if self._logger is not None:
             self._logger.close()
+        self._release_out_dir()
         if self._tb is not None:
             self._tb.close()
         if barrier and self.dist.owns_group and self.dist.distributed:
