@@ -180,6 +180,23 @@ def test_same_seed_same_bytes_and_resume(tmp_path):
     del a, c
 
 
+def test_shards_follow_the_workers_and_a_resume_keeps_them(tmp_path):
+    kw = dict(image_size=32, num_objects=3)
+    w = generate(tmp_path / "a", 4, preset="hand-only", workers=2, progress=False, **kw)
+    assert (w.num_shards, w.shard_size, w.stats["samples"]) == (2, 2, 4)  # a shard per worker, each kept when done
+    again = generate(tmp_path / "a", 4, preset="hand-only", workers=1, progress=False, **kw)  # resumed on 1 worker
+    assert again.shard_size == 2 and again.complete() and not again.stats.get("samples")
+    assert generate(tmp_path / "b", 4, preset="hand-only", progress=False, **kw).num_shards == 1  # 1 worker: 1 shard
+
+
+def test_a_generation_that_fails_on_its_first_sample_leaves_no_manifest(tmp_path):
+    out = tmp_path / "ds"
+    with pytest.raises(ValueError):
+        generate(out, 2, preset="hand-only", image_size=32, hand_poses=("bogus",), progress=False)
+    assert not out.exists()
+    assert generate(out, 2, preset="hand-only", image_size=32, progress=False).complete()  # the corrected rerun
+
+
 def test_bad_config_is_named(tmp_path):
     with pytest.raises(ValueError, match="unknown preset"):
         generate(tmp_path / "x", 2, preset="nope")
