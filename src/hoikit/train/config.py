@@ -42,8 +42,11 @@ class TrainConfig:
     """``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``; DDP ranks use ``cuda:LOCAL_RANK``."""
     precision: str = "fp32"
     """``fp32``; ``bf16`` autocast (CPU or CUDA); ``fp16`` autocast with a gradient scaler (CUDA only)."""
-    deterministic: bool = False
-    """Ask torch for deterministic kernels (``torch.use_deterministic_algorithms``, warn-only)."""
+    deterministic: bool = True
+    """Train with torch's deterministic kernels (``torch.use_deterministic_algorithms``, warn-only),
+    so two runs of one config, and a resumed run, are bit-identical on the same machine and thread
+    count (without them, ops that accumulate in parallel differ from run to run). Their CPU cost is
+    small (``benchmarks/bm_deterministic.py``); false: the default kernels."""
     optimizer: str = "adamw"
     """Optimiser of every optimiser group the pipeline declares: ``adamw``, ``adam`` or ``sgd``."""
     lr: float = 1e-3
@@ -94,7 +97,9 @@ class TrainConfig:
     out_dir: str = "out/train"
     """Output folder: ``log.jsonl``, ``config.json``, ``checkpoints/``, ``tb/``, ``eval/`` (per-sample scores)."""
     resume: str = ""
-    """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run)."""
+    """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run).
+    The run continues exactly, bit-identical to one never stopped, given ``deterministic`` (the
+    default), the same thread count, and ``num_workers=0`` or datasets that draw no random numbers."""
     overwrite: bool = False
     """A fresh run into an ``out_dir`` that holds a run deletes that run's checkpoints, log, config,
     evaluations and TensorBoard events first (without it such a run is refused)."""
