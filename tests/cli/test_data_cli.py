@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from hoikit.cli.main import main
@@ -68,7 +69,7 @@ def _wait_for(cond, timeout=120.0, what=""):
 
     deadline = time.monotonic() + timeout
     while not cond():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what() if callable(what) else what}"
         time.sleep(0.02)
 
 
@@ -108,25 +109,41 @@ def test_killed_generation_leaves_no_process_behind(tmp_path):
         _kill_session(p)
 
 
-def test_sigterm_stops_generation_with_one_line_and_keeps_its_shards(tmp_path):
+@pytest.mark.parametrize("how", ["SIGTERM to the job", "Ctrl-C to its process group"])
+def test_a_stopped_generation_says_so_in_one_line_and_keeps_its_shards(tmp_path, how):
+    """SIGTERM of the parent once a shard is written: exit 143, the finished shards kept. SIGINT to
+    the whole process group (a Ctrl-C) as soon as the workers start: exit 130, still one line (no
+    worker traceback). Either way no worker is left and no temporary file."""
+    import os
     import signal
 
-    from tests.jobs.helpers import alive, children
+    from tests.jobs.helpers import alive, children, cmdline
 
     out = tmp_path / "ds"
     p = _start_generate(out)
     try:
-        _wait_for(lambda: any((out / "shards").glob("*.zip")), what="a first shard")
-        kids = children(p.pid)
-        p.send_signal(signal.SIGTERM)
+        if how.startswith("SIGTERM"):
+            _wait_for(lambda: any((out / "shards").glob("*.zip")), what="a first shard")
+            kids = children(p.pid)
+            p.send_signal(signal.SIGTERM)
+            name, code = "SIGTERM", 143
+        else:
+            _wait_for(lambda: sum("spawn_main" in cmdline(c) for c in children(p.pid)) == 2, what="2 workers")
+            kids = children(p.pid)
+            os.killpg(p.pid, signal.SIGINT)
+            name, code = "SIGINT", 130
         _, err = p.communicate(timeout=60)
-        assert p.returncode == 143, err
-        assert not any(alive(c) for c in kids)
+        assert p.returncode == code, err
+        left = lambda: [f"{c}: {cmdline(c)[:80]}" for c in kids if alive(c)]  # noqa: E731
+        _wait_for(lambda: not left(), timeout=5, what=lambda: f"the children to end: {left()}")  # the resource tracker: at EOF
         done = len(list(out.glob("shards/*.zip")))
-        assert err.strip().splitlines() == [
-            f"hoikit: generation stopped by SIGTERM: {done} of 200 shards of {out} are written and kept; rerun the "
-            "same command to finish"]
-        assert 0 < done < 200 and not list(out.glob("shards/.*"))  # no temporary file of an unfinished shard
-        assert not (out / ".hoikit.lock").exists()
+        if done:
+            kept = f"{done} of 200 shards of {out} are written and kept; rerun the same command to finish"
+            assert done < 200 and not list(out.glob("shards/.*"))  # no temporary file of an unfinished shard
+            assert not (out / ".hoikit.lock").exists()
+        else:  # stopped before its first shard: nothing is left
+            kept = f"nothing was written to {out}"
+            assert not out.exists()
+        assert err.strip().splitlines() == [f"hoikit: generation stopped by {name}: {kept}"]
     finally:
         _kill_session(p)

@@ -33,11 +33,13 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 import zipfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence, TextIO
+from typing import Any, Callable, Iterable, Iterator, Sequence, TextIO
 
 import numpy as np
 
@@ -341,9 +343,9 @@ class _Progress:
 
 def _worker_init(parent: int | None = None) -> None:
     """A generation worker: it ends with its parent (:func:`hoikit.jobs.die_with_parent`; SIGINT
-    is left to the parent, which stops its workers itself), and it runs one thread for every
-    library that would start its own pool (torch, OpenMP, libigl, Mesa's llvmpipe): k workers on k
-    cores instead of k x cores threads."""
+    and SIGTERM are left to the parent, which stops its workers itself), and it runs one thread
+    for every library that would start its own pool (torch, OpenMP, libigl, Mesa's llvmpipe): k
+    workers on k cores instead of k x cores threads."""
     die_with_parent(parent)
     for var in ("OMP_NUM_THREADS", "IGL_NUM_THREADS", "LP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
@@ -369,6 +371,22 @@ def _run_shard(args) -> tuple[int, int, dict]:
 
 #: How many times :func:`write_dataset` restarts its worker pool after a worker died.
 POOL_RESTARTS = 2
+
+
+@contextmanager
+def _stop_signals_blocked() -> Iterator[None]:
+    """Block SIGINT and SIGTERM in this thread for the block. Processes started meanwhile inherit
+    the mask, so a signal to the whole process group (a Ctrl-C) never ends a starting worker (each
+    ignores them once started: this process stops its workers); one that reaches this process
+    meanwhile is delivered after the block."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _stop_pool(pool) -> None:
@@ -399,7 +417,8 @@ def _run_pool(w: StoreWriter, make_sample, todo: list[int], workers: int, accoun
         pool = ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_worker_init,
                                    initargs=(os.getpid(),))
         try:
-            futures = [pool.submit(_run_shard, (w, make_sample, i)) for i in todo]
+            with _stop_signals_blocked():  # workers are spawned on submit: they start with these blocked
+                futures = [pool.submit(_run_shard, (w, make_sample, i)) for i in todo]
             for fut in as_completed(futures):
                 _, n, st = fut.result()
                 seen.add(fut)

@@ -40,7 +40,8 @@ def _watch(parent: int, interval: float) -> None:
             os._exit(1)
 
 
-def die_with_parent(parent: int | None = None, interval: float = 0.5, ignore_sigint: bool = True) -> None:
+def die_with_parent(parent: int | None = None, interval: float = 0.5,
+                    ignore: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> None:
     """Make this (worker) process end when its parent does.
 
     Args:
@@ -48,13 +49,14 @@ def die_with_parent(parent: int | None = None, interval: float = 0.5, ignore_sig
             when the worker's parent already differs (the parent died while the worker started),
             the worker exits at once. Default: the current parent.
         interval: seconds between the fallback thread's checks of the parent pid.
-        ignore_sigint: ignore SIGINT (a Ctrl-C reaches the whole process group; the parent
-            stops its workers itself, without a traceback from each).
+        ignore: signals to ignore: by default SIGINT and SIGTERM, which reach the whole process
+            group (a Ctrl-C, a service manager's stop); the parent stops its workers itself,
+            without a traceback from each (SIGKILL still ends a worker).
     """
     parent = os.getppid() if parent is None else int(parent)
     _set_pdeathsig()
     if os.getppid() != parent:  # the parent is gone already (checked after prctl: no gap)
         os._exit(1)
-    if ignore_sigint:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in ignore:
+        signal.signal(sig, signal.SIG_IGN)
     threading.Thread(target=_watch, args=(parent, interval), name="die-with-parent", daemon=True).start()
