@@ -5,9 +5,8 @@ Fails on words that narrate the project's own development ("session 17", "shippe
 ("seed 000/001/002": the docs name them by their papers). Each hit is reported as ``file:line``.
 
 The checked roots are :data:`ROOTS` and, for code, :data:`CODE_ROOTS`.
-``src`` and ``tests`` are checked by :func:`test_no_history_language_in_code`, all but
-``src/hoikit/cli/``, the files of :data:`PENDING` and this file (whose patterns and examples would
-match themselves). A dated record of experiments (``docs/experiments.md``) may say what was tried
+``src`` and ``tests`` are checked by :func:`test_no_history_language_in_code`, all but this file
+(whose patterns and examples would match themselves). A dated record of experiments (``docs/experiments.md``) may say what was tried
 and how numbers evolved, but in dates and commands, never in these words.
 
 Run it on any file or folder, e.g. a file outside :data:`ROOTS`::
@@ -29,24 +28,11 @@ REPO = Path(__file__).resolve().parents[1]
 ROOTS = ("README.md", "docs", "benchmarks")
 
 #: Folders of code (relative to the repository root) whose text is checked, all but
-#: :data:`CODE_EXCLUDED` and :data:`PENDING`.
+#: :data:`CODE_EXCLUDED`.
 CODE_ROOTS = ("src", "tests")
 
-#: Folders and files under :data:`CODE_ROOTS` that are not checked: the CLI, and this file.
-CODE_EXCLUDED = ("src/hoikit/cli/", "tests/test_docs_language.py")
-
-#: Files still to be cleaned: once a file is clean, remove it from this tuple.
-PENDING = (
-    "src/hoikit/cli/da_pose.py",
-    "src/hoikit/cli/eval.py",
-    "src/hoikit/cli/main.py",
-    "src/hoikit/cli/predict.py",
-    "src/hoikit/cli/rgbd_recon.py",
-    "src/hoikit/cli/sparse_view.py",
-    "src/hoikit/cli/sparse_view_fit.py",
-    "src/hoikit/pipelines/sparse_view/fit_run.py",
-    "tests/train/test_cli.py",
-)
+#: Folders (ending in ``/``) and files under :data:`CODE_ROOTS` that are not checked: this file.
+CODE_EXCLUDED = ("tests/test_docs_language.py",)
 
 #: Case-insensitive patterns, each with the reason it is refused.
 PATTERNS: dict[str, str] = {
@@ -117,7 +103,7 @@ def test_no_history_language(root):
 
 def _checked_code(path: Path) -> bool:
     name = path.resolve().relative_to(REPO).as_posix()
-    return name not in PENDING and not any(name == x or (x.endswith("/") and name.startswith(x)) for x in CODE_EXCLUDED)
+    return not any(name == x or (x.endswith("/") and name.startswith(x)) for x in CODE_EXCLUDED)
 
 
 @pytest.mark.parametrize("root", CODE_ROOTS)

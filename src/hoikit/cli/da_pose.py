@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from ..pipelines.da_pose.api import DEFAULT_CONTEXT, load_net, photo_box, predict_photo
+from ._lock import writes_folder
 from .predict import _write_json, _write_png
 
 __all__ = ["add_eval_parser", "configure_predict"]
@@ -144,8 +145,8 @@ def add_eval_parser(sub) -> None:
     """Add ``da-pose`` to the ``hoikit eval`` subparsers."""
     from ..metrics.protocols import PROTOCOLS
 
-    p = sub.add_parser("da-pose", help="evaluate a da-pose checkpoint on a dataset folder (seed 000, Fig. 4 metrics)",
-                       description="Run seed 000's inference (Sec. 3.5) on a labelled dataset folder and score it: "
+    p = sub.add_parser("da-pose", help="evaluate a da-pose checkpoint on a dataset folder (Baek et al. CVPR 2020, Fig. 4 metrics)",
+                       description="Run Baek et al.'s inference (Sec. 3.5) on a labelled dataset folder and score it: "
                                    "3D PCK 20-50 mm and AUC, 2D PCK 0-30 px and AUC, mean and root-relative joint "
                                    "errors, fingertip variants; for the full model, without test-time refinement and "
                                    "for the initial mesh; binned by occlusion when the data has both hand masks. "
@@ -172,7 +173,7 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--report", type=int, default=4, metavar="N",
                    help="examples shown in report.html (default 4; 0: no report)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N (default auto)")
-    p.set_defaults(func=_eval)
+    p.set_defaults(func=writes_folder(_eval))
 
 
 # ----------------------------------------------------------------------------- predict
@@ -281,4 +282,4 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
     p.epilog = ("Writes <stem>_crop.png (the model input x), _x_prime.png, _x_dprime.png, _z.png, _overlay.png (the "
                 "skeleton on the photo, crop and bbox in yellow), _mesh.obj (camera frame, metres) and _joints.json "
                 "(2D in photo pixels, 3D in metres). Exit status 0, or 2 on an error.")
-    p.set_defaults(func=_predict)
+    p.set_defaults(func=writes_folder(_predict))

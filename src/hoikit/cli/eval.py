@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_parser", "load_arrays"]
 
 
@@ -185,7 +187,7 @@ def add_parser(sub) -> None:
     m.add_argument("--out", type=Path, default=Path("out/eval"), help="output folder (default: out/eval)")
     m.add_argument("--allow-open", action="store_true", help="accept open meshes (MANO) in the contact metrics")
     m.add_argument("--samples", type=int, default=30000, help="surface samples per mesh for Chamfer/F-score")
-    m.set_defaults(func=_metrics)
+    m.set_defaults(func=writes_folder(_metrics))
 
     c = es.add_parser("compare", help="paired differences of two evaluations on the same samples",
                       description="Per-sample paired differences A - B, with percentile-bootstrap intervals, of every "
@@ -207,7 +209,7 @@ def add_parser(sub) -> None:
     ab = es.add_parser("ablation", help="an ablation table: several variants against one base model",
                        description="Rows are variants, columns per-sample scores; each cell is the paired difference "
                                    "variant - base over the same samples with a percentile-bootstrap interval, bold "
-                                   "where it excludes 0 (the layout of seed 001's Tables 5-7). Name a model with "
+                                   "where it excludes 0 (the layout of the RGB-D method's Tables 5-7). Name a model with "
                                    "NAME=PATH, else it is named by its folder.")
     ab.add_argument("base", help="metrics.json (or its folder) of the base model, e.g. the full model: [NAME=]PATH")
     ab.add_argument("variants", nargs="+", help="metrics.json (or folder) of each variant: [NAME=]PATH")

@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+from ._lock import writes_folder
+
 __all__ = ["add_parser", "add_predictor", "predict_hand", "parse_K", "parse_bbox", "IMAGE_SUFFIXES"]
 
 #: File suffixes taken as images in ``--dir`` mode.
@@ -317,7 +319,7 @@ def _configure_hand(h: argparse.ArgumentParser) -> None:
     h.add_argument("--max-hands", type=int, default=2, help="at most this many hands per image (default 2)")
     h.add_argument("--fov", type=float, default=None, help="horizontal field of view (degrees) when --K is not given (default 65)")
     h.add_argument("--quiet", action="store_true", help="no progress bar")
-    h.set_defaults(func=_hand)
+    h.set_defaults(func=writes_folder(_hand))
 
 
 add_predictor("hand", "3D hand meshes from photos: MediaPipe keypoints + HandModel fit", _configure_hand)
@@ -329,7 +331,7 @@ def _configure_da_pose(p: argparse.ArgumentParser) -> None:
     configure_predict(p)
 
 
-add_predictor("da-pose", "seed 000's domain-adapted 3D hand pose and mesh from a photo (a trained checkpoint)",
+add_predictor("da-pose", "Baek et al.'s domain-adapted 3D hand pose and mesh from a photo (a trained checkpoint)",
               _configure_da_pose)
 
 
@@ -339,7 +341,7 @@ def _configure_rgbd_recon(p: argparse.ArgumentParser) -> None:
     configure_predict(p)
 
 
-add_predictor("rgbd-recon", "seed 001's hand and object meshes, joints and box from an RGB-D frame (a trained checkpoint)",
+add_predictor("rgbd-recon", "the Sensors 2026 RGB-D method's hand and object meshes, joints and box from an RGB-D frame (a trained checkpoint)",
               _configure_rgbd_recon)
 
 

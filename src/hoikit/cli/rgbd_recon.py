@@ -1,4 +1,4 @@
-"""``hoikit predict rgbd-recon`` and ``hoikit eval rgbd-recon``: seed 001's model on an RGB-D frame
+"""``hoikit predict rgbd-recon`` and ``hoikit eval rgbd-recon``: the Sensors 2026 RGB-D method on an RGB-D frame
 or on a labelled dataset folder.
 
     hoikit predict rgbd-recon --rgb frame.png --depth frame_depth.png --K 615,615,320,240 --ckpt C --out out/pred
@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..pipelines.rgbd_recon.api import RGBDReconModel, check_inputs, load_depth, load_net, load_rgb, prepare_inputs
+from ._lock import writes_folder
 
 __all__ = ["configure_predict", "run_predict", "add_eval_parser", "write_outputs"]
 
@@ -121,7 +122,7 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dense", action="store_true", help="evaluate the SDF on the full grid (default: coarse-to-fine)")
     p.add_argument("--no-sdf", action="store_true", help="write the GCN meshes only (skip marching cubes)")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default cpu)")
-    p.set_defaults(func=run_predict)
+    p.set_defaults(func=writes_folder(run_predict))
 
 
 # ----------------------------------------------------------------------------- eval
@@ -276,8 +277,8 @@ def _write_report(out: Path, inputs, preds, gts, results, args, step: int, n: in
 
 def add_eval_parser(sub) -> None:
     """Add ``rgbd-recon`` to the ``hoikit eval`` subparsers."""
-    p = sub.add_parser("rgbd-recon", help="evaluate an rgbd-recon checkpoint on a dataset folder (seed 001, Tables 2-4)",
-                       description="Run seed 001's model on every sample of a labelled RGB-D folder (hoikit data generate "
+    p = sub.add_parser("rgbd-recon", help="evaluate an rgbd-recon checkpoint on a dataset folder (Sensors 2026 RGB-D method, Tables 2-4)",
+                       description="Run the RGB-D method's model on every sample of a labelled RGB-D folder (hoikit data generate "
                                    "--preset rgbd) and score its GCN and SDF meshes: CDh, Fh@1, Fh@5, CDo, Fo@5, Fo@10, "
                                    "Eh, Eo, Cr, Pd, Iv. Prints a table and writes metrics.json (per-frame scores, and each frame's "
                                    "occluded_joints / hidden_joints for `hoikit eval compare --where`, and the fusion's rgb_weight; "
@@ -295,4 +296,4 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default cpu)")
     p.add_argument("--report", type=int, default=0, metavar="N",
                    help="also write report.html showing the first N samples (meshes in 3D, contact maps; default 0: none)")
-    p.set_defaults(func=_eval)
+    p.set_defaults(func=writes_folder(_eval))

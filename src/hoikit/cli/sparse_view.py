@@ -24,6 +24,7 @@ import math
 from pathlib import Path
 
 from ..pipelines.sparse_view.api import load_models, read_cameras, read_pose, turntable_count
+from ._lock import writes_folder
 
 __all__ = ["add_render_parser", "run_render"]
 
@@ -88,12 +89,12 @@ def write_render_report(out: Path, models: list[str], camera: str, H: int, W: in
             f"<figcaption>the views as an animation ({camera})</figcaption></figure>")
     sections = [Section("Novel views", [Text(f"models {', '.join(models)}; cameras {camera}; {H}x{W} per view."),
                                         Text(anim, raw=True), Image(out / "strip.png", "every view")])]
-    return write_report(out / "report.html", sections, title="hoikit render sparse-view (seed 002)")
+    return write_report(out / "report.html", sections, title="hoikit render sparse-view (Qu et al. ICCV 2023)")
 
 
 def add_render_parser(sub) -> None:
     """Add ``sparse-view`` to a ``hoikit render`` command's subparsers."""
-    p = sub.add_parser("sparse-view", help="render trained seed 002 hand / object models for a pose",
+    p = sub.add_parser("sparse-view", help="render trained Qu et al. (ICCV 2023) hand / object models for a pose",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", action="append", required=True, help="checkpoint of `hoikit train sparse-view`, or shipped:hand / shipped:object "
                                                                    "(the models hoikit ships); repeat for hand + object")
@@ -106,4 +107,4 @@ def add_render_parser(sub) -> None:
     p.add_argument("--background", type=float, default=0.0, help="grey level behind the models (default 0: black)")
     p.add_argument("--threads", type=int, default=1, help="CPU threads (default 1)")
     p.add_argument("--out", type=Path, default=Path("out/render_sparse_view"), help="output folder")
-    p.set_defaults(func=run_render)
+    p.set_defaults(func=writes_folder(run_render))

@@ -1,9 +1,11 @@
-"""``hoikit fit sparse-view``: seed 002's online pose fitting of a multi-view frame or sequence."""
+"""``hoikit fit sparse-view``: Qu et al.'s (ICCV 2023) online pose fitting of a multi-view frame or sequence."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from ._lock import writes_folder
 
 __all__ = ["add_fit_parser", "run", "write_fit_report"]
 
@@ -16,7 +18,7 @@ def run(args: argparse.Namespace) -> int:
                     window_repeats=args.window_repeats, window_steps=args.window_steps)
     if args.no_interaction:
         fit.w_contact = fit.w_penetration = 0.0
-    if args.no_video_losses:  # the same sliding windows, without seed 002 A.7's two video terms
+    if args.no_video_losses:  # the same sliding windows, without Qu et al.'s A.7 two video terms
         fit.w_smooth = fit.w_stable = 0.0
     frames = None
     if args.frames is not None:
@@ -67,8 +69,8 @@ def write_fit_report(out: Path, metrics: dict) -> Path:
 
 def add_fit_parser(sub) -> None:
     """Add ``sparse-view`` to the ``fit`` command's subparsers ``sub``."""
-    p = sub.add_parser("sparse-view", help="fit hand and object poses to sparse calibrated views (seed 002)",
-                       description="Online stage of seed 002: fit the hand (36 parameters) and object (9) poses of a "
+    p = sub.add_parser("sparse-view", help="fit hand and object poses to sparse calibrated views (Qu et al. ICCV 2023)",
+                       description="Online stage of Qu et al. (ICCV 2023): fit the hand (36 parameters) and object (9) poses of a "
                                    "multiview frame, or a sequence with --video, to 3 of its views; score pose errors, "
                                    "held-out-view PSNR/SSIM and contact before and after.")
     p.add_argument("--data", type=Path, required=True, help="dataset directory (preset multiview, or sequence with --video)")
@@ -77,7 +79,7 @@ def add_fit_parser(sub) -> None:
     p.add_argument("--model", default="analytic",
                    help="'analytic' (capsule hand + the object's mesh, default) or a sparse_view hand checkpoint")
     p.add_argument("--method", choices=("scene", "mesh-silhouette"), default="scene",
-                   help="'scene': fit the hand / object fields (default); 'mesh-silhouette': seed 002's parametric "
+                   help="'scene': fit the hand / object fields (default); 'mesh-silhouette': Qu et al.'s parametric "
                         "baseline (the HandModel mesh and the object's mesh against the fitting views' masks)")
     p.add_argument("--object-model", default=None, help="sparse_view object checkpoint (with a hand checkpoint as --model)")
     p.add_argument("--index", type=int, default=0,
@@ -106,4 +108,4 @@ def add_fit_parser(sub) -> None:
                    help="render fit_strip.png's views at 1/N of the image size (N^2 fewer rays; default 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the ray draws")
-    p.set_defaults(func=run)
+    p.set_defaults(func=writes_folder(run))

@@ -42,8 +42,11 @@ class TrainConfig:
     """``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``; DDP ranks use ``cuda:LOCAL_RANK``."""
     precision: str = "fp32"
     """``fp32``; ``bf16`` autocast (CPU or CUDA); ``fp16`` autocast with a gradient scaler (CUDA only)."""
-    deterministic: bool = False
-    """Ask torch for deterministic kernels (``torch.use_deterministic_algorithms``, warn-only)."""
+    deterministic: bool = True
+    """Train with torch's deterministic kernels (``torch.use_deterministic_algorithms``, warn-only),
+    so two runs of one config, and a resumed run, are bit-identical on the same machine and thread
+    count (without them, ops that accumulate in parallel differ from run to run). Their CPU cost is
+    small (``benchmarks/bm_deterministic.py``); false: the default kernels."""
     optimizer: str = "adamw"
     """Optimiser of every optimiser group the pipeline declares: ``adamw``, ``adam`` or ``sgd``."""
     lr: float = 1e-3
@@ -94,7 +97,12 @@ class TrainConfig:
     out_dir: str = "out/train"
     """Output folder: ``log.jsonl``, ``config.json``, ``checkpoints/``, ``tb/``, ``eval/`` (per-sample scores)."""
     resume: str = ""
-    """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run)."""
+    """Checkpoint to resume from: a path, or ``last`` for the newest one in ``out_dir`` (empty: fresh run).
+    The run continues exactly, bit-identical to one never stopped, given ``deterministic`` (the
+    default), the same thread count, and ``num_workers=0`` or datasets that draw no random numbers."""
+    overwrite: bool = False
+    """A fresh run into an ``out_dir`` that holds a run deletes that run's checkpoints, log, config,
+    evaluations and TensorBoard events first (without it such a run is refused)."""
     branch: bool = False
     """With ``resume``: continue that checkpoint's run (weights, optimisers, data order, RNG) under
     changed settings, into a fresh ``out_dir``: an ablation branched from a shared warm-up. The
@@ -127,6 +135,9 @@ class TrainConfig:
                              f"grad_clip={self.grad_clip}, min_lr_ratio={self.min_lr_ratio}")
         if self.branch and not self.resume:
             raise ValueError("branch=true needs resume=CHECKPOINT (the run to branch from)")
+        if self.overwrite and self.resume and not self.branch:
+            raise ValueError("overwrite=true starts afresh and deletes the run in out_dir; it cannot resume it "
+                             f"(resume={self.resume!r})")
         if self.pipeline is not None and not dataclasses.is_dataclass(self.pipeline):
             raise ValueError(f"pipeline must be a dataclass instance or None, got {type(self.pipeline).__name__}")
 
@@ -136,6 +147,7 @@ class TrainConfig:
 RESUME_FREE_FIELDS = frozenset({
     "device", "steps", "epochs", "eval_every", "eval_batch_size", "checkpoint_every", "keep_checkpoints",
     "log_every", "progress", "tensorboard", "out_dir", "resume", "branch", "num_workers", "deterministic",
+    "overwrite",
 })
 
 

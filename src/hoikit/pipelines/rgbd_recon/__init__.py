@@ -1,4 +1,4 @@
-"""RGB-D hand-object reconstruction with adaptive fusion, graph convolutions, mutual attention and SDF decoders.
+"""Sensors 2026: RGB-D hand-object reconstruction with adaptive fusion, graph convolutions, mutual attention and SDF decoders.
 
 The Sensors 2026 RGB-D paper, "Graph-based and multi-stage constraints for hand–object
 reconstruction from a single RGB-D image": an RGB-D crop goes through adaptive feature fusion, 2D/3D

@@ -1,6 +1,6 @@
 """End-to-end online fitting of a dataset frame or sequence (backs ``hoikit fit sparse-view``).
 
-For a frame: split its views into 3 fitting views and held-out views (seed 002 B.1), initialise
+For a frame: split its views into 3 fitting views and held-out views (Qu et al., ICCV 2023, B.1), initialise
 (noisy ground truth, or MediaPipe keypoints with ``init="detect"``), fit (:func:`.fit.fit_frame`),
 and score before and after: pose errors, PSNR / SSIM of the held-out views, contact metrics of
 the scene's meshes. For a sequence (``video=True``): the same per frame, :func:`.video.fit_video`
@@ -8,7 +8,7 @@ over the frames, plus jitter and contact-region stability. Writes ``poses.json``
 ``metrics.json`` and ``fit_strip.png`` (rows: observed, initial render, fitted render of every
 fitting view and of one held-out view).
 
-``method="mesh-silhouette"`` fits seed 002's parametric baseline instead
+``method="mesh-silhouette"`` fits Qu et al.'s parametric baseline instead
 (:func:`.baselines.fit_mesh_silhouette`: the HandModel mesh and the object's ground-truth mesh
 against the masks of the fitting views) and scores the pose errors and the contact metrics of
 those two meshes. It renders no colour, so it has no held-out PSNR and writes no strip.
@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from ...data.checks import check_output_dir
 from ...geometry import crop_intrinsics
+from ...jobs import FolderLock
 from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
 from .fit_eval import (contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors,
@@ -59,7 +60,7 @@ class FitRunConfig:
     object_model: str | None = None
     """Object checkpoint of the sparse_view pipeline (with a hand checkpoint in ``model``)."""
     method: str = "scene"
-    """'scene' (seed 002's fitting with the neural or analytic fields) or 'mesh-silhouette' (its
+    """'scene' (Qu et al.'s fitting with the neural or analytic fields) or 'mesh-silhouette' (its
     parametric-model baseline, single frames)."""
     init: str = "noisy"
     """'noisy' (ground truth + noise) or 'detect' (MediaPipe keypoints of the fitting views)."""
@@ -187,6 +188,9 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
     ``progress`` draws a progress bar of the optimisation on stderr and says when the (slower, with
     neural models) scoring of the frames starts.
 
+    ``out`` is locked while it is written (:class:`hoikit.jobs.FolderLock`): a second job on it is
+    refused, naming this one.
+
     Returns:
         the metrics written to ``metrics.json``.
     """
@@ -199,6 +203,11 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
         raise ValueError(f"--object-model {cfg.object_model}: used only with a neural hand checkpoint as --model "
                          "(method 'scene'); fix: pass --model HAND_CHECKPOINT too, or drop --object-model")
     out = check_output_dir(out, "--out")  # made when the results are written: a failed fit leaves nothing
+    with FolderLock(out):
+        return _run_fit(data, out, cfg, progress)
+
+
+def _run_fit(data, out: Path, cfg: FitRunConfig, progress: bool) -> dict:
     if cfg.method == "mesh-silhouette":
         return _run_mesh_baseline(data, out, cfg)
     if cfg.video:
@@ -295,7 +304,7 @@ def run_fit(data, out, cfg: FitRunConfig | None = None, progress: bool = False) 
 
 
 def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
-    """:func:`run_fit` with seed 002's parametric baseline (module docstring)."""
+    """:func:`run_fit` with Qu et al.'s parametric baseline (module docstring)."""
     from ...hand import HandModel
     from .baselines import MeshFitConfig, fit_mesh_silhouette, hand_model_from_joints
 
