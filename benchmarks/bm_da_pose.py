@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import median_seconds  # noqa: E402
 
 from hoikit.pipelines.da_pose import (  # noqa: E402
-    CONFIG_PRESETS, REFINEMENTS, DAPosePipeline, RandomHOIDataset, collate, infer,
+    PRESETS, REFINEMENTS, DAPosePipeline, RandomHOIDataset, collate, infer,
 )
 from hoikit.pipelines.da_pose.pipeline import GENERATOR_LOSSES  # noqa: E402
 from hoikit.train import StepContext  # noqa: E402
@@ -50,7 +50,7 @@ def bench(preset: str, batch: int, repeats: int, device: str = "cpu", train: boo
     of the generator side) on ``device``; ``changes`` replace fields of the preset's config."""
     torch.manual_seed(0)
     dev = torch.device(device)
-    cfg = CONFIG_PRESETS[preset]().replace(**changes)
+    cfg = PRESETS[preset]["pipeline"].replace(**changes)
     pipe = DAPosePipeline(cfg)
     for m in pipe.modules().values():
         m.to(dev)
@@ -88,7 +88,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--batch", type=int, default=8, help="training batch (default 8)")
-    ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(CONFIG_PRESETS))
+    ap.add_argument("--presets", nargs="+", default=["cpu", "paper"], choices=sorted(PRESETS))
     ap.add_argument("--silhouette", action="store_true", help="also time training with the silhouette term")
     ap.add_argument("--twin", action="store_true", help="also time training with the twin term (w_twin=1)")
     ap.add_argument("--refinements", nargs="+", default=None, choices=sorted(REFINEMENTS),
@@ -105,7 +105,7 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for name in args.presets:
         ref, noref, ips, n_par = bench(name, args.batch, args.repeats, args.device)
-        c = CONFIG_PRESETS[name]()
+        c = PRESETS[name]["pipeline"]
         print(f"| {name} | {c.image_size}x{c.image_size} | {n_par / 1e6:.1f} | {ref:.0f} | {c.refine_steps} | {noref:.0f} | "
               f"{(ref - noref) / ref:.0%} | {ips:.2f} |", flush=True)
         for r in args.refinements or ():

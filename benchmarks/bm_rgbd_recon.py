@@ -145,7 +145,7 @@ def _rss_mb() -> float:
 
 def network(res: int, presets: list[str], device: str) -> None:
     # ---- the rgbd_recon network (engineer A's model): imported, not edited -------------------
-    from hoikit.pipelines.rgbd_recon.config import CONFIG_PRESETS
+    from hoikit.pipelines.rgbd_recon import PRESETS
     from hoikit.pipelines.rgbd_recon.evaluate import sdf_bounds
     from hoikit.pipelines.rgbd_recon.flops import count_parameters
     from hoikit.pipelines.rgbd_recon.model import RGBDReconNet
@@ -156,7 +156,7 @@ def network(res: int, presets: list[str], device: str) -> None:
           f"{'c2f evals':>10} {'c2f s':>7} {'dense s (extrap.)':>18}")
     for name in presets:
         torch.manual_seed(0)
-        cfg = CONFIG_PRESETS[name]()
+        cfg = PRESETS[name]["pipeline"]
         net = RGBDReconNet(cfg).to(dev).eval()
         S = cfg.image_size
         K = torch.tensor([[[1.2 * S, 0, S / 2], [0, 1.2 * S, S / 2], [0, 0, 1]]], device=dev)
@@ -245,7 +245,7 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
 def train_step(presets: list[str], batch: int, reps: int, device: str) -> None:
     from hoikit.data.synth.generate import generate
     from hoikit.pipelines.rgbd_recon.batch import RGBDDataset, collate, prepare_batch
-    from hoikit.pipelines.rgbd_recon.config import CONFIG_PRESETS
+    from hoikit.pipelines.rgbd_recon import PRESETS
     from hoikit.pipelines.rgbd_recon.model import RGBDReconNet
     from hoikit.pipelines.rgbd_recon.pipeline import compute_losses
 
@@ -259,7 +259,7 @@ def train_step(presets: list[str], batch: int, reps: int, device: str) -> None:
     print(f"  {'preset':<9} {'size':>5} {'one decoder s':>14} {'both decoders s':>16} {'ratio':>6}")
     for name in presets:
         torch.manual_seed(0)
-        cfg = CONFIG_PRESETS[name]()
+        cfg = PRESETS[name]["pipeline"]
         net = RGBDReconNet(cfg).to(dev).train()
         g = torch.Generator().manual_seed(0)
         b = prepare_batch(raw, cfg.image_size, cfg.sdf_points, generator=g)

@@ -143,10 +143,10 @@ def analytic_rows(size, repeats, device, dense_ns=(16, 32, 64, 128, 256)):
 
 def neural_rows(size, n_rays, device):
     from hoikit.hand.kinematics import joints_to_params
-    from hoikit.pipelines.sparse_view import CONFIG_PRESETS, HOIScene, HandPose, ObjectPose, build_scene
+    from hoikit.pipelines.sparse_view import PRESETS, HOIScene, HandPose, ObjectPose, build_scene
 
     torch.manual_seed(0)
-    cfg = CONFIG_PRESETS["cpu"]()
+    cfg = PRESETS["cpu"]["pipeline"]
     hand = build_scene(cfg, "hand").hand
     obj = build_scene(cfg, "object", torch.tensor([[-0.03] * 3, [0.03] * 3]), 0.03).obj
     scene = HOIScene(hand, obj).to(device).eval()

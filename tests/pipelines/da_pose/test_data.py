@@ -114,11 +114,11 @@ def test_two_balanced_steps_on_generated_data(tmp_path, folders):
 def test_fitted_camera_prior_puts_the_anchor_at_the_true_depth(folders):
     """With hand_extent_m = implied_hand_extent of a sample, p = 0 places that sample's anchor joint
     (middle MCP) exactly at its labelled depth; the fit over a folder is the median of those."""
-    from hoikit.pipelines.da_pose import CONFIG_PRESETS, DAPoseNet, fit_hand_extent, implied_hand_extent
+    from hoikit.pipelines.da_pose import PRESETS, DAPoseNet, fit_hand_extent, implied_hand_extent
     from hoikit.pipelines.da_pose.model import ANCHOR_JOINT
 
     ds = DomainDataset(folders["hand"], "hand", 64)
-    cfg = CONFIG_PRESETS["cpu-tiny"]()
+    cfg = PRESETS["cpu-tiny"]["pipeline"].replace()
     per = []
     for i in range(len(ds)):
         s = ds[i]

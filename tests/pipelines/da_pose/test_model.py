@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from hoikit.geometry import intrinsics_from_fov, project
-from hoikit.pipelines.da_pose import CONFIG_PRESETS, DAPoseConfig, DAPoseNet, DAPosePipeline, ParamLayout, build_discriminators
+from hoikit.pipelines.da_pose import PRESETS, DAPoseConfig, DAPoseNet, DAPosePipeline, ParamLayout, build_discriminators
 from hoikit.pipelines.da_pose.model import ANCHOR_JOINT
 
 from .helpers import ctx
@@ -41,7 +41,7 @@ def test_decode_zero_params_is_centred_in_front_of_camera():
 
 @pytest.mark.parametrize("name", ["cpu-tiny", "cpu"])
 def test_full_pass_shapes(name):
-    cfg = CONFIG_PRESETS[name]()
+    cfg = PRESETS[name]["pipeline"].replace()
     S, s = cfg.image_size, cfg.image_size // 8
     net = DAPoseNet(cfg)
     with torch.no_grad():
@@ -57,7 +57,7 @@ def test_full_pass_shapes(name):
 
 
 def test_paper_preset_maps_at_256():
-    cfg = CONFIG_PRESETS["paper"]()
+    cfg = PRESETS["paper"]["pipeline"].replace()
     assert (cfg.image_size, cfg.feature_channels, cfg.cpm_stages, cfg.cpm_kernel, cfg.map_size) == (256, 128, 3, 7, 32)
     net = DAPoseNet(cfg)
     with torch.no_grad():

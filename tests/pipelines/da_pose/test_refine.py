@@ -175,10 +175,10 @@ def test_refinement_settings_are_validated():
     assert DAPoseConfig().refine_optimizer == "gd" and not DAPoseConfig().refine_confidence  # the paper's Eq. 6
     for rec in REFINEMENTS.values():
         DAPoseConfig(**rec)  # every recipe is a valid config
-    from hoikit.pipelines.da_pose import CONFIG_PRESETS
+    from hoikit.pipelines.da_pose import PRESETS
 
     # the trained cpu preset refines with Adam; the paper preset keeps Eq. 6
-    cpu, paper = CONFIG_PRESETS["cpu"](), CONFIG_PRESETS["paper"]()
+    cpu, paper = PRESETS["cpu"]["pipeline"].replace(), PRESETS["paper"]["pipeline"].replace()
     assert all(getattr(cpu, k) == v for k, v in REFINEMENTS["adam"].items())
     assert all(getattr(paper, k) == v for k, v in REFINEMENTS["eq6"].items())
 

@@ -6,7 +6,7 @@ import torch
 from hoikit.geometry import axis_angle_to_matrix
 from hoikit.hand import HandModel
 from hoikit.pipelines.rgbd_recon import (
-    CONFIG_PRESETS, NUM_NODES, RGBDReconConfig, RGBDReconNet, box_trilinear, count_macs, count_parameters,
+    PRESETS, NUM_NODES, RGBDReconConfig, RGBDReconNet, box_trilinear, count_macs, count_parameters,
     hand_point_features, soft_argmax, normalize_depth, occlusion_weight, pixel_occlusion_weight, reference_depth,
     sample_at, sparse_edges,
 )
@@ -305,7 +305,7 @@ def test_mac_counter_on_known_layers():
 
 def test_paper_mesh_network_size_matches_table1():
     """The paper preset's dense-mesh network has about Table 1's 9.59 M parameters (within 5 %)."""
-    net = RGBDReconNet(CONFIG_PRESETS["paper"]())
+    net = RGBDReconNet(PRESETS["paper"]["pipeline"].replace())
     n = count_parameters(net.mesh)
     assert abs(n - 9.59e6) / 9.59e6 < 0.05, n
     assert math.isclose(count_parameters(net), sum(p.numel() for p in net.parameters()))

@@ -6,7 +6,7 @@ shared trainer (``hoikit.train.registry.discover``) as ``da_pose``.
 """
 
 from .batch import HAND, HOI, PAIRED, DABatch, collate, prepare_batch, to_sample
-from .config import CONFIG_PRESETS, MEAN_ORIENTATION, DAPoseConfig
+from .config import _MODEL_PRESETS, MEAN_ORIENTATION, DAPoseConfig
 from .losses import (
     DiscriminatorLosses, GeneratorLosses, discriminator_losses, discriminator_terms, generator_adversarial,
     aligned_pose_loss, generator_losses, heatmap_loss, heatmap_targets, image_l1, masked_mean, pose_loss, silhouette_terms,
@@ -31,18 +31,18 @@ from .api import (
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=4, lr=1e-3, device="cpu", progress=False, out_dir="out/da_pose/cpu-tiny",
-                     pipeline=CONFIG_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
+                     pipeline=_MODEL_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
     "cpu": dict(steps=4000, batch_size=8, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, grad_clip=10.0, device="cpu",
                 eval_every=1000, checkpoint_every=500, log_every=20, out_dir="out/da_pose/cpu",
-                pipeline=CONFIG_PRESETS["cpu"]()),
+                pipeline=_MODEL_PRESETS["cpu"]()),
     "paper": dict(steps=150000, batch_size=32, lr=1e-4, schedule="step", lr_milestones=(100000,), grad_clip=10.0,
                   device="auto", eval_every=5000, checkpoint_every=5000, log_every=50, out_dir="out/da_pose/paper",
-                  pipeline=CONFIG_PRESETS["paper"]()),
+                  pipeline=_MODEL_PRESETS["paper"]()),
 }
 
 __all__ = [
     "PRESETS", "make_pipeline", "DAPosePipeline", "PhaseSpec", "resolve_dataset",
-    "DAPoseConfig", "CONFIG_PRESETS", "MEAN_ORIENTATION",
+    "DAPoseConfig", "MEAN_ORIENTATION",
     "DAPoseNet", "DAPoseOutput", "HandMesh", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer",
     "HandImageGenerator", "ParamLayout", "build_discriminators",
     "HAND", "HOI", "PAIRED", "DABatch", "prepare_batch", "collate", "to_sample",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from ...nn.conv import NORMS
 
-__all__ = ["DAPoseConfig", "CONFIG_PRESETS", "MEAN_ORIENTATION"]
+__all__ = ["DAPoseConfig", "MEAN_ORIENTATION"]
 
 #: Axis-angle of the default mean global rotation: the built-in right hand (template: fingers +X,
 #: back of the hand +Y, thumb -Z) turned to show its back to the camera with the fingers up the
@@ -354,6 +354,6 @@ def _paper() -> DAPoseConfig:
     )
 
 
-#: Model configs of the named presets (the trainer presets, with batch sizes and steps, are
-#: :data:`hoikit.pipelines.da_pose.PRESETS`).
-CONFIG_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "paper": _paper}
+# The model configs of the named presets; the one public table is :data:`hoikit.pipelines.da_pose.PRESETS`
+# (the trainer fields, with this config as ``pipeline``).
+_MODEL_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "paper": _paper}

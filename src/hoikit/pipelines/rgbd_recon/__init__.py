@@ -9,7 +9,7 @@ it with the shared trainer (``hoikit.train.registry.discover``) as ``rgbd-recon`
 
 from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, object_occluded_joints, prepare_batch, rotate_batch
 from .canonical import canonical_object_box, canonical_object_labels, object_view_frame
-from .config import CONFIG_PRESETS, INPUT_MODES, OCCLUSION_LABELS, OCCLUSION_MASKS, RGBDReconConfig
+from .config import _MODEL_PRESETS, INPUT_MODES, OCCLUSION_LABELS, OCCLUSION_MASKS, RGBDReconConfig
 from .evaluate import (
     Reconstruction, ReconMetrics, evaluate_reconstructions, ground_truth_from_sample, metric_table, mesh_sdf,
     reconstructions_from_output, sample_metrics,
@@ -30,20 +30,20 @@ from .scm import SDFContext, SDFDecoder, SurfaceConstraintModule, hand_point_fea
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=2, lr=1e-3, optimizer="adam", device="cpu", progress=False,
-                     out_dir="out/rgbd_recon/cpu-tiny", pipeline=CONFIG_PRESETS["cpu-tiny"]()),
+                     out_dir="out/rgbd_recon/cpu-tiny", pipeline=_MODEL_PRESETS["cpu-tiny"]()),
     "cpu": dict(steps=6000, batch_size=8, lr=5e-4, optimizer="adam", schedule="cosine", min_lr_ratio=0.05,
                 grad_clip=10.0, device="cpu", eval_every=1000, checkpoint_every=250, log_every=20,
-                out_dir="out/rgbd_recon/cpu", pipeline=CONFIG_PRESETS["cpu"]()),
+                out_dir="out/rgbd_recon/cpu", pipeline=_MODEL_PRESETS["cpu"]()),
     "paper": dict(steps=200000, batch_size=32, lr=1e-4, optimizer="adam", schedule="step", lr_milestones=(150000,),
                   lr_gamma=0.5, grad_clip=10.0, device="auto", eval_every=5000, checkpoint_every=5000, log_every=50,
-                  out_dir="out/rgbd_recon/paper", pipeline=CONFIG_PRESETS["paper"]()),
+                  out_dir="out/rgbd_recon/paper", pipeline=_MODEL_PRESETS["paper"]()),
 }
 
 from .api import RGBDPrediction, RGBDReconModel, check_inputs, load, load_depth, load_net, load_rgb, prepare_inputs
 
 __all__ = [
     "PRESETS", "make_pipeline", "RGBDReconPipeline", "PhaseSpec", "resolve_dataset", "compute_losses",
-    "RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS",
+    "RGBDReconConfig", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS",
     "RGBDReconNet", "RGBDReconOutput", "SDFValues",
     "AdaptiveFusion", "FusionOutput", "occlusion_weight", "pixel_occlusion_weight", "reference_depth", "normalize_depth", "sample_at",
     "SparsePoseNet", "SparsePose", "sparse_edges", "soft_argmax", "NUM_HAND", "NUM_CORNERS", "NUM_NODES",

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from ...nn.conv import NORMS
 
-__all__ = ["RGBDReconConfig", "CONFIG_PRESETS", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS"]
+__all__ = ["RGBDReconConfig", "INPUT_MODES", "OCCLUSION_MASKS", "OCCLUSION_LABELS"]
 
 #: Input variants of the RGB-D paper's Table 6: RGB only, depth only, RGB-D with plain fusion, RGB-D
 #: with the adaptive feature fusion (spatial attention + occlusion soft mask; the full model).
@@ -252,6 +252,6 @@ def _paper() -> RGBDReconConfig:
     )
 
 
-#: Model configs of the named presets (the trainer presets, with batch sizes and steps, are
-#: :data:`hoikit.pipelines.rgbd_recon.PRESETS`).
-CONFIG_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "paper": _paper}
+# The model configs of the named presets; the one public table is :data:`hoikit.pipelines.rgbd_recon.PRESETS`
+# (the trainer fields, with this config as ``pipeline``).
+_MODEL_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "paper": _paper}

@@ -7,7 +7,7 @@ with the shared trainer (``hoikit.train.registry.discover``) as ``sparse_view``.
 (:func:`fit_video`) with a trained :class:`HOIScene` or the analytic :class:`AnalyticHOIScene`.
 """
 
-from .config import CONFIG_PRESETS, SparseViewConfig
+from .config import _MODEL_PRESETS, SparseViewConfig
 from .embedding import BoneEmbedding, bone_embedding, embedding_dim, posed_kinematics, soft_cutoff
 from .fields import ColourMLP, DensityHandField, FieldOutput, HandField, ObjectField, ShapeMLP
 from .offline_data import RayTable, ViewSet, cam_to_world, load_views
@@ -25,21 +25,21 @@ from .views import ObservedViews, choose_fit_views, load_frame, load_sequence, s
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=64, lr=1e-3, device="cpu", progress=False, out_dir="out/sparse_view/cpu-tiny",
-                     pipeline=CONFIG_PRESETS["cpu-tiny"]()),
+                     pipeline=_MODEL_PRESETS["cpu-tiny"]()),
     # about an hour on a (shared) CPU core: ~3 s per step of 384 rays
     "cpu": dict(steps=1200, batch_size=384, lr=2e-3, schedule="cosine", min_lr_ratio=0.05, warmup_steps=100, grad_clip=1.0,
                 device="cpu", eval_every=200, checkpoint_every=200, log_every=20, out_dir="out/sparse_view/cpu",
-                pipeline=CONFIG_PRESETS["cpu"]()),
+                pipeline=_MODEL_PRESETS["cpu"]()),
     "paper": dict(steps=300_000, batch_size=512, lr=5e-4, schedule="cosine", min_lr_ratio=0.05, warmup_steps=5000,
                   device="auto", eval_every=10_000, checkpoint_every=10_000, log_every=100, out_dir="out/sparse_view/paper",
-                  pipeline=CONFIG_PRESETS["paper"]()),
+                  pipeline=_MODEL_PRESETS["paper"]()),
 }
 
 from .api import load_models, read_cameras, read_pose, turntable_cameras, turntable_count
 
 __all__ = [
     "load_models", "read_pose", "read_cameras", "turntable_cameras", "turntable_count",
-    "PRESETS", "make_pipeline", "SparseViewPipeline", "SparseViewConfig", "CONFIG_PRESETS", "PhaseSpec", "PoseOffsets",
+    "PRESETS", "make_pipeline", "SparseViewPipeline", "SparseViewConfig", "PhaseSpec", "PoseOffsets",
     "build_scene", "load_scene",
     "BoneEmbedding", "bone_embedding", "embedding_dim", "posed_kinematics", "soft_cutoff",
     "FieldOutput", "ShapeMLP", "ColourMLP", "HandField", "ObjectField", "DensityHandField",

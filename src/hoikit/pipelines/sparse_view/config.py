@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-__all__ = ["SparseViewConfig", "CONFIG_PRESETS"]
+__all__ = ["SparseViewConfig"]
 
 
 @dataclass
@@ -111,7 +111,9 @@ class SparseViewConfig:
         self.samples, self.eval_views = tuple(self.samples), tuple(self.eval_views)
 
 
-CONFIG_PRESETS = {
+# The model configs of the named presets; the one public table is :data:`hoikit.pipelines.sparse_view.PRESETS`
+# (the trainer fields, with this config as ``pipeline``).
+_MODEL_PRESETS = {
     "cpu-tiny": lambda: SparseViewConfig(),
     "cpu": lambda: SparseViewConfig(width=64, depth=4, colour_width=64, colour_depth=3, feature_dim=32, n_freq_v=4,
                                     n_freq_r=2, n_freq_x=6, n_samples=24, n_importance=24, up_steps=2, image_size=96),
