@@ -103,7 +103,7 @@ def main() -> None:
     synthesize_grasp(random_object(10**6), 0, hand=hands["right"])  # warm-up: hand look-ups, imports
 
     grid_ms, cold_ms, wall, cpu = [], [], [], []
-    per_type, per_family, total = {}, {}, GraspStats()
+    per_family, total = {}, GraspStats()
     for i, obj in enumerate(objs):
         obj.sdf(np.zeros((1, 3)))  # the object's own AABB tree (shared with the exact checks)
         t0 = time.perf_counter()

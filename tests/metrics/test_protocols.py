@@ -8,7 +8,7 @@ import trimesh
 
 from hoikit.cli.main import main
 from hoikit.geometry import axis_angle_to_matrix
-from hoikit.hand import HandModel, named_pose
+from hoikit.hand import HandModel
 from hoikit.metrics import evaluate
 
 

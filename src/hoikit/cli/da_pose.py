@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from pathlib import Path
 
 from ..pipelines.da_pose.api import DEFAULT_CONTEXT, load_net, photo_box, predict_photo

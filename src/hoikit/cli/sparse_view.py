@@ -19,8 +19,6 @@ adds the child to a ``render`` command's subparsers.
 from __future__ import annotations
 
 import argparse
-import json
-import math
 from pathlib import Path
 
 from ..pipelines.sparse_view.api import load_models, read_cameras, read_pose, turntable_count

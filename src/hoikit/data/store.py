@@ -44,7 +44,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence, TextIO
 import numpy as np
 
 from .. import __version__
-from ..jobs import FolderLock, JobStopped, die_with_parent, signal_name
+from ..jobs import FolderLock, JobStopped, ProgressBar, die_with_parent, signal_name
 from .schema import FIELDS, SCHEMA_VERSION, HOISample
 
 __all__ = ["StoreWriter", "HOIDataset", "CorruptShardError", "write_dataset", "read_manifest", "parse_shard_spec",
@@ -312,35 +312,6 @@ class StoreWriter:
         return True
 
 
-class _Progress:
-    """A one-line stderr progress bar: done/total, samples/s, ETA and extra statistics."""
-
-    def __init__(self, total: int, stream: TextIO | None = None, enabled: bool = True, label: str = "samples"):
-        self.total, self.done, self.t0 = total, 0, time.perf_counter()
-        self.stream, self.enabled, self.label = stream or sys.stderr, enabled and total > 0, label
-        self._last = 0.0
-
-    def update(self, n: int, extra: str = "") -> None:
-        self.done += n
-        now = time.perf_counter()
-        if not self.enabled or (now - self._last < 0.2 and self.done < self.total):
-            return
-        self._last = now
-        rate = self.done / max(now - self.t0, 1e-9)
-        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-        width = 24
-        fill = int(width * self.done / self.total)
-        bar = "#" * fill + "." * (width - fill)
-        eta_s = f"{eta:5.0f}s" if np.isfinite(eta) else "   ?s"
-        self.stream.write(f"\r[{bar}] {self.done}/{self.total} {self.label} {rate:6.1f}/s ETA {eta_s} {extra}")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _worker_init(parent: int | None = None) -> None:
     """A generation worker: it ends with its parent (:func:`hoikit.jobs.die_with_parent`; SIGINT
     and SIGTERM are left to the parent, which stops its workers itself), and it runs one thread
@@ -507,13 +478,13 @@ def write_dataset(root: str | Path, num_samples: int, make_sample: Callable[[int
 def _fill(w: StoreWriter, make_sample, shards, workers: int, progress: bool, stats_line, stream) -> None:
     todo = w.pending(shards)
     w.remove_stale_temps(todo)  # left by a killed earlier run
-    bar = _Progress(sum(len(w.shard_range(i)) for i in todo), stream, progress)
+    bar = ProgressBar(sum(len(w.shard_range(i)) for i in todo), stream=stream, enabled=progress, label="dataset")
     total: dict = {}
 
     def account(n: int, st: dict) -> None:
         for k, v in st.items():
             total[k] = total.get(k, 0) + v
-        bar.update(n, stats_line(total) if stats_line else "")
+        bar.advance(n, stats_line(total) if stats_line else "")
 
     try:
         if workers <= 1 or len(todo) <= 1:
@@ -642,7 +613,7 @@ class HOIDataset:
         Raises:
             CorruptShardError naming the first bad shard.
         """
-        bar = _Progress(self.num_shards, enabled=progress, label="shards")
+        bar = ProgressBar(self.num_shards, enabled=progress, label="verify", unit="shards")
         for i in range(self.num_shards):
             if not self.num_samples:
                 break
@@ -653,7 +624,7 @@ class HOIDataset:
                 raise self._corrupt(i, str(e)) from e
             if bad is not None:
                 raise self._corrupt(i, f"member {bad} fails its CRC-32")
-            bar.update(1)
+            bar.advance(1)
         bar.close()
 
     def close(self) -> None:

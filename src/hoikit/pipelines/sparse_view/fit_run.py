@@ -141,7 +141,7 @@ class _Progress:
         self.rays, self.bar, self.last = rays_per_step, None, time.perf_counter()
 
     def __call__(self, done: int, total: int, terms: dict) -> None:
-        from ...train.logs import ProgressBar
+        from ...jobs import ProgressBar
 
         if self.bar is None:
             self.bar = ProgressBar(total, label="fit", unit="rays")
@@ -159,7 +159,7 @@ class _RenderProgress:
     views, with rays per second and ETA."""
 
     def __init__(self, total: int, image_size: tuple[int, int]):
-        from ...train.logs import ProgressBar
+        from ...jobs import ProgressBar
 
         self.bar = ProgressBar(max(total, 1), label="score", unit="rays") if total > 0 else None
         self.done, self.rays, self.last = 0, image_size[0] * image_size[1], time.perf_counter()
