@@ -11,7 +11,7 @@ import torch
 
 from hoikit.pipelines.da_pose import DAPoseConfig, DAPoseNet, RandomHOIDataset, collate, infer
 from hoikit.pipelines.da_pose.evaluate import evaluate_predictions
-from hoikit.pipelines.da_pose.report import da_pose_report, draw_skeleton
+from hoikit.pipelines.da_pose.report import da_pose_report
 
 from .chromium import chromium_path, load_page
 
@@ -24,19 +24,6 @@ def batch():
     b = collate([RandomHOIDataset(3, 64, seed=1)[i] for i in range(3)])
     pred = infer(net, b["rgb"], b["K"])
     return b, pred
-
-
-def test_draw_skeleton():
-    img = np.zeros((32, 32, 3), np.uint8)
-    j = np.stack([np.linspace(4, 28, 21), np.linspace(4, 28, 21)], -1)
-    out = draw_skeleton(img, j, scale=3, reference=j + 1, boxes=[(2, 2, 20, 20)])
-    assert out.shape == (96, 96, 3) and out.any()
-    assert (out == [255, 220, 0]).all(-1).any()  # the box
-    assert np.array_equal(draw_skeleton(img, np.full((21, 2), np.nan)), img)  # nothing to draw
-    with pytest.raises(ValueError, match=r"\(21, 2\)"):
-        draw_skeleton(img, j[:5])
-    with pytest.raises(ValueError, match="scale"):
-        draw_skeleton(img, j, scale=0)
 
 
 def test_report_content(tmp_path, batch):

@@ -183,7 +183,7 @@ def _predict(args: argparse.Namespace) -> int:
     from ..detect.image import load_image
     from ..detect.reconstruct import DEFAULT_FOV_DEG, default_intrinsics
     from ..hand.joints import KEYPOINT_NAMES
-    from ..pipelines.da_pose.report import draw_skeleton, to_uint8
+    from ..render import draw_skeleton, to_uint8
     from .hand import export_mesh
     from .predict import _sidecar_K, parse_bbox, parse_K
 

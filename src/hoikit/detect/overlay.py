@@ -5,12 +5,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..hand.joints import KEYPOINT_PARENTS
+from ..render.skeleton import FINGER_COLORS, draw_skeleton_on
 
 __all__ = ["draw_overlay", "FINGER_COLORS", "SIDE_COLORS"]
 
-#: Skeleton colours per finger (thumb, index, middle, ring, little), RGB.
-FINGER_COLORS = ((230, 60, 60), (60, 200, 60), (60, 140, 255), (240, 200, 40), (220, 80, 220))
 #: Mesh albedo per side, RGB in [0, 1].
 SIDE_COLORS = {"right": (0.55, 0.75, 1.0), "left": (1.0, 0.7, 0.45)}
 
@@ -98,9 +96,6 @@ def draw_overlay(rgb: np.ndarray, recs, K=None, alpha: float = 0.6, detections=N
     skeletons += [(None, d.keypoints_2d.numpy()) for d in (detections or [])]
     for fitted, detected in skeletons:
         if fitted is not None:
-            for j in range(1, 21):
-                p = KEYPOINT_PARENTS[j]
-                draw.line([tuple(fitted[p]), tuple(fitted[j])], fill=FINGER_COLORS[(j - 1) // 4], width=lw)
-        for u, v in detected:
-            draw.ellipse([u - rad, v - rad, u + rad, v + rad], fill=(255, 255, 255), outline=(0, 0, 0))
+            draw_skeleton_on(draw, fitted, lw, rad, dots=False)
+        draw_skeleton_on(draw, detected, lw, rad, bones=False)
     return np.asarray(img)

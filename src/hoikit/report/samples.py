@@ -7,20 +7,18 @@ from pathlib import Path
 import numpy as np
 
 from ..data.schema import HOISample
-from ..hand.joints import KEYPOINT_PARENTS
+from ..render.skeleton import BONES, FINGER_COLORS
 from .mesh_figure import save_figure
 
-__all__ = ["draw_skeleton", "contact_sheet", "dataset_stats", "stats_figure"]
-
-_FINGER_COLOURS = ("#e41a1c", "#ff7f00", "#4daf4a", "#377eb8", "#984ea3")
+__all__ = ["plot_skeleton", "contact_sheet", "dataset_stats", "stats_figure"]
 
 
-def draw_skeleton(ax, joints_2d: np.ndarray, visible: np.ndarray | None = None) -> None:
-    """Draw 21 hoikit-order 2D joints and bones on a matplotlib axis (hidden joints hollow)."""
+def plot_skeleton(ax, joints_2d: np.ndarray, visible: np.ndarray | None = None) -> None:
+    """Plot (21, 2) hoikit-order joints and bones on a matplotlib axis, in the finger colours of
+    :func:`hoikit.render.draw_skeleton` (joints not ``visible`` hollow and red)."""
     j = np.asarray(joints_2d)
-    for k in range(1, 21):
-        p = KEYPOINT_PARENTS[k]
-        ax.plot([j[p, 0], j[k, 0]], [j[p, 1], j[k, 1]], color=_FINGER_COLOURS[(k - 1) // 4], lw=1.2)
+    for p, k in BONES:
+        ax.plot([j[p, 0], j[k, 0]], [j[p, 1], j[k, 1]], color=np.asarray(FINGER_COLORS[(k - 1) // 4]) / 255.0, lw=1.2)
     vis = np.ones(21, bool) if visible is None else np.asarray(visible, bool)
     ax.scatter(j[vis, 0], j[vis, 1], s=9, c="white", edgecolors="black", linewidths=0.5, zorder=3)
     ax.scatter(j[~vis, 0], j[~vis, 1], s=9, facecolors="none", edgecolors="red", linewidths=0.8, zorder=3)
@@ -79,7 +77,7 @@ def contact_sheet(sample: HOISample, path: str | Path, max_views: int = 8, title
             if name in ("rgb", "rgb_hand_only") and sample.joints_2d is not None:
                 j = sample.joints_2d if v is None else sample.joints_2d[v]
                 vis = None if sample.joint_visible is None else (sample.joint_visible if v is None else sample.joint_visible[v])
-                draw_skeleton(ax, j, vis if name == "rgb" else None)
+                plot_skeleton(ax, j, vis if name == "rgb" else None)
                 H, W = a.shape[:2]
                 ax.set_xlim(-0.5, W - 0.5)
                 ax.set_ylim(H - 0.5, -0.5)

@@ -1,8 +1,8 @@
 """The da_pose report: per example the input x, x', x'', z, skeleton overlays and a 3D view of the
 mesh m'', then the metrics table of Fig. 4's variants and the occlusion bins, in one offline HTML file.
 
-:func:`draw_skeleton` (Pillow only) draws 2D joints over an image; the CLI's ``predict da-pose``
-uses it too. :func:`da_pose_report` writes the file through :func:`hoikit.report.html.write_report`.
+The skeleton overlays are :func:`hoikit.render.draw_skeleton`. :func:`da_pose_report` writes the
+file through :func:`hoikit.report.html.write_report`.
 Layering note: ``hoikit.report`` sits above the pipelines; it is imported inside
 :func:`da_pose_report` only, so importing the pipeline never pulls in the report stack.
 """
@@ -15,78 +15,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from ...hand.joints import KEYPOINT_PARENTS
+from ...render.skeleton import BONES, draw_skeleton, to_uint8
 
-__all__ = ["FINGER_COLORS", "draw_skeleton", "to_uint8", "da_pose_sections", "da_pose_report"]
-
-#: Bone colours per finger (thumb, index, middle, ring, little), RGB.
-FINGER_COLORS = ((230, 60, 60), (60, 200, 60), (60, 140, 255), (240, 200, 40), (220, 80, 220))
-#: Skeleton bones as (parent, child) joint pairs, hoikit order.
-BONES = tuple((KEYPOINT_PARENTS[j], j) for j in range(1, 21))
-
-
-def to_uint8(image: Any) -> np.ndarray:
-    """(H, W, 3) uint8 of a (3, H, W) float tensor / array in [0, 1], or of an (H, W, 3) array."""
-    if isinstance(image, torch.Tensor):
-        image = image.detach().cpu().float().numpy()
-    a = np.asarray(image)
-    if a.ndim == 3 and a.shape[0] == 3 and a.shape[-1] != 3:
-        a = np.moveaxis(a, 0, -1)
-    if a.ndim != 3 or a.shape[-1] != 3:
-        raise ValueError(f"expected a (3, H, W) or (H, W, 3) image, got shape {a.shape}")
-    if a.dtype != np.uint8:
-        a = np.clip(np.nan_to_num(a.astype(np.float64)) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return np.ascontiguousarray(a)
-
-
-def draw_skeleton(image: Any, joints_2d: Any, scale: int = 1, reference: Any = None,
-                  boxes: Sequence[tuple[float, float, float, float]] = ()) -> np.ndarray:
-    """The image with a hand skeleton drawn over it.
-
-    Args:
-        image: (H, W, 3) uint8 or (3, H, W) float in [0, 1].
-        joints_2d: (21, 2) joints, pixels of ``image`` (pixel centres at integers), hoikit order.
-        scale: integer zoom applied first (nearest neighbour), so small crops get readable lines.
-        reference: optional (21, 2) second skeleton (e.g. the ground truth), drawn in white below.
-        boxes: rectangles ``(x, y, w, h)`` in pixels of ``image`` drawn in yellow (the bbox, the crop).
-
-    Returns:
-        (H * scale, W * scale, 3) uint8.
-    """
-    from PIL import Image, ImageDraw
-
-    if int(scale) != scale or scale < 1:
-        raise ValueError(f"scale must be a positive integer, got {scale}")
-    rgb = to_uint8(image)
-    H, W = rgb.shape[:2]
-    im = Image.fromarray(rgb).resize((W * scale, H * scale), Image.NEAREST) if scale > 1 else Image.fromarray(rgb)
-    d = ImageDraw.Draw(im)
-    side = max(H, W) * scale
-    lw, rad = max(1, round(side / 160)), max(1.5, side / 130)
-
-    def px(p) -> tuple[float, float]:
-        return ((float(p[0]) + 0.5) * scale - 0.5, (float(p[1]) + 0.5) * scale - 0.5)
-
-    for x, y, w, h in boxes:
-        a, b = px((x - 0.5, y - 0.5)), px((x + w - 0.5, y + h - 0.5))
-        d.rectangle([a, b], outline=(255, 220, 0), width=lw)
-
-    def skeleton(j, colored: bool) -> None:
-        j = np.asarray(j.detach().cpu() if isinstance(j, torch.Tensor) else j, dtype=np.float64)
-        if j.shape != (21, 2):
-            raise ValueError(f"joints_2d must be (21, 2) pixels, got {j.shape}")
-        if not np.isfinite(j).all():
-            return
-        for p, c in BONES:
-            d.line([px(j[p]), px(j[c])], fill=FINGER_COLORS[(c - 1) // 4] if colored else (255, 255, 255), width=lw)
-        for u, v in (px(q) for q in j):
-            d.ellipse([u - rad, v - rad, u + rad, v + rad], fill=(255, 255, 255) if colored else (200, 200, 200),
-                      outline=(0, 0, 0))
-
-    if reference is not None:
-        skeleton(reference, False)
-    skeleton(joints_2d, True)
-    return np.asarray(im)
+__all__ = ["da_pose_sections", "da_pose_report"]
 
 
 def _get(pred: Any, name: str):
