@@ -5,8 +5,12 @@ of each of the 45 predicted finger angles with the label (folders with ``hand_po
 Draws docs/figures/da_pose_articulation.png and prints a table.
 
     .venv/bin/python docs/figures/da_pose_articulation.py --data data/test_paired --data data/test_hand --num 100 \\
-        --ckpt "no prior=runs/da/base/checkpoints/step_00004000.pt" \\
-        --ckpt "prior=runs/da/prior_a/checkpoints/step_00004000.pt" --out docs/figures/da_pose_articulation.png
+        --ckpt "no prior (d4c0e04)=OLD_WEIGHTS.pt" --ckpt "estimator, prior=RUN_PRIOR/checkpoints/step_00004000.pt" \\
+        --ckpt "estimator, prior + aligned 0.05=RUN_ALIGNED/checkpoints/step_00004000.pt" \\
+        --ckpt "shipped (prior + twin)=shipped" --out docs/figures/da_pose_articulation.png
+
+(OLD_WEIGHTS.pt: ``git show d4c0e04:src/hoikit/pipelines/da_pose/shipped/da_pose_cpu.pt > OLD_WEIGHTS.pt``;
+RUN_PRIOR / RUN_ALIGNED: the hand-only trainings of docs/experiments.md, 2026-12-24.)
 """
 
 from __future__ import annotations

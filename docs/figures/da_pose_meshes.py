@@ -2,7 +2,7 @@
 seen from the crop's camera, for the first samples of a dataset folder: docs/figures/da_pose_meshes.png.
 
     .venv/bin/python docs/figures/da_pose_meshes.py --data data/test_paired \
-        --ckpt "no prior (d4c0e04)=OLD_WEIGHTS.pt" \
+        --ckpt "no prior (the weights of d4c0e04)=OLD_WEIGHTS.pt" \
         --ckpt "estimator with the prior=runs/da/prior_a/checkpoints/step_00004000.pt" \
         --ckpt "shipped (prior + twin)=shipped" --out docs/figures/da_pose_meshes.png
 
