@@ -1,12 +1,8 @@
-import json
-
-import matplotlib.image as mpimg
 import numpy as np
 import pytest
 import torch
 import trimesh
 
-from hoikit.cli.main import main
 from hoikit.geometry import axis_angle_to_matrix
 from hoikit.hand import HandModel
 from hoikit.metrics import evaluate
@@ -63,27 +59,6 @@ def test_obman_mesh_and_contact_metrics(hands):
     assert m["object_center_error_cm"] == pytest.approx(1.0)
     assert m["contact_ratio_pct"] == pytest.approx(50.0)
     assert m["penetration_depth_cm"] > 0.5 and m["intersection_volume_cm3"] > 1.0
-
-
-def test_cli_eval_writes_table_json_and_pck_png(hands, tmp_path, capsys):
-    _, J, V, _ = hands
-    rng = np.random.default_rng(0)
-    np.savez(tmp_path / "pred.npz", joints=J + rng.normal(0, 0.01, J.shape), vertices=V)
-    np.savez(tmp_path / "gt.npz", joints=J, vertices=V)
-    assert main(["eval", "metrics", "--pred", str(tmp_path / "pred.npz"), "--gt", str(tmp_path / "gt.npz"),
-                 "--protocol", "freihand", "--out", str(tmp_path / "ev")]) == 0
-    text = capsys.readouterr().out
-    assert "pa_mpjpe_mm" in text
-    res = json.loads((tmp_path / "ev" / "metrics.json").read_text())
-    assert 5.0 < res["metrics"]["pa_mpjpe_mm"] < 20.0  # 1 cm Gaussian noise per axis, after alignment
-    img = mpimg.imread(tmp_path / "ev" / "pck.png")
-    assert img.shape[0] > 300 and img[..., :3].std() > 0.05
-    assert main(["eval", "metrics", "--pred", str(tmp_path / "nope.npz"), "--gt", str(tmp_path / "gt.npz"),
-                 "--protocol", "freihand"]) == 2
-    (tmp_path / "bad.npz").write_bytes(b"garbage")
-    assert main(["eval", "metrics", "--pred", str(tmp_path / "bad.npz"), "--gt", str(tmp_path / "gt.npz"),
-                 "--protocol", "freihand"]) == 2
-    assert "not a readable" in capsys.readouterr().err
 
 
 def test_bad_protocol_and_shapes(hands):

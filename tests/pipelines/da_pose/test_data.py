@@ -71,15 +71,14 @@ def test_two_steps_on_generated_data(tmp_path, folders):
 def test_training_on_a_converted_real_dataset(tmp_path, folders):
     """A converted RHD store (320x320, source 'rhd'): the hand domain is inferred, every sample is
     cropped around its joints to the model's size with its K, and 2 training steps run on it."""
-    from hoikit.cli.main import main
+    from hoikit.data.adapters import convert
     from hoikit.geometry.camera import project
     from tests.data.adapters.test_rhd import write_rhd
 
     root = tmp_path / "RHD_published_v2"
     write_rhd(root, ids=(0, 1, 2))
     conv = tmp_path / "rhd_store"
-    assert main(["data", "convert", "--from", "rhd", "--root", str(root), "--split", "evaluation", "--out", str(conv),
-                 "--set", "depth=false", "--no-progress"]) == 0
+    convert("rhd", root, "evaluation", conv, options={"depth": False}, progress=False)
     ds = DomainDataset(conv, None, 64)
     assert ds.domain == "hand"
     s = ds[1]

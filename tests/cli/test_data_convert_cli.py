@@ -12,7 +12,7 @@ from hoikit.cli.data_convert import add_convert_parser
 from hoikit.data.adapters import convert
 from hoikit.data import HOIDataset
 
-from .test_rhd import write_rhd
+from tests.data.adapters.test_rhd import write_rhd
 
 
 @pytest.fixture()

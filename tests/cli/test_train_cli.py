@@ -16,7 +16,7 @@ import torch
 from hoikit.cli import train as train_cli
 from hoikit.train import load_checkpoint, read_jsonl
 
-from . import toy  # noqa: F401  (registers the toy pipeline)
+from tests.train import toy  # noqa: F401  (registers the toy pipeline)
 
 
 def _run(argv):
