@@ -96,7 +96,7 @@ def test_predict_hand_end_to_end_on_real_photos(mediapipe, hand_crops, real_imag
     assert "skipped" in cap.err and "broken.jpg" in cap.err and "not an image file" in cap.err
     assert "grayscale" in cap.err and "alpha" in cap.err
     assert "no hand found in" in cap.err and "blank.png" in cap.err
-    assert "[6/6]" in cap.err  # progress, one line per image when not on a terminal
+    assert "6/6 |" in cap.err and "blank.png: 0 hand(s)" in cap.err  # progress lines when not on a terminal
     summary_line = cap.out.strip().splitlines()[-1]
     assert summary_line.startswith("hoikit predict hand: 4/5 images with a hand (80% detection rate)") and "s/image" in summary_line
     s = json.loads((out / "summary.json").read_text())

@@ -58,3 +58,15 @@ def test_a_disabled_or_empty_bar_writes_nothing():
 
 def test_format_duration():
     assert [format_duration(s) for s in (0.4, 59.6, 187, 3725, float("nan"))] == ["0s", "1m00s", "3m07s", "1h02m", "?"]
+
+
+def test_a_message_goes_above_the_bar():
+    out = _Tty()
+    bar = ProgressBar(4, stream=out, min_interval_s=0.0, label="predict", unit="images")
+    bar.advance(1, "a.jpg")
+    bar.message("hoikit: skipped b.jpg")
+    text = out.getvalue()
+    assert text.split("\r\x1b[K")[-1].startswith("hoikit: skipped b.jpg\npredict [#####") and text.endswith("| a.jpg")
+    quiet = ProgressBar(4, stream=io.StringIO(), enabled=False)
+    quiet.message("hoikit: note")
+    assert quiet.stream.getvalue() == "hoikit: note\n"

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
 
 from ..pipelines.da_pose.api import DEFAULT_CONTEXT, load_net, photo_box, predict_photo
+from ..jobs import ProgressBar
 from ._lock import writes_folder
 from .predict import _write_json, _write_png
 
@@ -88,11 +88,13 @@ def _eval(args: argparse.Namespace) -> int:
           f"{'with test-time refinement (' + _refinement_text(net.cfg) + ')' if refine else 'without test-time refinement'}",
           flush=True)
 
+    bar = ProgressBar(len(ds), label="eval", unit="samples")
+
     def progress(done: int, total: int) -> None:
-        if sys.stderr.isatty():
-            print(f"\r  {done}/{total}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+        bar.advance(done - bar.done)
 
     run = run_evaluation(net, ds, args.batch_size, refine=refine, keep=args.report, progress=progress)
+    bar.close()
     ev = run.evaluation
     header, rows = metric_table(ev)
     w0 = max(len(r[0]) for r in rows)

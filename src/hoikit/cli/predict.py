@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..jobs import ProgressBar
 from ._lock import writes_folder
 
 __all__ = ["add_parser", "add_predictor", "predict_hand", "parse_K", "parse_bbox", "IMAGE_SUFFIXES"]
@@ -103,45 +104,6 @@ def _write_png(path: Path, rgb) -> Path:
     return path
 
 
-class _Progress:
-    """A one-line progress bar on a terminal; one line per image in logs."""
-
-    def __init__(self, total: int, stream=None, enabled: bool = True):
-        self.total, self.n, self.t0 = total, 0, time.perf_counter()
-        self.stream = stream or sys.stderr
-        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.enabled = enabled
-
-    def message(self, text: str) -> None:
-        if self.tty:
-            self.stream.write("\r\033[K")
-        print(text, file=self.stream, flush=True)
-        if self.tty and self.n:
-            self._bar("")
-
-    def step(self, label: str) -> None:
-        self.n += 1
-        if not self.enabled:
-            return
-        if self.tty:
-            self._bar(label)
-        else:
-            print(f"[{self.n}/{self.total}] {label}", file=self.stream, flush=True)
-
-    def _bar(self, label: str) -> None:
-        w = 30
-        k = int(w * self.n / max(self.total, 1))
-        el = time.perf_counter() - self.t0
-        eta = el / max(self.n, 1) * (self.total - self.n)
-        self.stream.write(f"\r\033[K[{'#' * k}{'.' * (w - k)}] {self.n}/{self.total} {el:.0f}s (eta {eta:.0f}s) {label[:40]}")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _process(path: Path, out: Path, K, bbox, max_hands: int, fov: float, names: set) -> dict:
     """Detect, fit and write one image; returns its record for the summary."""
     import torch
@@ -211,7 +173,8 @@ def predict_hand(images: list[Path], out: Path, K=None, bbox=None, max_hands: in
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     stream = stream or sys.stderr
-    bar = _Progress(len(images), stream, enabled=progress and len(images) > 1)
+    bar = ProgressBar(len(images), stream=stream, enabled=progress and len(images) > 1, label="predict",
+                      unit="images")
     names: set = set()
     records = []
     for p in images:
@@ -224,7 +187,7 @@ def predict_hand(images: list[Path], out: Path, K=None, bbox=None, max_hands: in
                 bar.message(f"hoikit: note: {p.name}: {r['note']}")
             if not r["hands"]:
                 bar.message(f"hoikit: no hand found in {p} (tried {len(r['attempts'])} attempts: {', '.join(r['attempts'])})")
-        bar.step(f"{p.name}: {len(r['hands'])} hand(s)" if not r["error"] else f"{p.name}: skipped")
+        bar.advance(1, f"{p.name}: {len(r['hands'])} hand(s)" if not r["error"] else f"{p.name}: skipped")
     bar.close()
     ok = [r for r in records if not r["error"]]
     with_hand = [r for r in ok if r["hands"]]

@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ..pipelines.rgbd_recon.api import RGBDReconModel, check_inputs, load_depth, load_net, load_rgb, prepare_inputs
+from ..jobs import ProgressBar
 from ._lock import writes_folder
 
 __all__ = ["configure_predict", "run_predict", "add_eval_parser", "write_outputs"]
@@ -160,6 +160,7 @@ def _eval(args: argparse.Namespace) -> int:
     gts, inputs, t_net, t_mesh = [], [], 0.0, 0.0
     props: dict[str, list] = {"occluded_joints": [], "hidden_joints": [], "rgb_weight": []}
     dev = next(net.parameters()).device
+    bar = ProgressBar(n, label="eval", unit="frames")
     for i in range(n):
         s = ds[i]
         rgb, depth, K = _frame_of(s, args.data, i)
@@ -178,8 +179,8 @@ def _eval(args: argparse.Namespace) -> int:
         props["rgb_weight"].append(None if out.rgb_weight is None else float(out.rgb_weight[0]))
         if i < args.report:
             inputs.append((rgb, depth, K))
-        if sys.stderr.isatty():
-            print(f"\r  {i + 1}/{n}", end="" if i + 1 < n else "\n", file=sys.stderr, flush=True)
+        bar.advance(1)
+    bar.close()
     results = {m: evaluate_reconstructions(preds[m], gts, frame=args.frame, n_samples=args.samples) for m in meshers}
     print(metric_table({f"{m} meshes": r for m, r in results.items()}))
     for m, r in results.items():

@@ -134,6 +134,16 @@ class ProgressBar:
         self.stream.flush()
         self._drawn = True
 
+    def message(self, text: str) -> None:
+        """Print a line of text (a warning, a skipped input) without breaking the bar: on a terminal
+        the bar is cleared first and redrawn below it. Printed even when the bar is disabled."""
+        if self.enabled and self.tty and self._drawn:
+            self.stream.write("\r\x1b[K")
+        self.stream.write(text + "\n")
+        if self.enabled and self.tty and self._drawn:
+            self.stream.write(self.line(self.done))
+        self.stream.flush()
+
     def close(self) -> None:
         """End the line on a terminal."""
         if self.enabled and self.tty and self._drawn:
