@@ -3,7 +3,8 @@
 ``detect_hands`` (:mod:`.mediapipe_hands`) finds hands and their 21 keypoints with MediaPipe
 Hands (the optional extra ``hoikit[mediapipe]``); ``reconstruct_hand`` (:mod:`.reconstruct`)
 fits the HandModel to them through the camera; ``draw_overlay`` (:mod:`.overlay`) draws the result
-over the photo. ``hoikit predict hand`` is the command-line front end.
+over the photo; ``OneEuroFilter`` (:mod:`.smoothing`) smooths live keypoints causally (the 1€
+filter of Casiez et al. 2012). ``hoikit predict hand`` is the command-line front end.
 
 Layering: imports ``geometry``, ``hand`` and (for the overlay) ``render``.
 """
@@ -14,6 +15,7 @@ from .mediapipe_hands import (
     detect_hands, detection_attempts, mediapipe_available, require_mediapipe,
 )
 from .overlay import draw_overlay
+from .smoothing import OneEuroConfig, OneEuroFilter, OneEuroState, one_euro_filter, one_euro_step, smoothing_factor
 from .reconstruct import (
     DEFAULT_FOV_DEG, FittedHands, HandReconstruction, ReconstructConfig, as_intrinsics, default_intrinsics,
     fit_hands, hand_model, reconstruct_hand,
@@ -26,4 +28,5 @@ __all__ = [
     "ReconstructConfig", "HandReconstruction", "FittedHands", "fit_hands", "reconstruct_hand",
     "default_intrinsics", "as_intrinsics", "DEFAULT_FOV_DEG", "hand_model",
     "draw_overlay",
+    "OneEuroConfig", "OneEuroFilter", "OneEuroState", "one_euro_filter", "one_euro_step", "smoothing_factor",
 ]
