@@ -6,9 +6,10 @@ import pytest
 import torch
 
 from hoikit.hand import HandModel
-from hoikit.hand.mano import MANOFormatError, load_mano_pickle
+from hoikit.hand.mano import MANOFormatError, detect_mano_side, load_mano_pickle
+from hoikit.hand.model import load_builtin
 
-from .mano_fixture import PARENTS, make_mano_dict, write_mano_pickle
+from .mano_fixture import MIRROR_X, PARENTS, make_hand_mano_dict, make_mano_dict, mirror_to_left, write_mano_pickle
 
 
 def rodrigues_np(r):
@@ -133,3 +134,102 @@ def test_corrupt_and_foreign_files(tmp_path):
         load_mano_pickle(p)
     with pytest.raises(FileNotFoundError, match="registration"):
         load_mano_pickle(tmp_path / "missing.pkl")
+
+
+# ----------------------------------------------------------------------------- left hands
+@pytest.fixture(scope="module")
+def hand_pair(tmp_path_factory):
+    """A right hand in the official schema and its left twin built like the official MANO_LEFT.pkl
+    (shape directions unmirrored). The left file is saved as MANO_RIGHT.pkl: the name is not used."""
+    root = tmp_path_factory.mktemp("mano_lr")
+    right = make_hand_mano_dict(seed=3)
+    (root / "r").mkdir()
+    (root / "l").mkdir()
+    (root / "fixed").mkdir()
+    write_mano_pickle(root / "r" / "MANO_RIGHT.pkl", right)
+    write_mano_pickle(root / "l" / "MANO_RIGHT.pkl", mirror_to_left(right, official_bug=True))
+    write_mano_pickle(root / "fixed" / "MANO_LEFT.pkl", mirror_to_left(right, official_bug=False))
+    return root / "r" / "MANO_RIGHT.pkl", root / "l" / "MANO_RIGHT.pkl", root / "fixed" / "MANO_LEFT.pkl"
+
+
+def test_side_is_detected_from_the_geometry(hand_pair, mano_file):
+    right, left, _ = hand_pair
+    a, b = load_mano_pickle(right), load_mano_pickle(left)
+    assert a["side"] == "right" and not a["shapedirs_corrected"]
+    assert b["side"] == "left" and b["shapedirs_corrected"]
+    assert "curl" in b["side_reason"] and "thumb" in b["side_reason"]
+    for side in ("right", "left"):
+        d = load_builtin(side)
+        assert detect_mano_side(d["J_regressor"] @ d["v_template"], d["parents"], d["hands_mean"])[0] == side
+    # Random contents (not a hand): undetermined, nothing corrected.
+    c = load_mano_pickle(mano_file[0])
+    assert c["side"] is None and not c["shapedirs_corrected"] and "not a hand-shaped skeleton" in c["side_reason"]
+    assert np.array_equal(c["shapedirs"], mano_file[1]["shapedirs"])
+
+
+def test_left_x_row_negated_on_load_and_flag_turns_it_off(hand_pair):
+    _, left, _ = hand_pair
+    raw = load_mano_pickle(left, fix_left_shapedirs=False)
+    fixed = load_mano_pickle(left)
+    assert np.array_equal(fixed["shapedirs"][:, 0], -raw["shapedirs"][:, 0])
+    assert np.array_equal(fixed["shapedirs"][:, 1:], raw["shapedirs"][:, 1:])
+    assert not raw["shapedirs_corrected"] and raw["side"] == "left"
+
+
+def _shape_offsets(model, betas):
+    z = torch.zeros(len(betas), 48, dtype=torch.float64)
+    shaped, rest = model(z, torch.as_tensor(betas)), model(z)
+    return (shaped.vertices - rest.vertices).numpy(), (shaped.joints - rest.joints).numpy()
+
+
+def test_left_shape_blend_shapes_mirror_the_right(hand_pair):
+    """After the fix the left model's shape offsets are the right's under x -> -x; without it the
+    x components have the wrong sign (the official file's defect)."""
+    right, left, _ = hand_pair
+    betas = np.random.default_rng(0).normal(0, 1.0, (3, 10))
+    vr, jr = _shape_offsets(HandModel("right", model=right, dtype=torch.float64), betas)
+    vl, jl = _shape_offsets(HandModel("left", model=left, dtype=torch.float64), betas)
+    assert np.allclose(vl, vr * MIRROR_X, rtol=0, atol=1e-14)
+    assert np.allclose(jl, jr * MIRROR_X, rtol=0, atol=1e-14)
+    vb, _ = _shape_offsets(HandModel("left", model=left, dtype=torch.float64, fix_left_shapedirs=False), betas)
+    assert np.abs(vb - vr * MIRROR_X).max() > 1e-3  # metres
+    assert np.allclose(vb, vr, rtol=0, atol=1e-14)  # the bug: the right hand's offsets, unmirrored
+
+
+@pytest.mark.parametrize("flat", [True, False])
+def test_left_model_is_the_mirrored_right(hand_pair, flat):
+    right, left, _ = hand_pair
+    rng = np.random.default_rng(4)
+    pose = torch.as_tensor(rng.normal(0, 0.4, (2, 48)))
+    betas = torch.as_tensor(rng.normal(0, 1.0, (2, 10)))
+    trans = torch.as_tensor(rng.normal(0, 0.1, (2, 3)))
+    mirror_aa = torch.as_tensor(np.tile(-MIRROR_X, 16))
+    m = torch.as_tensor(MIRROR_X)
+    r = HandModel("right", model=right, flat_hand_mean=flat, dtype=torch.float64)(pose, betas, trans)
+    lm = HandModel("left", model=left, flat_hand_mean=flat, dtype=torch.float64)
+    l = lm(pose * mirror_aa, betas, trans * m)
+    assert torch.allclose(l.vertices, r.vertices * m, rtol=0, atol=1e-12)
+    assert torch.allclose(l.joints, r.joints * m, rtol=0, atol=1e-12)
+    bug = HandModel("left", model=left, flat_hand_mean=flat, dtype=torch.float64, fix_left_shapedirs=False)
+    assert (bug(pose * mirror_aa, betas, trans * m).vertices - r.vertices * m).abs().max() > 1e-3
+
+
+def test_already_corrected_left_file_loads_with_the_flag_off(hand_pair):
+    right, left, fixed = hand_pair
+    a = load_mano_pickle(fixed, fix_left_shapedirs=False)
+    b = load_mano_pickle(left)
+    assert a["side"] == "left" and np.array_equal(a["shapedirs"], b["shapedirs"])
+
+
+def test_side_argument(hand_pair, mano_file):
+    right, left, _ = hand_pair
+    with pytest.raises(ValueError, match=r"is a left hand model .*pass side='left'"):
+        HandModel(side="right", model=left)
+    with pytest.raises(ValueError, match=r"is a right hand model"):
+        load_mano_pickle(right, side="left")
+    with pytest.raises(ValueError, match="side must be"):
+        load_mano_pickle(right, side="up")
+    # Where the geometry says nothing, the caller's side decides.
+    c = load_mano_pickle(mano_file[0], side="left")
+    assert c["side"] == "left" and c["shapedirs_corrected"] and "given as side='left'" in c["side_reason"]
+    assert np.array_equal(c["shapedirs"][:, 0], -mano_file[1]["shapedirs"][:, 0])

@@ -72,7 +72,9 @@ class HandModel(nn.Module):
     Args:
         side: "right" or "left". For the built-in model the left hand is the mirrored right hand
             (``x, y, z -> x, y, -z`` in the template frame, faces flipped to keep outward normals);
-            a MANO pickle is used as distributed (pass MANO_LEFT.pkl for a left hand).
+            a MANO pickle is used as distributed (pass MANO_LEFT.pkl for a left hand). The side of
+            a MANO file is detected from its geometry (:func:`hoikit.hand.mano.detect_mano_side`);
+            a ``side`` that contradicts it is an error.
         model: "builtin" or the path of an official ``MANO_RIGHT.pkl`` / ``MANO_LEFT.pkl``.
         use_pca: if True, ``pose`` is ``(B, 3 + ncomps)``: global axis-angle + PCA coefficients.
         ncomps: number of PCA components used when ``use_pca``.
@@ -82,6 +84,9 @@ class HandModel(nn.Module):
         tip_vertex_ids: override of the 5 fingertip vertices (thumb, index, middle, ring, little).
         dtype: floating dtype of the model's buffers (``torch.float64`` keeps the file's full
             precision; ``model.double()`` after a float32 construction cannot recover it).
+        fix_left_shapedirs: for a left MANO file, negate the x row of its shape directions (the
+            sign error of the official ``MANO_LEFT.pkl``; see :mod:`hoikit.hand.mano`). Ignored by
+            the built-in model, whose left hand is mirrored whole.
 
     Template frame of the built-in hand: wrist at the origin, fingers along +X, back of the hand
     towards +Y, thumb towards -Z (right hand).
@@ -97,6 +102,7 @@ class HandModel(nn.Module):
         num_betas: int = 10,
         tip_vertex_ids: tuple[int, ...] | None = None,
         dtype: torch.dtype = torch.float32,
+        fix_left_shapedirs: bool = True,
     ) -> None:
         super().__init__()
         if side not in ("right", "left"):
@@ -107,7 +113,7 @@ class HandModel(nn.Module):
         else:
             from .mano import load_mano_pickle
 
-            d = load_mano_pickle(model)
+            d = load_mano_pickle(model, fix_left_shapedirs=fix_left_shapedirs, side=side)
             self.source = str(model)
         if not 1 <= ncomps <= 45:
             raise ValueError(f"ncomps must be in [1, 45], got {ncomps}")
