@@ -6,6 +6,7 @@ import torch
 from torch.autograd import gradcheck
 
 from hoikit.geometry import (
+    EULER_ORDERS, euler_to_matrix, matrix_to_euler,
     axis_angle_to_matrix, axis_angle_to_quaternion, cube_rotations, matrix_to_axis_angle, matrix_to_quaternion,
     matrix_to_rotation_6d, quaternion_to_axis_angle, quaternion_to_matrix, rotation_6d_to_matrix, skew,
 )
@@ -119,3 +120,57 @@ def test_cube_rotations_are_the_24_element_group_sorted_by_angle():
     assert counts == [1, 6, 8, 9] and torch.equal(Q[0], eye)
     assert (angles[1:] - angles[:-1] >= -1e-6).all()
     assert torch.equal(cube_rotations(torch.float64), Q) and cube_rotations().dtype == torch.float32
+
+
+# ----------------------------------------------------------------------------- Euler angles
+def random_euler(n, dtype=torch.float64):
+    g = torch.Generator().manual_seed(n)
+    ang = (torch.rand(n, 3, generator=g, dtype=dtype) - 0.5) * 2 * math.pi
+    ang[:, 1] /= 2
+    return ang
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_euler_is_the_product_of_axis_rotations(order):
+    ang = random_euler(20)
+    axes = torch.eye(3, dtype=torch.float64)[["XYZ".index(c) for c in order]]
+    ref = axis_angle_to_matrix(axes[0] * ang[:, :1]) @ axis_angle_to_matrix(axes[1] * ang[:, 1:2]) @ axis_angle_to_matrix(axes[2] * ang[:, 2:])
+    assert torch.allclose(euler_to_matrix(ang, order), ref, atol=1e-14)
+
+
+def test_euler_quarter_turn_bvh_channel_order():
+    # "Zrotation Xrotation Yrotation" = 90 deg about Z only: x -> y.
+    R = euler_to_matrix(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64), "ZXY")
+    assert torch.allclose(R @ torch.tensor([1.0, 0, 0], dtype=torch.float64), torch.tensor([0.0, 1, 0], dtype=torch.float64), atol=1e-15)
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_euler_round_trip_and_gimbal_lock(order):
+    ang = random_euler(500)
+    assert torch.allclose(matrix_to_euler(euler_to_matrix(ang, order), order), ang, atol=1e-12)
+    for b in (math.pi / 2, -math.pi / 2, math.pi / 2 - 1e-9, -math.pi / 2 + 1e-7, math.pi / 2 - 1e-4):
+        locked = ang.clone()
+        locked[:, 1] = b
+        R = euler_to_matrix(locked, order)
+        e = matrix_to_euler(R, order)
+        assert torch.isfinite(e).all()
+        assert (euler_to_matrix(e, order) - R).abs().max() < 1e-8
+    # Random matrices (not built from angles) are reproduced too, float32 included.
+    R = axis_angle_to_matrix(random_aa(200))
+    assert (euler_to_matrix(matrix_to_euler(R, order), order) - R).abs().max() < 1e-12
+    R32 = R.float()
+    assert (euler_to_matrix(matrix_to_euler(R32, order), order) - R32).abs().max() < 1e-5
+
+
+def test_euler_gradchecks_float64():
+    ang = random_euler(4).requires_grad_()
+    assert gradcheck(lambda a: euler_to_matrix(a, "ZXY"), (ang,))
+    R = euler_to_matrix(random_euler(4)).detach().requires_grad_()  # away from gimbal lock
+    assert gradcheck(lambda r: matrix_to_euler(r, "XZY"), (R,))
+
+
+def test_euler_bad_order_and_shape():
+    with pytest.raises(ValueError, match=r"order must be one of .*got 'XXY'"):
+        euler_to_matrix(torch.zeros(3), "XXY")
+    with pytest.raises(ValueError, match=r"angles must have shape \(\.\.\., 3\)"):
+        euler_to_matrix(torch.zeros(4))

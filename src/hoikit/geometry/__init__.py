@@ -17,10 +17,13 @@ from .mesh import (
 from .isosurface import IsoSurface, grid_points, marching_cubes_coarse_to_fine, marching_cubes_dense
 from .optim import levenberg_marquardt
 from .rotations import (
+    EULER_ORDERS,
     axis_angle_to_matrix,
     axis_angle_to_quaternion,
     cube_rotations,
+    euler_to_matrix,
     matrix_to_axis_angle,
+    matrix_to_euler,
     matrix_to_quaternion,
     matrix_to_rotation_6d,
     quaternion_to_axis_angle,
@@ -32,7 +35,7 @@ from .transforms import compose_transforms, invert_transform, make_transform, tr
 
 __all__ = [
     "Alignment", "kabsch_umeyama", "orthogonal_procrustes",
-    "axis_angle_to_matrix", "cube_rotations",
+    "axis_angle_to_matrix", "cube_rotations", "EULER_ORDERS", "euler_to_matrix", "matrix_to_euler",
     "axis_angle_to_quaternion", "matrix_to_axis_angle", "matrix_to_quaternion",
     "matrix_to_rotation_6d", "quaternion_to_axis_angle", "quaternion_to_matrix", "rotation_6d_to_matrix", "skew",
     "compose_transforms", "invert_transform", "make_transform", "transform_points", "unit",

@@ -22,6 +22,9 @@ __all__ = [
     "matrix_to_rotation_6d",
     "skew",
     "cube_rotations",
+    "euler_to_matrix",
+    "matrix_to_euler",
+    "EULER_ORDERS",
 ]
 
 
@@ -235,3 +238,76 @@ def cube_rotations(dtype: torch.dtype = torch.float32, device: torch.device | st
                 mats.append(M)
     mats.sort(key=lambda M: -float(torch.trace(M)))  # trace = 1 + 2 cos(angle); sort is stable
     return torch.stack(mats).to(dtype=dtype, device=device)
+
+
+#: The six Tait-Bryan axis orders accepted by :func:`euler_to_matrix` / :func:`matrix_to_euler`.
+EULER_ORDERS: tuple[str, ...] = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+
+
+def _check_order(order: str) -> tuple[int, int, int, float]:
+    if not isinstance(order, str) or order.upper() not in EULER_ORDERS:
+        raise ValueError(f"order must be one of {EULER_ORDERS} (three distinct axes), got {order!r}")
+    i, j, k = (_AXIS[c] for c in order.upper())
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0  # +1 for the cyclic orders XYZ, YZX, ZXY
+    return i, j, k, sign
+
+
+def _axis_rotation(axis: int, angle: Tensor) -> Tensor:
+    c, s = torch.cos(angle), torch.sin(angle)
+    o, one = torch.zeros_like(angle), torch.ones_like(angle)
+    rows = {
+        0: [one, o, o, o, c, -s, o, s, c],
+        1: [c, o, s, o, one, o, -s, o, c],
+        2: [c, -s, o, s, c, o, o, o, one],
+    }[axis]
+    return torch.stack(rows, -1).reshape(*angle.shape, 3, 3)
+
+
+def euler_to_matrix(angles: Tensor, order: str = "ZXY") -> Tensor:
+    """Tait-Bryan angles to a rotation matrix, ``R = R_a(t0) @ R_b(t1) @ R_c(t2)`` for ``order = "abc"``.
+
+    This is the intrinsic convention of BVH files (the rotation channels in the order listed, each
+    about the already rotated axes; Biovision BVH as described by Meredith and Maddock, 2001) and
+    of Blender's Euler modes read right to left (``"ZXY"`` here is Blender's ``'YXZ'``).
+
+    Args:
+        angles: (..., 3) angles ``(t0, t1, t2)`` about the axes of ``order``, radians.
+        order: one of :data:`EULER_ORDERS`.
+
+    Returns:
+        (..., 3, 3) rotation matrices.
+    """
+    _check_last(angles, (3,), "angles")
+    i, j, k, _ = _check_order(order)
+    a, b, c = angles.unbind(-1)
+    return _axis_rotation(i, a) @ _axis_rotation(j, b) @ _axis_rotation(k, c)
+
+
+def matrix_to_euler(R: Tensor, order: str = "ZXY") -> Tensor:
+    """Rotation matrix to Tait-Bryan angles, the inverse of :func:`euler_to_matrix`.
+
+    For ``R = R_i(a) R_j(b) R_k(c)`` with parity ``s`` (+1 for the cyclic orders): ``R[i, k] = s
+    sin b``; ``b = atan2(s R[i, k], hypot(R[i, i], R[i, j]))`` (accurate near +-90 degrees, unlike
+    ``asin``), ``a = atan2(-s R[j, k], R[k, k])``, ``c = atan2(-s R[i, j], R[i, i])``. At gimbal lock
+    (``cos b`` below ``sqrt(eps)`` of the dtype) only ``a + s' c`` is defined; ``c = 0`` and
+    ``a = atan2(s R[k, j], R[j, j])`` are returned, and ``euler_to_matrix`` of the result still
+    reproduces ``R``.
+
+    Args:
+        R: (..., 3, 3) rotation matrices.
+        order: one of :data:`EULER_ORDERS`.
+
+    Returns:
+        (..., 3) angles, radians: ``t1`` in [-pi/2, pi/2], the others in (-pi, pi].
+    """
+    _check_last(R, (3, 3), "R")
+    i, j, k, s = _check_order(order)
+    cb = torch.hypot(R[..., i, i], R[..., i, j])
+    b = torch.atan2(s * R[..., i, k], cb)
+    a = torch.atan2(-s * R[..., j, k], R[..., k, k])
+    c = torch.atan2(-s * R[..., i, j], R[..., i, i])
+    lock = cb < torch.finfo(R.dtype).eps ** 0.5
+    a = torch.where(lock, torch.atan2(s * R[..., k, j], R[..., j, j]), a)
+    c = torch.where(lock, torch.zeros_like(c), c)
+    return torch.stack([a, b, c], -1)
