@@ -4,7 +4,9 @@
 Hands (the optional extra ``hoikit[mediapipe]``); ``reconstruct_hand`` (:mod:`.reconstruct`)
 fits the HandModel to them through the camera; ``draw_overlay`` (:mod:`.overlay`) draws the result
 over the photo; ``OneEuroFilter`` (:mod:`.smoothing`) smooths live keypoints causally (the 1€
-filter of Casiez et al. 2012). ``hoikit predict hand`` is the command-line front end.
+filter of Casiez et al. 2012); ``open_video`` / ``VideoWriter`` (:mod:`.video`) read frames from a
+video file, a folder of images or a camera and write ``.mp4`` / ``.avi``. ``hoikit predict hand`` is
+the command-line front end.
 
 Layering: imports ``geometry``, ``hand`` and (for the overlay) ``render``.
 """
@@ -16,6 +18,7 @@ from .mediapipe_hands import (
 )
 from .overlay import draw_overlay
 from .smoothing import OneEuroConfig, OneEuroFilter, OneEuroState, one_euro_filter, one_euro_step, smoothing_factor
+from .video import DEFAULT_FPS, IMAGE_SUFFIXES, VIDEO_CODECS, Frame, VideoError, VideoSource, VideoWriter, open_video, write_video
 from .reconstruct import (
     DEFAULT_FOV_DEG, FittedHands, HandReconstruction, ReconstructConfig, as_intrinsics, default_intrinsics,
     fit_hands, hand_model, reconstruct_hand,
@@ -28,5 +31,7 @@ __all__ = [
     "ReconstructConfig", "HandReconstruction", "FittedHands", "fit_hands", "reconstruct_hand",
     "default_intrinsics", "as_intrinsics", "DEFAULT_FOV_DEG", "hand_model",
     "draw_overlay",
+    "VideoError", "Frame", "VideoSource", "open_video", "VideoWriter", "write_video",
+    "IMAGE_SUFFIXES", "VIDEO_CODECS", "DEFAULT_FPS",
     "OneEuroConfig", "OneEuroFilter", "OneEuroState", "one_euro_filter", "one_euro_step", "smoothing_factor",
 ]
