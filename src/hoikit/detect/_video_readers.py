@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -130,7 +131,9 @@ class _ImageioReader:
         import imageio.v2 as iio
 
         self.name = str(path)
-        self.r = iio.get_reader(path)
+        with warnings.catch_warnings():  # plugins tried on the way may warn of their own deprecation
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self.r = iio.get_reader(path)
         self._next = 0
 
     def read(self, index: int):

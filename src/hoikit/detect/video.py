@@ -242,10 +242,8 @@ class VideoWriter:
         self.size = None if size is None else _check_size(size, self.path)
         self.num_written = 0
         self._writer = None
+        self._tmp = None  # created with the first frame
         self._done = False
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.", suffix=f".tmp{suffix}")
-        os.close(fd)
-        self._tmp = Path(tmp)
 
     def write(self, rgb: np.ndarray) -> None:
         """Append one frame.
@@ -274,6 +272,9 @@ class VideoWriter:
                              "every frame must have the first frame's size (resize with cv2.resize)")
         if self._writer is None:
             h, w = self.size
+            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.", suffix=f".tmp{self.path.suffix}")
+            os.close(fd)
+            self._tmp = Path(tmp)
             self._writer = cv2.VideoWriter(str(self._tmp), cv2.VideoWriter_fourcc(*VIDEO_CODECS[self.path.suffix.lower()]),
                                            self.fps, (w, h))
             if not self._writer.isOpened():
@@ -300,11 +301,11 @@ class VideoWriter:
             raise VideoError(f"no frames were written to {self.path}; write at least one frame before close()")
         self._writer.release()
         self._done = True
-        n = _count_frames(self._tmp)
+        n = _readable_frames(self._tmp)
         if n != self.num_written:
             self._tmp.unlink(missing_ok=True)
-            raise VideoError(f"{self.path} did not read back: {n} of {self.num_written} frames "
-                             "(the codec failed; try the other suffix, .avi or .mp4)")
+            raise VideoError(f"{self.path} did not read back: its container holds {n} of the {self.num_written} frames "
+                             "written (the codec failed; try the other suffix, .avi or .mp4)")
         os.replace(self._tmp, self.path)
         return self.path
 
@@ -312,7 +313,15 @@ class VideoWriter:
         if self._writer is not None:
             self._writer.release()
         self._done = True
-        self._tmp.unlink(missing_ok=True)
+        if self._tmp is not None:
+            self._tmp.unlink(missing_ok=True)
+
+    def __del__(self):  # dropped without close(): leave no temporary file
+        try:
+            if not self._done:
+                self._abort()
+        except Exception:  # noqa: BLE001 - at interpreter exit the modules may be gone
+            pass
 
     def __enter__(self) -> VideoWriter:
         return self
@@ -370,18 +379,20 @@ def _hw(shape) -> str:
     return f"{shape[1]}x{shape[0]} px"
 
 
-def _count_frames(path: Path) -> int:
-    """Frames OpenCV decodes from ``path`` (0 when it does not open)."""
+def _readable_frames(path: Path) -> int:
+    """The container's frame count of ``path`` when OpenCV opens it and decodes its first frame, else 0.
+
+    Exact for the files :class:`VideoWriter` writes (mp4v in MP4, MJPG in AVI).
+    """
     import cv2
 
     cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
-    n = 0
     try:
-        while cap.isOpened() and cap.grab():
-            n += 1
+        if not cap.isOpened() or not cap.grab():
+            return 0
+        return int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     finally:
         cap.release()
-    return n
 
 
 def _natural_key(name: str):
