@@ -30,6 +30,10 @@ def _to_rgb(a: np.ndarray, bgr: bool, name: str) -> np.ndarray:
                          "(ffmpeg -i IN -pix_fmt yuv420p OUT.mp4)")
     if a.shape[-1] == 1:
         return np.ascontiguousarray(np.repeat(a, 3, -1))
+    if bgr and a.shape[-1] == 3:
+        import cv2
+
+        return cv2.cvtColor(np.ascontiguousarray(a), cv2.COLOR_BGR2RGB)
     if bgr:
         a = a[..., [2, 1, 0, 3][: a.shape[-1]]]
     if a.shape[-1] == 4:  # over white, as load_image does

@@ -281,7 +281,7 @@ class VideoWriter:
                 self._abort()
                 raise VideoError(f"OpenCV cannot open a {VIDEO_CODECS[self.path.suffix.lower()]} writer for {self.path}; "
                                  "check that the folder is writable and that opencv-python has FFmpeg")
-        self._writer.write(np.ascontiguousarray(a[..., ::-1]))  # OpenCV stores BGR
+        self._writer.write(cv2.cvtColor(np.ascontiguousarray(a), cv2.COLOR_RGB2BGR))  # OpenCV stores BGR
         self.num_written += 1
 
     def close(self) -> Path:
