@@ -222,10 +222,54 @@ def _collect(args) -> list[Path]:
     return images
 
 
+def _video(args: argparse.Namespace) -> int:
+    """``predict hand --video / --frames / --camera``: a thin layer over :func:`hoikit.detect.predict_video`."""
+    from ..data.checks import check_output_dir
+    from ..detect import MediaPipeUnavailable, VideoConfig, predict_video, require_mediapipe
+
+    if args.bbox is not None:
+        raise ValueError("--bbox applies to photos; a video's hands are found and tracked in every frame (drop --bbox)")
+    if args.K == "sidecar":
+        raise ValueError("--K sidecar applies to photos; give the video's camera as fx,fy,cx,cy or a 3x3 .npy/.txt file")
+    K = parse_K(args.K)
+    if args.max_hands < 1:
+        raise ValueError(f"--max-hands must be at least 1, got {args.max_hands}")
+    if args.fov is not None and not 1.0 < args.fov < 179.0:
+        raise ValueError(f"--fov must be in (1, 179) degrees, got {args.fov}")
+    source = args.video if args.video is not None else args.frames if args.frames is not None else args.camera
+    smoothing = args.smoothing or ("causal" if args.camera is not None else "offline")
+    cfg = VideoConfig(smoothing=smoothing, max_hands=args.max_hands)
+    if args.fov is not None:
+        cfg.reconstruct.fov_deg = args.fov
+    if args.camera is not None and args.max_frames is None:
+        raise ValueError("--camera needs --max-frames N (the frames are kept for the overlay video)")
+    check_output_dir(args.out, "--out")
+    try:
+        require_mediapipe()
+    except MediaPipeUnavailable as e:
+        print(f"hoikit: error: {e}", file=sys.stderr)
+        return 2
+    s = predict_video(source, args.out, K=K, config=cfg, fps=args.fps, max_frames=args.max_frames, start=args.start,
+                      step=args.step, overlay=not args.no_overlay, exports=not args.no_exports, report=not args.no_report,
+                      progress=not args.quiet)
+    lengths = ", ".join(f"{k} ({s['sides'][k]}): {n} frames" for k, n in s["track_lengths"].items())
+    print(f"hoikit predict hand: {s['frames']} frames, {s['frames_with_hand']} with a hand, {s['tracks']} track(s)"
+          f"{' [' + lengths + ']' if lengths else ''}; {smoothing} smoothing; {s['processing_fps']:.1f} frames/s; "
+          f"wrote {Path(args.out) / 'summary.json'}")
+    if not s["tracks"]:
+        print(f"hoikit: no hand found in any of the {s['frames']} frames", file=sys.stderr)
+    return 0 if s["tracks"] else 1
+
+
 def _hand(args: argparse.Namespace) -> int:
     from ..data.checks import check_output_dir
     from ..detect import MediaPipeUnavailable
 
+    if args.video is not None or args.frames is not None or args.camera is not None:
+        return _video(args)
+    for flag, v in (("--smoothing", args.smoothing), ("--max-frames", args.max_frames), ("--fps", args.fps)):
+        if v is not None:
+            raise ValueError(f"{flag} applies to --video, --frames and --camera, not to photos")
     images = _collect(args)
     K = parse_K(args.K)
     bbox = parse_bbox(args.bbox)
@@ -274,6 +318,9 @@ def _configure_hand(h: argparse.ArgumentParser) -> None:
     src = h.add_mutually_exclusive_group(required=True)
     src.add_argument("--image", type=Path, help="one photo (any format Pillow reads)")
     src.add_argument("--dir", type=Path, help="a folder of photos (files with an image suffix)")
+    src.add_argument("--video", type=Path, help="a video file (any container OpenCV reads): hands tracked and smoothed over its frames")
+    src.add_argument("--frames", type=Path, help="a folder of a video's frames (sorted by name, natural order)")
+    src.add_argument("--camera", type=int, metavar="N", help="a live webcam, OpenCV index N (needs --max-frames)")
     h.add_argument("--K", default=None, metavar="fx,fy,cx,cy",
                    help="camera intrinsics in pixels, or a .npy/.txt 3x3 matrix, or 'sidecar' (use <stem>_K.npy beside "
                         "each image); default: a centred camera with --fov")
@@ -282,6 +329,17 @@ def _configure_hand(h: argparse.ArgumentParser) -> None:
     h.add_argument("--max-hands", type=int, default=2, help="at most this many hands per image (default 2)")
     h.add_argument("--fov", type=float, default=None, help="horizontal field of view (degrees) when --K is not given (default 65)")
     h.add_argument("--quiet", action="store_true", help="no progress bar")
+    v = h.add_argument_group("video (--video, --frames, --camera)")
+    v.add_argument("--smoothing", choices=("none", "causal", "offline"), default=None,
+                   help="none: every frame fitted alone; causal: 1-euro-filtered keypoints and warm-started fits (live); "
+                        "offline: a windowed fit with an acceleration term (default for files and folders; causal for a camera)")
+    v.add_argument("--max-frames", type=int, default=None, help="read at most this many frames")
+    v.add_argument("--start", type=int, default=0, help="first frame to read (default 0)")
+    v.add_argument("--step", type=int, default=1, help="read every N-th frame (default 1)")
+    v.add_argument("--fps", type=float, default=None, help="frame rate of --frames (default 30) or instead of the container's")
+    v.add_argument("--no-overlay", action="store_true", help="do not write overlay.mp4")
+    v.add_argument("--no-exports", action="store_true", help="do not write the per-track BVH and glTF files")
+    v.add_argument("--no-report", action="store_true", help="do not write report.html")
     h.set_defaults(func=writes_folder(_hand))
 
 
@@ -315,7 +373,9 @@ def add_parser(sub) -> None:
     ps = p.add_subparsers(dest="predict_cmd", required=True, metavar="{" + ",".join(names) + "}")
     for name, help_, configure in _PREDICTORS:
         c = ps.add_parser(name, help=help_, description=help_ + ".",
-                          epilog="Writes per image <stem>_overlay.png and per hand <stem>_hand<i>_<side>.obj / .json, "
-                                 "plus summary.json. Exit status: 0 hands found, 1 no hand in any image, 2 error."
+                          epilog="Photos: writes per image <stem>_overlay.png and per hand <stem>_hand<i>_<side>.obj / .json, "
+                                 "plus summary.json. Videos: tracks.json, frames/frame_<n>.json, overlay.mp4, "
+                                 "track<id>_<side>.bvh / .glb, report.html and summary.json. "
+                                 "Exit status: 0 hands found, 1 no hand in any image or frame, 2 error."
                           if name == "hand" else None)
         configure(c)

@@ -5,8 +5,11 @@ Hands (the optional extra ``hoikit[mediapipe]``); ``reconstruct_hand`` (:mod:`.r
 fits the HandModel to them through the camera; ``draw_overlay`` (:mod:`.overlay`) draws the result
 over the photo; ``OneEuroFilter`` (:mod:`.smoothing`) smooths live keypoints causally (the 1€
 filter of Casiez et al. 2012); ``open_video`` / ``VideoWriter`` (:mod:`.video`) read frames from a
-video file, a folder of images or a camera and write ``.mp4`` / ``.avi``. ``hoikit predict hand`` is
-the command-line front end.
+video file, a folder of images or a camera and write ``.mp4`` / ``.avi``; ``HandTracker``
+(:mod:`.tracking`) gives a video's hands stable identities and sides; ``reconstruct_video``
+(:mod:`.video_fit`) detects, tracks, fits and smooths them; ``predict_video`` (:mod:`.video_run`)
+writes its tracks, overlay video and BVH / glTF exports. ``hoikit predict hand`` is the
+command-line front end.
 
 Layering: imports ``geometry``, ``hand`` and (for the overlay) ``render``.
 """
@@ -23,6 +26,9 @@ from .reconstruct import (
     DEFAULT_FOV_DEG, FittedHands, HandReconstruction, ReconstructConfig, as_intrinsics, default_intrinsics,
     fit_hands, hand_model, reconstruct_hand,
 )
+from .tracking import HandTracker, Track, TrackedDetection, TrackerConfig
+from .video_fit import SMOOTHING_MODES, HandTrack, VideoConfig, VideoHands, reconstruct_video, smooth_track
+from .video_run import draw_video_frame, jitter_per_frame, predict_video
 
 __all__ = [
     "LoadedImage", "load_image", "as_rgb_array",
@@ -34,4 +40,7 @@ __all__ = [
     "VideoError", "Frame", "VideoSource", "open_video", "VideoWriter", "write_video",
     "IMAGE_SUFFIXES", "VIDEO_CODECS", "DEFAULT_FPS",
     "OneEuroConfig", "OneEuroFilter", "OneEuroState", "one_euro_filter", "one_euro_step", "smoothing_factor",
+    "HandTracker", "TrackerConfig", "Track", "TrackedDetection",
+    "VideoConfig", "VideoHands", "HandTrack", "reconstruct_video", "smooth_track", "SMOOTHING_MODES",
+    "predict_video", "draw_video_frame", "jitter_per_frame",
 ]

@@ -357,7 +357,8 @@ def _dedupe(dets: list[HandDetection]) -> list[HandDetection]:
     return keep
 
 
-def detect_hands(image, bbox=None, max_hands: int = 2, min_confidence: float = 0.5, model_complexity: int = 1) -> Detections:
+def detect_hands(image, bbox=None, max_hands: int = 2, min_confidence: float = 0.5, model_complexity: int = 1,
+                 attempts: list[Attempt] | None = None) -> Detections:
     """Detect hands with MediaPipe Hands, retrying until an attempt finds one.
 
     Args:
@@ -367,6 +368,8 @@ def detect_hands(image, bbox=None, max_hands: int = 2, min_confidence: float = 0
         max_hands: at most this many hands, best first.
         min_confidence: palm-detector threshold of the first attempts (later ones go lower).
         model_complexity: 0 (lite) or 1 (full) landmark network.
+        attempts: the :class:`Attempt` schedule to try instead of :func:`detection_attempts`
+            (video tracking tries the full frame and the crops around its tracks only).
 
     Returns:
         :class:`Detections`: a list of :class:`HandDetection` (empty when no attempt found a hand)
@@ -387,7 +390,9 @@ def detect_hands(image, bbox=None, max_hands: int = 2, min_confidence: float = 0
         raise ValueError(f"model_complexity must be 0 or 1, got {model_complexity!r}")
     H, W = rgb.shape[:2]
     tried: list[str] = []
-    for att in detection_attempts((H, W), bbox, min_confidence):
+    if attempts is not None and (not len(attempts) or not all(isinstance(a, Attempt) for a in attempts)):
+        raise ValueError("attempts must be a non-empty list of hoikit.detect.Attempt")
+    for att in detection_attempts((H, W), bbox, min_confidence) if attempts is None else attempts:
         tried.append(att.name)
         eng = _engine(int(max_hands), att.min_confidence, model_complexity)
         if att.tiles == 1:

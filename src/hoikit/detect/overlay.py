@@ -67,7 +67,9 @@ def draw_overlay(rgb: np.ndarray, recs, K=None, alpha: float = 0.6, detections=N
 
     Args:
         rgb: (H, W, 3) uint8 photo.
-        recs: :class:`hoikit.detect.HandReconstruction` list (may be empty).
+        recs: :class:`hoikit.detect.HandReconstruction` list (may be empty); anything with
+            ``vertices``, ``faces``, ``side``, ``joints_2d`` and ``detection`` (None: no detected
+            keypoints to draw) does.
         K: (3, 3) intrinsics (default: the first reconstruction's).
         alpha: opacity of the mesh.
         detections: extra :class:`HandDetection` to draw (keypoints only), e.g. when fitting failed.
@@ -92,10 +94,12 @@ def draw_overlay(rgb: np.ndarray, recs, K=None, alpha: float = 0.6, detections=N
     draw = ImageDraw.Draw(img)
     s = max(H, W)
     lw, rad = max(1, round(s / 300)), max(1.5, s / 250)
-    skeletons = [(r.joints_2d.detach().cpu().numpy(), r.detection.keypoints_2d.numpy()) for r in recs]
+    skeletons = [(r.joints_2d.detach().cpu().numpy(), None if r.detection is None else r.detection.keypoints_2d.numpy())
+                 for r in recs]
     skeletons += [(None, d.keypoints_2d.numpy()) for d in (detections or [])]
     for fitted, detected in skeletons:
         if fitted is not None:
             draw_skeleton_on(draw, fitted, lw, rad, dots=False)
-        draw_skeleton_on(draw, detected, lw, rad, bones=False)
+        if detected is not None:
+            draw_skeleton_on(draw, detected, lw, rad, bones=False)
     return np.asarray(img)

@@ -279,6 +279,9 @@ def fit_hands(
     world_landmarks: Tensor | None,
     K: Tensor,
     config: ReconstructConfig | None = None,
+    init: tuple[Tensor, Tensor, Tensor] | None = None,
+    fixed_shape: Tensor | None = None,
+    steps: int | None = None,
 ) -> FittedHands:
     """Fit ``model`` to B hands' 2D keypoints through K and to their world landmarks (module doc).
 
@@ -289,14 +292,31 @@ def fit_hands(
             None: the model's mean hand stands in for them (2D, limits and priors only).
         K: (B, 3, 3) or (1, 3, 3) intrinsics.
         config: :class:`ReconstructConfig`.
+        init: optional (pose (B, 48), shape (B, S), trans (B, 3)) starting point, e.g. the previous
+            frame's fit of a tracked hand: it replaces the initialisation from the world landmarks.
+        fixed_shape: optional (B, S) or (S,) shape held fixed (a tracked hand's shape); the fit then
+            moves pose and translation only.
+        steps: Levenberg-Marquardt iterations (default ``config.steps``).
 
     Returns:
         :class:`FittedHands` (in the model's dtype).
     """
     cfg = config or ReconstructConfig()
     B = _check_inputs(keypoints_2d, world_landmarks, K)
+    S = model.num_betas
+    if init is not None:
+        if len(init) != 3:
+            raise ValueError("init must be (pose (B, 48), shape (B, S), trans (B, 3))")
+        for name, t, n in zip(("pose", "shape", "trans"), init, (48, S, 3)):
+            if tuple(t.shape) != (B, n) or not torch.isfinite(t).all():
+                raise ValueError(f"init {name} must be a finite ({B}, {n}) tensor, got {tuple(t.shape)}")
+    if fixed_shape is not None:
+        fixed_shape = torch.as_tensor(fixed_shape).reshape(-1, S).expand(B, S)
+        if not torch.isfinite(fixed_shape).all():
+            raise ValueError("fixed_shape holds NaN or inf")
     with _one_thread():
-        return _fit(model, keypoints_2d, world_landmarks, K, cfg, B)
+        return _fit(model, keypoints_2d, world_landmarks, K, cfg, B, init, fixed_shape,
+                    cfg.steps if steps is None else int(steps))
 
 
 @contextlib.contextmanager
@@ -311,20 +331,28 @@ def _one_thread():
         torch.set_num_threads(n)
 
 
-def _fit(model, keypoints_2d, world_landmarks, K, cfg: ReconstructConfig, B: int) -> FittedHands:
+def _world_in_camera(world_landmarks: Tensor | None, uv: Tensor, Kd: Tensor, cfg: ReconstructConfig) -> Tensor | None:
+    """(B, 21, 3) root-relative world landmarks, ray-corrected (module doc), float64; or None."""
+    if world_landmarks is None:
+        return None
+    W = world_landmarks.to(torch.float64)
+    W = W - W[:, :1]
+    if cfg.ray_correction:
+        W = W @ _ray_rotation(uv.mean(1), Kd).transpose(1, 2)
+    return W
+
+
+def _fit(model, keypoints_2d, world_landmarks, K, cfg: ReconstructConfig, B: int, start=None, fixed_shape=None,
+         steps: int = 15) -> FittedHands:
     dt = torch.float64
     m = _joints_model(model, dt)
     uv = keypoints_2d.to(dt)
     Kd = K.to(dt).expand(B, 3, 3).contiguous()
     S = model.num_betas
-
-    if world_landmarks is None:  # no 3D: a flat mean hand facing the camera, rotated in-plane by the palm
-        W = None
-    else:
-        W = world_landmarks.to(dt)
-        W = W - W[:, :1]
-        if cfg.ray_correction:
-            W = W @ _ray_rotation(uv.mean(1), Kd).transpose(1, 2)
+    # no world landmarks: a flat mean hand facing the camera, rotated in-plane by the palm
+    W = _world_in_camera(world_landmarks, uv, Kd, cfg)
+    if start is not None:
+        return _refine(model, m, uv, W, Kd, cfg, B, tuple(t.to(dt) for t in start), fixed_shape, steps)
 
     # 1. Pose (and orientation) from the world landmarks' shape, root-relative.
     if W is not None:
@@ -333,7 +361,7 @@ def _fit(model, keypoints_2d, world_landmarks, K, cfg: ReconstructConfig, B: int
     else:
         init = fit_to_keypoints(m, keypoints_2d=uv, K=Kd, config=KeypointFitConfig(steps=cfg.init_steps, fit_shape=False, n_hypotheses=4, rigid_steps=30))
         pose0 = init.pose
-    shape0 = torch.zeros(B, S, dtype=dt)
+    shape0 = torch.zeros(B, S, dtype=dt) if fixed_shape is None else fixed_shape.to(dt)
     # 2. Translation from the projection equations, the hand at the fitted pose.
     with torch.no_grad():
         J0 = m(pose0, shape0).joints
@@ -345,10 +373,23 @@ def _fit(model, keypoints_2d, world_landmarks, K, cfg: ReconstructConfig, B: int
         trans0[bad] = ray * (0.5 / ray[:, 2:]) - J0[bad].mean(1)
 
     # 3. The full fit.
+    return _refine(model, m, uv, W, Kd, cfg, B, (pose0, shape0, trans0), fixed_shape, steps)
+
+
+def _refine(model, m, uv, W, Kd, cfg, B, start, fixed_shape, steps) -> FittedHands:
+    """Levenberg-Marquardt on E from ``start`` = (pose, shape, trans); the shape held at
+    ``fixed_shape`` when given."""
+    dt, S = torch.float64, model.num_betas
+    pose0, shape0, trans0 = start
+    free = None
+    if fixed_shape is not None:
+        shape0 = fixed_shape.to(dt)
+        free = torch.ones(48 + S + 3, dtype=dt)
+        free[48:48 + S] = 0
     residual = _energy_residual(m, uv, W, Kd, cfg)
     history: list[float] = []
     x0 = torch.cat([pose0, shape0, trans0], 1)
-    x = levenberg_marquardt(residual, x0, cfg.steps, h=1e-6, up=5.0, ridge=1e-6, history=history)
+    x = levenberg_marquardt(residual, x0, steps, free=free, h=1e-6, up=5.0, ridge=1e-6, history=history)
     pose, shape, trans = x[:, :48], x[:, 48:48 + S], x[:, 48 + S:]
     odt = model.v_template.dtype
     with torch.no_grad():
