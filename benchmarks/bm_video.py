@@ -23,6 +23,9 @@ the acceleration term), against the ground truth:
 - speed: frames per second of the whole loop (reading excluded), detection and fitting ms per frame.
 
 Seeds: choose settings on ``--seed 100`` (validation), report ``--seed 0`` (test).
+
+``--speed`` times the three modes with MediaPipe on 640 x 480 videos of real hand crops
+(``../shared/real_images``), one and two hands per frame, where the detector finds every hand.
 """
 
 from __future__ import annotations
@@ -229,6 +232,48 @@ def summarise(scored: list[list], videos: list[dict], common: dict | None = None
             "jitter_gt_mm_f2": f(jit_gt), "id_switches": sw, "handedness_acc": f(side_ok), "pairs": cov}
 
 
+REAL = Path(__file__).resolve().parents[2] / "shared" / "real_images"
+
+
+def crop_videos(T: int = 60, W: int = 640, H: int = 480, crops=("119", "3698")) -> dict[int, np.ndarray]:
+    """Speed inputs: real 224 px hand crops (``../shared/real_images/hand_crops``) gliding over a
+    grey 640 x 480 frame; {1: one hand, 2: the second crop mirrored beside it (a left hand)}."""
+    from hoikit.detect import load_image
+
+    imgs = [load_image(REAL / "hand_crops" / f"{c}_img.jpg").rgb for c in crops]
+    out = {}
+    for n in (1, 2):
+        fr = np.full((T, H, W, 3), 90, np.uint8)
+        for t in range(T):
+            for i in range(n):
+                im = imgs[i] if i == 0 else imgs[i][:, ::-1]
+                x = int(60 + 300 * i + 40 * np.sin(t / 10 + i))
+                y = int(100 + 60 * np.sin(t / 14 + 2 * i))
+                fr[t, y:y + 224, x:x + 224] = im
+        out[n] = fr
+    return out
+
+
+def speed(args) -> int:
+    """Frames per second of the whole loop with MediaPipe on the crop videos, per mode and hand count."""
+    rows = {}
+    for n, frames in crop_videos().items():
+        for mode in args.modes:
+            res = reconstruct_video(frames, config=VideoConfig(smoothing=mode))
+            tm, F = res.timings, res.num_frames
+            rows[f"{n} hand(s), {mode}"] = dict(
+                fps=F / tm["total"], detect_ms=1000 * tm["detect"] / F, fit_ms=1000 * tm["fit"] / F,
+                smooth_ms=1000 * tm["smooth"] / F, hands_per_frame=float(res.detections_per_frame.mean()),
+                tracks=len(res.tracks))
+            r = rows[f"{n} hand(s), {mode}"]
+            print(f"{n} hand(s) {mode:8} {r['fps']:5.1f} frames/s  detect {r['detect_ms']:5.1f} ms  fit {r['fit_ms']:5.1f} ms  "
+                  f"smooth {r['smooth_ms']:5.1f} ms/frame  {r['hands_per_frame']:.2f} hands/frame  {r['tracks']} track(s)", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"meta": {"machine": platform.processor() or platform.machine(),
+                                                        "threads": args.threads, "torch": torch.__version__}, "speed": rows}, indent=1))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sequences", type=int, default=4)
@@ -242,9 +287,13 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=None, help="folder to keep the rendered sequences in (default: a temporary one)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a VideoConfig field")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--speed", action="store_true", help="time the modes with MediaPipe on 640 x 480 videos of real hand "
+                                                          "crops (one and two hands) instead")
     args = ap.parse_args(argv)
     require_mediapipe()
     torch.set_num_threads(args.threads)
+    if args.speed:
+        return speed(args)
     over = {}
     for kv in args.set:
         k, v = kv.split("=", 1)

@@ -365,10 +365,10 @@ def reconstruct_video(
 def _posed(side: str, pose: np.ndarray, shape: np.ndarray, trans: np.ndarray, K: Tensor):
     m = hand_model(side)
     T = len(pose)
-    shape = np.broadcast_to(shape, (T, shape.shape[-1])) if shape.ndim == 1 else shape
+    shape = np.tile(shape, (T, 1)) if shape.ndim == 1 else shape
     with torch.no_grad():
-        J = m(torch.as_tensor(pose, dtype=torch.float32), torch.as_tensor(np.ascontiguousarray(shape), dtype=torch.float32),
-              torch.as_tensor(trans, dtype=torch.float32)).joints.double()
+        J = m(torch.tensor(pose, dtype=torch.float32), torch.tensor(shape, dtype=torch.float32),
+              torch.tensor(trans, dtype=torch.float32)).joints.double()
         j2 = project(J, K.double()[None].expand(T, 3, 3))
     return J.numpy(), j2.numpy()
 
