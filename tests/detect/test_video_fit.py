@@ -194,6 +194,12 @@ def test_predict_video_writes_tracks_frames_overlay_and_exports(truth, tmp_path)
     assert np.abs(g.vertices - o.vertices.numpy()).max() < 1e-4
     html = (out / "report.html").read_text()
     assert "jitter" in html.lower() and "data:image/png;base64," in html
+    # every second frame: half the rate, the file's frame numbers kept
+    s2 = predict_video(tmp_path / "in.mp4", tmp_path / "out2", K=K, step=2, overlay=False, exports=False, report=False,
+                       progress=False, detector=_Detector(J, j2))
+    assert s2["frames"] == 6 and s2["fps"] == 12.0
+    last = json.loads(sorted((tmp_path / "out2" / "frames").glob("*.json"))[-1].read_text())
+    assert last["frame"] == 5 and last["source_frame"] == 10 and last["time_s"] == pytest.approx(5 / 12)
 
 
 def test_jitter_per_frame_is_the_second_difference_and_skips_gaps():

@@ -4,8 +4,9 @@ The library function behind ``hoikit predict hand --video / --frames / --camera`
 
 - ``tracks.json``: :meth:`VideoHands.to_dict` (every track's joints 2D / 3D, pose, shape and
   translation per frame) plus the source;
-- ``frames/frame_<n>.json``: per frame, its hands (track id, side, joints, pose, shape, trans),
-  as ``predict hand`` writes per photo;
+- ``frames/frame_<n>.json``: per frame read (``n`` counts the frames read; ``source_frame`` is its
+  number in the file), its hands (track id, side, joints, pose, shape, trans), as ``predict hand``
+  writes per photo;
 - ``overlay.mp4``: the video with each hand's mesh, fitted skeleton, detected keypoints and
   track label drawn;
 - ``track<id>_<side>.bvh`` / ``.glb``: per track, the 16 joints' local rotations as a BVH and the
@@ -208,8 +209,9 @@ def predict_video(
         bar.advance(1, f"frame {done}: {hands} hand(s)")
 
     t0 = time.perf_counter()
+    rate = src.fps / (1 if live else step)  # the rate of the frames read (every step-th of the file's)
     with src:
-        res = reconstruct_video(frames(), K=K, config=cfg, fps=src.fps, progress=tick, detector=detector)
+        res = reconstruct_video(frames(), K=K, config=cfg, fps=rate, progress=tick, detector=detector)
     bar.close()
     t_rec = time.perf_counter() - t0
     doc = res.to_dict()
@@ -219,7 +221,8 @@ def predict_video(
     fdir.mkdir(exist_ok=True)
     width = max(4, len(str(res.num_frames - 1)))
     for i, hands in enumerate(_frame_records(res)):
-        _write_json(fdir / f"frame_{i:0{width}d}.json", {"frame": i, "time_s": i / res.fps, "hands": hands})
+        _write_json(fdir / f"frame_{i:0{width}d}.json", {"frame": i, "source_frame": start + i * step if not live else i,
+                                                           "time_s": i / res.fps, "hands": hands})
     files = {"tracks": str(out / "tracks.json"), "frames": str(fdir)}
 
     verts = {tr.track_id: tr.vertices() for tr in res.tracks}
