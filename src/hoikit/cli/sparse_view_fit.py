@@ -29,12 +29,14 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise ValueError(f"--frames {args.frames}: expected START:STOP (e.g. 0:8)") from None
     cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, frames=frames, model=args.model, method=args.method,
-                       object_model=args.object_model, init=args.init, joint_noise_mm=args.joint_noise_mm,
+                       object_model=args.object_model, init=args.init, detect_views=args.detect_views, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
                        n_fit_views=args.views, contact=not args.no_contact, novel_views=not args.no_novel_views,
                        strip_downsample=args.strip_downsample, fit=fit)
     m = run_fit(args.data, args.out, cfg, progress=not args.no_progress)
     print(f"fitted {m['mode']} {m['frames']} on views {m['fit_views']} in {m['seconds']:.1f} s")
+    for fr, d in zip(m["frames"], m.get("detection", [])):
+        print(f"  frame {fr}: hand detected in views {d['detected']} of {d['views']}, triangulated from {d['used']}")
     keys = [k for k in m["after"] if k in m["before"]]
     w = max(len(k) for k in keys) if keys else 0
     print(f"  {'metric':<{w}}  {'before':>10}  {'after':>10}")
@@ -89,7 +91,9 @@ def add_fit_parser(sub) -> None:
                    help="--video: fit only the clip START:STOP of the sequence (frame positions, a Python slice; default all)")
     p.add_argument("--views", type=int, default=3, help="number of fitting views; the others are held out (default 3)")
     p.add_argument("--init", choices=("noisy", "detect"), default="noisy",
-                   help="hand initialisation: noisy ground truth (default) or MediaPipe keypoints of the fitting views")
+                   help="hand initialisation: noisy ground truth (default) or MediaPipe keypoints, triangulated")
+    p.add_argument("--detect-views", choices=("fit", "all"), default="fit",
+                   help="--init detect: detect the hand in the fitting views (default) or in all the frame's views")
     p.add_argument("--joint-noise-mm", type=float, default=8.0, help="noisy init: joint noise per coordinate, mm")
     p.add_argument("--obj-rot-deg", type=float, default=10.0, help="object init: rotation error, degrees")
     p.add_argument("--obj-trans-mm", type=float, default=10.0, help="object init: translation error, mm")

@@ -8,6 +8,8 @@ and the object from CosyPose, then fits. Here:
   joints_to_params`; the bone lengths stay the ground truth's (they are fixed per hand from the
   offline stage, A.4); the object rotated by exactly ``obj_rot_deg`` about a random axis through
   its origin and moved by exactly ``obj_trans_mm`` in a random direction.
+- :func:`detect_init`: MediaPipe in every view, with boxes from the rig's geometry and from the
+  other views (:mod:`.fit_detect`), then the triangulation below.
 - :func:`keypoint_init` (real photos): hand detections of several calibrated views
   (:func:`hoikit.detect.reconstruct_hand` results) -> 3D joints by linear triangulation of the
   detected 2D keypoints (DLT, Hartley & Zisserman, Multiple View Geometry, Sec. 12.2) when two or
@@ -18,7 +20,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import torch
 from torch import Tensor
 
@@ -146,19 +147,41 @@ def keypoint_init(reconstructions, views: ObservedViews, L: Tensor | None = None
     return HandPose(theta=theta[0].to(dt), L=(Lj[0].to(dt) if L is None else L.to(dt)))
 
 
-def detect_init(views: ObservedViews, L: Tensor | None = None, side: str = "right", config=None) -> HandPose:
-    """Detect the hand in every view with MediaPipe and fit it (:func:`hoikit.detect.reconstruct_hand`),
-    then :func:`keypoint_init`. Views where no hand of ``side`` is found are skipped.
+def detect_init(views: ObservedViews, L: Tensor | None = None, side: str = "right", centre: Tensor | None = None,
+                hand_size: float | None = None, config=None, detections=None) -> HandPose:
+    """The hand from MediaPipe keypoints of every view (Qu et al.'s initialisation from a keypoint
+    estimator): :func:`.fit_detect.detect_views` (the whole view, then boxes from the rig's
+    geometry and from the other views' detections), triangulated, -> theta, L.
+
+    Args:
+        views: the calibrated views to detect in.
+        L: optional (20,) bone lengths; default: those of the detected joints. (MediaPipe's keypoints
+            of a small hand triangulate short; the true lengths on their angles move the fingertips
+            farther off.)
+        side: the hand's side (a detection labelled with the other side is kept as this hand).
+        centre: optional (3,) world point the hand is near (the object's position), metres.
+        hand_size: optional summed bone length of the hand, metres (rejects implausible triangulations).
+        config: :class:`.fit_detect.ViewDetectConfig`.
+        detections: :class:`.fit_detect.MultiViewDetections` of ``views`` already made (skips detection).
+
+    Returns:
+        :class:`HandPose` (world frame).
 
     Raises:
         hoikit.detect.MediaPipeUnavailable: MediaPipe is not installed.
-        ValueError: no view shows a hand.
+        ValueError: no view shows a hand (the message lists the views and boxes tried).
     """
-    from ...detect import reconstruct_hand
+    from .fit_detect import detect_views
 
-    recs = []
-    for v in range(views.num_views):
-        img = (views.rgb[v].permute(1, 2, 0).clamp(0, 1) * 255).round().to(torch.uint8).cpu().numpy()
-        found = [r for r in reconstruct_hand(np.ascontiguousarray(img), K=views.K[v].cpu(), config=config) if r.side == side]
-        recs.append(max(found, key=lambda r: r.detection.score) if found else None)
-    return keypoint_init(recs, views, L)
+    d = detections if detections is not None else detect_views(views, side, centre, hand_size, config)
+    if len(d.views) != views.num_views:
+        raise ValueError(f"detections hold {len(d.views)} views, the views {views.num_views}")
+    if d.joints is None:
+        H, W = views.image_size
+        raise ValueError(f"no view yields a hand: MediaPipe found none in the {views.num_views} views "
+                         f"({H}x{W} px), tried with these boxes (x, y, w, h):\n{d.describe()}\n"
+                         "fix: detect in more views (--detect-views all), or initialise from noisy ground "
+                         "truth (--init noisy)")
+    dt = views.K.dtype
+    theta, Lj = joints_to_params(d.joints[None].double())
+    return HandPose(theta=theta[0].to(dt), L=(Lj[0].to(dt) if L is None else L.to(dt)))

@@ -6,7 +6,9 @@ and score before and after: pose errors, PSNR / SSIM of the held-out views, cont
 the scene's meshes. For a sequence (``video=True``): the same per frame, :func:`.video.fit_video`
 over the frames, plus jitter and contact-region stability. Writes ``poses.json``,
 ``metrics.json`` and ``fit_strip.png`` (rows: observed, initial render, fitted render of every
-fitting view and of one held-out view).
+fitting view and of one held-out view); with ``init="detect"``, ``detections.png`` (the first
+frame's views with the detected keypoints, the boxes searched and the true joints in white) and
+the views each frame's hand was found in (``metrics.json`` ``detection``).
 
 ``method="mesh-silhouette"`` fits Qu et al.'s parametric baseline instead
 (:func:`.baselines.fit_mesh_silhouette`: the HandModel mesh and the object's ground-truth mesh
@@ -33,7 +35,8 @@ from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
 from .fit_eval import (contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors,
                        scene_meshes)
-from .fit_init import detect_init, noisy_init
+from .fit_detect import detect_views, draw_detections
+from .fit_init import bone_lengths, detect_init, noisy_init
 from .scene import HOIScene, render_views
 from .video import fit_video
 from .views import FrameData, load_frame, load_sequence, sequence_ids, split_views
@@ -63,7 +66,10 @@ class FitRunConfig:
     """'scene' (Qu et al.'s fitting with the neural or analytic fields) or 'mesh-silhouette' (its
     parametric-model baseline, single frames)."""
     init: str = "noisy"
-    """'noisy' (ground truth + noise) or 'detect' (MediaPipe keypoints of the fitting views)."""
+    """'noisy' (ground truth + noise) or 'detect' (MediaPipe keypoints, triangulated: :mod:`.fit_detect`)."""
+    detect_views: str = "fit"
+    """init 'detect': detect the hand in the 'fit' views only, or in 'all' the frame's views (the
+    held-out ones too: more views find the small hand, and they see the frame only to initialise)."""
     joint_noise_mm: float = 8.0
     obj_rot_deg: float = 10.0
     obj_trans_mm: float = 10.0
@@ -103,12 +109,21 @@ def load_fit_scene(cfg: FitRunConfig, frame: FrameData):
     return HOIScene(hand=hand.hand, obj=obj.obj)
 
 
-def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int):
+def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int, found: list | None = None):
+    """The frame's initial (hand, object); with init 'detect', ``found`` (a list) receives the
+    :class:`.fit_detect.MultiViewDetections` and the views they were made in."""
     if cfg.init == "detect":
         if frame.gt is None:
             raise ValueError("init 'detect' still needs the object pose; this frame has no ground truth")
+        if cfg.detect_views not in ("fit", "all"):
+            raise ValueError(f"detect_views must be 'fit' or 'all', got {cfg.detect_views!r}")
         _, obj = noisy_init(frame.gt, 0.0, cfg.obj_rot_deg, cfg.obj_trans_mm, cfg.seed + k)
-        return detect_init(fitv), obj
+        views = fitv if cfg.detect_views == "fit" else frame.views
+        # the box about the object's initial position; the hand's size is known from the offline stage
+        d = detect_views(views, frame.gt.hand_side, obj.T.detach(), float(bone_lengths(frame.gt.joints).sum()))
+        if found is not None:
+            found.append((views, d))
+        return detect_init(views, side=frame.gt.hand_side, detections=d), obj
     if cfg.init != "noisy":
         raise ValueError(f"init must be 'noisy' or 'detect', got {cfg.init!r}")
     if frame.gt is None:
@@ -234,7 +249,8 @@ def _run_fit(data, out: Path, cfg: FitRunConfig, progress: bool) -> dict:
         raise ValueError(f"strip_downsample must be an integer >= 1 that divides the image size {H0}x{W0}, "
                          f"got {cfg.strip_downsample!r}")
     scene = load_fit_scene(cfg, frames[0])
-    inits = [_init(cfg, fr, fitv, k) for k, (fr, (fitv, _)) in enumerate(zip(frames, splits))]
+    found: list = []
+    inits = [_init(cfg, fr, fitv, k, found) for k, (fr, (fitv, _)) in enumerate(zip(frames, splits))]
     on_step = _Progress(cfg.fit.rays_per_step * (min(cfg.fit.window, len(frames)) if cfg.video else 1)) if progress else None
     if cfg.video:
         res = fit_video(scene, [s[0] for s in splits], inits, cfg.fit, on_step=on_step)
@@ -261,6 +277,8 @@ def _run_fit(data, out: Path, cfg: FitRunConfig, progress: bool) -> dict:
     metrics = {"mode": "video" if cfg.video else "frame", "frames": [fr.index for fr in frames],
                "fit_views": list(splits[0][0].view_ids), "seconds": seconds, "before": _mean(before), "after": _mean(after),
                "per_frame": [{"before": b, "after": a} for b, a in zip(before, after)]}
+    if found:
+        metrics["detection"] = [d.summary(v.view_ids) for v, d in found]
     pts = object_points_of(scene) if cfg.video and len(frames) >= 3 else None
     if pts is not None:
         for tag, poses in (("before", inits), ("after", fitted)):
@@ -293,6 +311,8 @@ def _run_fit(data, out: Path, cfg: FitRunConfig, progress: bool) -> dict:
                         for fr, (h0, o0), (h, o) in zip(frames, inits, fitted)]}
     (out / "poses.json").write_text(json.dumps(poses, indent=1))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if found:
+        _write_png(out / "detections.png", draw_detections(*found[0], reference=frames[0].gt.joints))
     held0 = (kept[0][:1], kept[1][:1]) if len(kept) == 2 else None  # the strip's held-out view, rendered above
     if on_view is not None:
         on_view.rays //= cfg.strip_downsample ** 2  # the strip's renders are smaller
@@ -301,6 +321,13 @@ def _run_fit(data, out: Path, cfg: FitRunConfig, progress: bool) -> dict:
     if on_view is not None:
         on_view.close()
     return metrics
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> Path:
+    from PIL import Image
+
+    Image.fromarray(rgb).save(path)
+    return path
 
 
 def _run_mesh_baseline(data, out: Path, cfg: FitRunConfig) -> dict:
