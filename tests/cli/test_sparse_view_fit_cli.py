@@ -228,3 +228,19 @@ def test_strip_downsample(synth_dataset, tmp_path):
     assert np.abs(cell - want).max() <= 1
     with pytest.raises(ValueError, match="divide the image size"):
         write_strip(scene, (fitv, held), (h0, o0), (h0, o0), tmp_path / "t.png", downsample=5)
+
+
+def test_fit_from_detected_keypoints(synth_dataset, tmp_path, capsys):
+    """``--init detect``: MediaPipe in every view of the frame (``--detect-views all``), triangulated."""
+    pytest.importorskip("mediapipe")
+    out = tmp_path / "det"
+    assert run(["fit", "sparse-view", "--data", str(synth_dataset("multiview")), "--out", str(out), "--init", "detect",
+                "--detect-views", "all", "--views", "2", "--iterations", "2", "--rays", "64", "--no-contact",
+                "--no-novel-views", "--no-progress"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    d = m["detection"][0]
+    assert d["views"] == [0, 1, 2] and len(d["used"]) >= 2 and set(d["used"]) <= set(d["detected"])
+    assert f"frame 0: hand detected in views {d['detected']} of [0, 1, 2], triangulated from {d['used']}" in capsys.readouterr().out
+    assert m["before"]["hand_mpjpe_mm"] < 60.0
+    img = np.asarray(Image.open(out / "detections.png"))
+    assert img.shape[1] == 3 * img.shape[0]  # the three views side by side
