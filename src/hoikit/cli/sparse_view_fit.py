@@ -29,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise ValueError(f"--frames {args.frames}: expected START:STOP (e.g. 0:8)") from None
     cfg = FitRunConfig(index=args.index, sequence=args.sequence, video=args.video, frames=frames, model=args.model, method=args.method,
-                       object_model=args.object_model, init=args.init, detect_views=args.detect_views, joint_noise_mm=args.joint_noise_mm,
+                       object_model=args.object_model, init=args.init, detect_views=args.detect_views,
+                       detect_bone_lengths=args.detect_bone_lengths, joint_noise_mm=args.joint_noise_mm,
                        obj_rot_deg=args.obj_rot_deg, obj_trans_mm=args.obj_trans_mm, seed=args.seed,
                        n_fit_views=args.views, contact=not args.no_contact, novel_views=not args.no_novel_views,
                        strip_downsample=args.strip_downsample, fit=fit)
@@ -94,6 +95,8 @@ def add_fit_parser(sub) -> None:
                    help="hand initialisation: noisy ground truth (default) or MediaPipe keypoints, triangulated")
     p.add_argument("--detect-views", choices=("fit", "all"), default="fit",
                    help="--init detect: detect the hand in the fitting views (default) or in all the frame's views")
+    p.add_argument("--detect-bone-lengths", choices=("detected", "hand"), default="detected",
+                   help="--init detect: bone lengths the fit keeps: the triangulated keypoints' (default) or the hand's own")
     p.add_argument("--joint-noise-mm", type=float, default=8.0, help="noisy init: joint noise per coordinate, mm")
     p.add_argument("--obj-rot-deg", type=float, default=10.0, help="object init: rotation error, degrees")
     p.add_argument("--obj-trans-mm", type=float, default=10.0, help="object init: translation error, mm")

@@ -148,6 +148,8 @@ def test_detect_init_finds_the_small_hand_in_several_views(seq_frame):
         assert float(err.median()) < 15.0, (v, err.median())
     h = detect_init(views, side=gt.hand_side, detections=d)
     assert hand_mpjpe_mm(h.joints(), gt.joints) < 40.0
+    L = bone_lengths(gt.joints)
+    assert torch.equal(detect_init(views, L, detections=d).L, L)  # the hand's own bone lengths, when given
     s = d.summary(views.view_ids)
     assert s["detected"] == d.detected and len(s["per_view"]) == views.num_views
 

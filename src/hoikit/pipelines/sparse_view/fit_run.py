@@ -70,6 +70,10 @@ class FitRunConfig:
     detect_views: str = "fit"
     """init 'detect': detect the hand in the 'fit' views only, or in 'all' the frame's views (the
     held-out ones too: more views find the small hand, and they see the frame only to initialise)."""
+    detect_bone_lengths: str = "detected"
+    """init 'detect': the hand's bone lengths, kept fixed by the fit: 'detected' (those of the
+    triangulated keypoints) or 'hand' (the hand's own, as the noisy initialisation and Qu et al.'s
+    offline stage give; its angles stay the detected ones)."""
     joint_noise_mm: float = 8.0
     obj_rot_deg: float = 10.0
     obj_trans_mm: float = 10.0
@@ -117,13 +121,16 @@ def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int, found: list | None 
             raise ValueError("init 'detect' still needs the object pose; this frame has no ground truth")
         if cfg.detect_views not in ("fit", "all"):
             raise ValueError(f"detect_views must be 'fit' or 'all', got {cfg.detect_views!r}")
+        if cfg.detect_bone_lengths not in ("detected", "hand"):
+            raise ValueError(f"detect_bone_lengths must be 'detected' or 'hand', got {cfg.detect_bone_lengths!r}")
         _, obj = noisy_init(frame.gt, 0.0, cfg.obj_rot_deg, cfg.obj_trans_mm, cfg.seed + k)
         views = fitv if cfg.detect_views == "fit" else frame.views
         # the box about the object's initial position; the hand's size is known from the offline stage
-        d = detect_views(views, frame.gt.hand_side, obj.T.detach(), float(bone_lengths(frame.gt.joints).sum()))
+        L = bone_lengths(frame.gt.joints)
+        d = detect_views(views, frame.gt.hand_side, obj.T.detach(), float(L.sum()))
         if found is not None:
             found.append((views, d))
-        return detect_init(views, side=frame.gt.hand_side, detections=d), obj
+        return detect_init(views, L if cfg.detect_bone_lengths == "hand" else None, frame.gt.hand_side, detections=d), obj
     if cfg.init != "noisy":
         raise ValueError(f"init must be 'noisy' or 'detect', got {cfg.init!r}")
     if frame.gt is None:
