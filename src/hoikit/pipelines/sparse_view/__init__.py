@@ -17,6 +17,7 @@ from .analytic import AnalyticHOIScene, AnalyticSceneConfig
 from .baselines import MeshFitConfig, fit_mesh_silhouette, fit_scene_baseline
 from .fit import FitConfig, FitResult, FitScene, fit_frame
 from .fit_eval import contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors
+from .fit_detect import MultiViewDetections, ViewDetectConfig, detect_views
 from .fit_init import detect_init, keypoint_init, noisy_init, triangulate
 from .fit_run import FitRunConfig, run_fit
 from .video import VideoFitResult, fit_video
@@ -47,7 +48,7 @@ __all__ = [
     "ViewSet", "load_views", "RayTable", "cam_to_world",
     "AnalyticHOIScene", "AnalyticSceneConfig",
     "FitConfig", "FitResult", "FitScene", "fit_frame", "VideoFitResult", "fit_video",
-    "noisy_init", "keypoint_init", "detect_init", "triangulate",
+    "noisy_init", "keypoint_init", "detect_init", "triangulate", "detect_views", "ViewDetectConfig", "MultiViewDetections",
     "ObservedViews", "load_frame", "load_sequence", "split_views", "choose_fit_views", "sample_rays",
     "fit_mesh_silhouette", "fit_scene_baseline", "MeshFitConfig",
     "pose_errors", "contact_metrics", "jitter_mm", "contact_stability", "novel_view_metrics",
