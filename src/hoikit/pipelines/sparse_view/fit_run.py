@@ -130,7 +130,8 @@ def _init(cfg: FitRunConfig, frame: FrameData, fitv, k: int, found: list | None 
         d = detect_views(views, frame.gt.hand_side, obj.T.detach(), float(L.sum()))
         if found is not None:
             found.append((views, d))
-        return detect_init(views, L if cfg.detect_bone_lengths == "hand" else None, frame.gt.hand_side, detections=d), obj
+        hand = detect_init(views, L if cfg.detect_bone_lengths == "hand" else None, frame.gt.hand_side, detections=d)
+        return hand, obj
     if cfg.init != "noisy":
         raise ValueError(f"init must be 'noisy' or 'detect', got {cfg.init!r}")
     if frame.gt is None:
