@@ -8,9 +8,9 @@ from PIL import Image
 from hoikit.data.synth.camera import ring_rig
 from hoikit.geometry import project
 from hoikit.pipelines.sparse_view.fit_detect import (
-    MultiViewDetections, ViewDetection, consistent_views, draw_detections, joint_boxes, region_boxes, rig_centre,
-    rotate_points,
+    MultiViewDetections, ViewDetection, consistent_views, joint_boxes, region_boxes, rig_centre, rotate_points,
 )
+from hoikit.pipelines.sparse_view.fit_detect_figure import draw_detections
 from hoikit.pipelines.sparse_view.fit_eval import hand_mpjpe_mm
 from hoikit.pipelines.sparse_view.fit_init import bone_lengths, detect_init, triangulate
 

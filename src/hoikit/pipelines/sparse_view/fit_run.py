@@ -35,7 +35,8 @@ from .analytic import AnalyticHOIScene
 from .fit import FitConfig, fit_frame, object_points_of
 from .fit_eval import (contact_metrics, contact_stability, jitter_mm, novel_view_metrics, pose_errors,
                        scene_meshes)
-from .fit_detect import detect_views, draw_detections
+from .fit_detect import detect_views
+from .fit_detect_figure import draw_detections
 from .fit_init import bone_lengths, detect_init, noisy_init
 from .scene import HOIScene, render_views
 from .video import fit_video
