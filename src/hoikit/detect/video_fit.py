@@ -63,7 +63,7 @@ class VideoConfig:
     """Palm-detector threshold of the full-frame attempt."""
     redetect: bool = True
     """Try crops around the predicted box of each live track the full frame missed."""
-    steps_tracked: int = 6
+    steps_tracked: int = 3
     """LM iterations of a causal fit started from the track's previous fit."""
     shape_frames: int = 10
     """Causal: a track's shape is the mean of its first this many fits, then fixed."""
