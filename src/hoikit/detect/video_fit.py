@@ -10,7 +10,7 @@ the hands stable identities and one side each; then every tracked hand is fitted
   15 iterations from the world-landmark initialisation). The per-frame baseline.
 - ``"causal"`` (live input): the keypoints and world landmarks of each track pass through a 1€
   filter (Casiez et al., CHI 2012) before the fit; each frame's fit starts from the track's previous
-  fit (fewer iterations); the track's shape is the mean of its first
+  fit (:attr:`VideoConfig.steps_tracked` iterations); the track's shape is the mean of its first
   :attr:`VideoConfig.shape_frames` fits and fixed from then on. Uses only past frames.
 - ``"offline"`` (files): each track is first fitted frame by frame; its shape is the mean of those
   fits; then its poses and translations over all frames of its span are refined jointly by a
@@ -20,8 +20,10 @@ the hands stable identities and one side each; then every tracked hand is fitted
       E = sum_t E_t(theta_t, t_t)  +  w_s sum_t mean_j |J_{t-1,j} - 2 J_{t,j} + J_{t+1,j}|^2  (mm^2),
 
   in the way the video stage of Qu et al. (ICCV 2023) adds a temporal smoothness loss to its
-  per-frame fitting losses. Frames of the span where the detector lost the hand keep the priors
-  and the smoothness term only, so the fit carries the hand through them.
+  per-frame fitting losses (Levenberg-Marquardt over windows of :attr:`VideoConfig.window`
+  frames, forward-difference Jacobians). Frames where the detector lost the hand for at most
+  :attr:`VideoConfig.max_fill` frames keep the priors and the smoothness term only, so the fit
+  carries the hand through them; a longer loss splits the track into pieces fitted apart.
 
 Everything is in the camera frame (metres, pixels), the camera fixed over the video.
 """
