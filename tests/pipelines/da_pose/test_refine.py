@@ -97,6 +97,32 @@ def test_adam_refinement_matches_torch_adam_and_reaches_further():
         refine_params(hme, p0, target, K, S, optimizer="lbfgs")
 
 
+def test_lm_refinement_reaches_the_known_joints_in_few_iterations_and_holds_depth():
+    """optimizer="lm": Levenberg-Marquardt on the same energy (plus the proximal term) gets closer in
+    8 iterations than Adam in 100, holds the depth entry to the bit, and each sample is independent."""
+    hme, p0, target, K, S = _known_hand()
+    d = hme.layout.depth_index
+
+    def px(p):
+        return (project(hme.decode(p, K, S).joints, K) - target).norm(dim=-1).mean(-1)
+
+    rec = REFINEMENTS["lm"]
+    lm = refine_params(hme, p0, target, K, S, steps=rec["refine_steps"], hold_depth=True, optimizer="lm", prox=1e-5)
+    adam = refine_params(hme, p0, target, K, S, steps=100, gamma=0.02, hold_depth=True, optimizer="adam")
+    before, a, m = px(p0), px(adam.params), px(lm.params)
+    assert lm.energy.shape == (2, 4) and (lm.energy[1] < lm.energy[0]).all()
+    assert (m < a).all() and (m < 0.1 * before).all(), (before, a, m)
+    assert torch.equal(lm.params[:, d], p0[:, d])
+    alone = refine_params(hme, p0[2:3], target[2:3], K[2:3], S, steps=8, hold_depth=True, optimizer="lm", prox=1e-5)
+    # (float32 kernels round differently at another batch size; the finite differences amplify it)
+    assert torch.allclose(alone.params, lm.params[2:3], atol=2e-3, rtol=0)
+    # the proximal term keeps p near p(0): a heavy weight barely moves it
+    stiff = refine_params(hme, p0, target, K, S, steps=8, hold_depth=True, optimizer="lm", prox=100.0)
+    assert (stiff.params - p0).abs().max() < 0.2 * (lm.params - p0).abs().max()
+    with pytest.raises(ValueError, match="refine_prox"):
+        DAPoseConfig(refine_prox=-1.0)
+
+
 def test_confidence_weights():
     c = torch.tensor([[2.0, 1.0, 0.0] + [1.0] * 18, [-1.0] * 21, [0.5] * 20 + [-3.0]])
     w = refine_weights(c)

@@ -7,6 +7,8 @@ features 128x32x32, heatmaps 21x32x32, a 3-stage CPM with 7x7 stage kernels; for
 
 from __future__ import annotations
 
+import math
+
 import dataclasses
 from dataclasses import dataclass
 
@@ -199,6 +201,9 @@ class DAPoseConfig:
     gamma = 0.02, confidence weights, the depth held, lowers the shipped model's root-relative error
     on held-out HOI images by 10.5 mm, Eq. 6 by 1.6; docs/experiments.md, 2026-12-24, "A test-time
     refinement that reaches the heatmaps")."""
+    refine_prox: float = 1e-3
+    """Weight of ``|p - p(0)|^2`` added to the energy under ``refine_optimizer = "lm"`` (chosen on the
+    96 + 96 validation images from 1e-3, 1e-2 and 0.1; docs/benchmarks.md, da_pose refinement)."""
     refine_confidence: bool = False
     """Weight each joint of Eq. 6's energy by its heatmap peak value, normalised to mean 1 per
     sample (:func:`~hoikit.pipelines.da_pose.refine.refine_weights`; not in the paper: Eq. 6 has
@@ -257,6 +262,8 @@ class DAPoseConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.refine_optimizer not in REFINE_OPTIMIZERS:
             raise ValueError(f"refine_optimizer must be one of {REFINE_OPTIMIZERS} ('gd': Eq. 6), got {self.refine_optimizer!r}")
+        if not (math.isfinite(self.refine_prox) and self.refine_prox >= 0):
+            raise ValueError(f"refine_prox must be a finite number >= 0, got {self.refine_prox!r}")
         if not 1 <= self.refine_starts <= 24:
             raise ValueError(f"refine_starts must be in 1..24 (the rotations of the cube), got {self.refine_starts}")
         for name in ("pretrain_steps", "refine_steps"):
@@ -303,8 +310,9 @@ _PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 #: gain under severe occlusion replicated).
 _TWIN = dict(w_twin=1.0)
 
-#: Optimisers of the test-time refinement: "gd" is Eq. 6's steepest descent, "adam" the same energy under Adam.
-REFINE_OPTIMIZERS = ("gd", "adam")
+#: Optimisers of the test-time refinement: "gd" is Eq. 6's steepest descent, "adam" the same energy
+#: under Adam, "lm" under Levenberg-Marquardt (``refine_steps`` iterations; ``refine_gamma`` unused).
+REFINE_OPTIMIZERS = ("gd", "adam", "lm")
 
 #: Named test-time refinements (``DAPoseConfig`` fields; ``hoikit eval|predict da-pose --refinement``):
 #: "eq6" is the paper's (Sec. 3.5: steepest descent, T = 50, gamma = 0.01, unit weights, every entry
@@ -321,6 +329,8 @@ REFINEMENTS = {
                  refine_depth=False, refine_starts=1),
 }
 REFINEMENTS["adam24"] = dict(REFINEMENTS["adam"], refine_starts=24)
+#: "lm": the "adam" recipe's energy (confidence weights, the depth held) under Levenberg-Marquardt.
+REFINEMENTS["lm"] = dict(REFINEMENTS["adam"], refine_optimizer="lm", refine_steps=8)
 
 
 def _cpu_tiny() -> DAPoseConfig:

@@ -22,6 +22,9 @@ Not in the paper: ``DAPoseConfig.refine_optimizer = "adam"`` runs the same energ
 by its heatmap peak (normalised to mean 1 per sample). Steepest descent with a step that is
 stable for every sample moves p little in 50 steps; Adam's per-entry step sizes reach the heatmap
 peaks' 2D positions much further (docs/experiments.md, 2026-12-24, the ``adam`` refinement).
+``refine_optimizer = "lm"`` (not in the paper) minimises the same energy plus
+``refine_prox |p - p(0)|^2`` by a few Levenberg-Marquardt iterations: about the accuracy of the
+``adam`` recipe at a third of its time (docs/benchmarks.md).
 ``refine_starts = n > 1`` (not in the paper) also starts the same refinement from p(0) with its
 global rotation turned by the first n - 1 non-identity rotations of the cube
 (:func:`rotated_starts`) and keeps, per sample, the start of least final energy.
@@ -95,7 +98,7 @@ def rotated_starts(hme: HandMeshEstimator, p: Tensor, rotations: Tensor) -> Tens
 
 def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
                   gamma: float = 0.01, weights: Tensor | None = None, hold_depth: bool = False,
-                  optimizer: str = "gd", starts: int = 1) -> RefineResult:
+                  optimizer: str = "gd", starts: int = 1, prox: float = 1e-3) -> RefineResult:
     """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``
     (``optimizer="gd"``), or ``steps`` Adam updates of learning rate ``gamma`` on the same energy
     (``"adam"``, default betas; not in the paper).
@@ -112,7 +115,10 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         hold_depth: keep the camera's log-depth offset (``hme.layout.depth_index``) at p0's; Eq. 6
             moves every entry (``DAPoseConfig.refine_depth``).
         optimizer: one of :data:`REFINE_OPTIMIZERS`. Every sample's descent is independent of the
-            others' under both (Adam's moments are per entry).
+            others' under each (Adam's moments are per entry). ``"lm"``: ``steps`` iterations of
+            Levenberg-Marquardt on the same energy (not in the paper; ``gamma`` unused); its
+            ``energy`` holds the first and the last value only.
+        prox: weight of ``|p - p0|^2`` under ``"lm"`` (the others ignore it).
         starts: 1 (from p0 alone), or up to 24: also from p0 turned by the next ``starts - 1``
             rotations of :func:`~hoikit.geometry.cube_rotations` (:func:`rotated_starts`); every start
             is refined alike, and per sample the one of least final energy is kept (ties: the
@@ -137,7 +143,7 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         starts_p = rotated_starts(hme, p0.detach(), cube_rotations(torch.float64, p0.device)[:starts])
         rep = lambda t: None if t is None else t.repeat_interleave(starts, 0)  # noqa: E731
         res = refine_params(hme, starts_p.reshape(B * starts, -1), rep(target), rep(K), image_size, steps, gamma,
-                            rep(weights), hold_depth, optimizer)
+                            rep(weights), hold_depth, optimizer, prox=prox)
         final = torch.nan_to_num(res.energy[-1].view(B, starts), nan=float("inf"))
         best = final.argmin(1)  # the first minimum: the earlier start wins ties
         pick = torch.arange(B, device=p0.device) * starts + best
@@ -146,6 +152,8 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
     moves = torch.ones((p0.shape[1],), dtype=p0.dtype, device=p0.device)
     if hold_depth:
         moves[hme.layout.depth_index] = 0.0
+    if optimizer == "lm":
+        return _refine_lm(hme, p0.detach(), target, K, image_size, steps, weights, moves, prox)
     history = []
     with torch.enable_grad():
         p = p0.detach().clone().requires_grad_(True)
@@ -164,6 +172,34 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
             history.append(reprojection_energy(hme, p, target, K, image_size, weights))
     return RefineResult(params=p.detach(), energy=torch.stack(history),
                         start=torch.zeros(B, dtype=torch.long, device=p0.device))
+
+
+def _refine_lm(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int,
+               weights: Tensor | None, moves: Tensor, prox: float) -> RefineResult:
+    """Levenberg-Marquardt (:func:`hoikit.geometry.optim.levenberg_marquardt`) on Eq. 6's energy plus
+    a proximal term, ``|r|^2 + prox |p - p0|^2`` with ``r_j = sqrt(w_j) (project(y_j(p)) - target_j) / S``
+    (without it the 2D energy pulls articulation and shape far off: their mean squares reached 280
+    and 3200 on the validation sets); forward-difference Jacobians in the hand model's float32
+    (step 1e-3 on p's entries)."""
+    from ...geometry.optim import levenberg_marquardt
+
+    B, S = p0.shape[0], float(image_size)
+    sw = None if weights is None else weights.detach().clamp_min(0).sqrt()
+
+    def residual(p: Tensor) -> Tensor:
+        n = p.shape[0] // B
+        Kn, tn = K.repeat_interleave(n, 0), target.repeat_interleave(n, 0)
+        r = (project(hme.decode(p, Kn, image_size).joints, Kn) - tn) / S
+        if sw is not None:
+            r = r * sw.repeat_interleave(n, 0)[..., None]
+        return torch.cat([r.reshape(p.shape[0], -1), prox ** 0.5 * (p - p0.repeat_interleave(n, 0)) * moves], 1)
+
+    history: list[float] = []
+    with torch.no_grad():
+        e0 = reprojection_energy(hme, p0, target, K, image_size, weights)
+        p = levenberg_marquardt(residual, p0.clone(), steps, free=moves, h=1e-3, up=5.0, ridge=1e-6, history=history)
+        e1 = reprojection_energy(hme, p, target, K, image_size, weights)
+    return RefineResult(params=p, energy=torch.stack([e0, e1]), start=torch.zeros(B, dtype=torch.long, device=p0.device))
 
 
 def refine_weights(confidence: Tensor) -> Tensor:
@@ -271,4 +307,5 @@ def refine_to_heatmaps(net: DAPoseNet, p0: Tensor, points: Tensor, confidence: T
     weights = refine_weights(confidence) if cfg.refine_confidence else None
     return refine_params(net.hme, p0, points, K, cfg.image_size, cfg.refine_steps if steps is None else steps,
                          cfg.refine_gamma if gamma is None else gamma, weights=weights,
-                         hold_depth=not cfg.refine_depth, optimizer=cfg.refine_optimizer, starts=cfg.refine_starts)
+                         hold_depth=not cfg.refine_depth, optimizer=cfg.refine_optimizer, starts=cfg.refine_starts,
+                         prox=cfg.refine_prox)
