@@ -15,6 +15,7 @@ from PIL import Image
 
 from hoikit.cli.main import main
 from hoikit.data import HOIDataset, write_dataset
+from tests.fs import can_write
 
 TINY = ["--set", "image_size=48", "--set", "sdf_inside=20", "--set", "sdf_outside=20", "--set", "sdf_uniform=10",
         "--set", "num_objects=3", "--no-progress"]
@@ -23,15 +24,6 @@ PHOTO = ["--image", "{photo}"]
 RGBD = ["predict", "rgbd-recon", "--rgb", "{photo}", "--depth", "{depth}", "--K", "50,50,40,30"]
 CMP = ["eval", "compare", "{m1}", "{m2}"]
 NO_CUDA = not torch.cuda.is_available()
-
-
-def _can_write(folder: Path) -> bool:
-    try:
-        (folder / ".probe").write_text("")
-    except OSError:
-        return False
-    (folder / ".probe").unlink()
-    return True
 
 
 class _NoDepth:
@@ -58,7 +50,7 @@ def bank(tmp_path_factory, synth_dataset):
     ro = d / "ro"
     ro.mkdir()
     ro.chmod(0o500)
-    paths["ro"] = ro if not _can_write(ro) else Path("/sys")  # a superuser writes anywhere but in /sys
+    paths["ro"] = ro if not can_write(ro) else Path("/sys")  # a superuser writes anywhere but in /sys
     Image.fromarray(np.full((60, 80, 3), 90, np.uint8)).save(d / "photo.png")
     Image.fromarray(np.zeros((1, 1, 3), np.uint8)).save(d / "one.png")
     np.save(d / "depth.npy", np.full((60, 80), 0.5, np.float32))

@@ -8,15 +8,7 @@ import numpy as np
 import pytest
 
 from hoikit.data.checks import check_output_dir, check_output_file, resolve_index
-
-
-def _can_write(folder: Path) -> bool:
-    try:
-        (folder / ".probe").write_text("")
-    except OSError:
-        return False
-    (folder / ".probe").unlink()
-    return True
+from tests.fs import can_write
 
 
 @pytest.fixture
@@ -25,7 +17,7 @@ def unwritable(tmp_path):
     d = tmp_path / "ro"
     d.mkdir()
     d.chmod(0o500)
-    yield d if not _can_write(d) else (Path("/sys") if Path("/sys").is_dir() and not _can_write(Path("/sys")) else None)
+    yield d if not can_write(d) else (Path("/sys") if Path("/sys").is_dir() and not can_write(Path("/sys")) else None)
     d.chmod(0o700)
 
 

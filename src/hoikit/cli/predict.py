@@ -7,13 +7,12 @@ child; later pipelines add theirs (``predict da-pose`` ...) with :func:`add_pred
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 from pathlib import Path
 
-from ..jobs import ProgressBar
+from ..jobs import ProgressBar, atomic_write_json
 from ._lock import writes_folder
 
 __all__ = ["add_parser", "add_predictor", "predict_hand", "parse_K", "parse_bbox", "IMAGE_SUFFIXES"]
@@ -90,9 +89,7 @@ def _sidecar_K(path: Path):
 
 # ----------------------------------------------------------------------------- output
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
+    atomic_write_json(path, obj)
 
 
 def _write_png(path: Path, rgb) -> Path:

@@ -44,7 +44,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence, TextIO
 import numpy as np
 
 from .. import __version__
-from ..jobs import FolderLock, JobStopped, ProgressBar, die_with_parent, signal_name
+from ..jobs import FolderLock, JobStopped, ProgressBar, atomic_write_bytes, die_with_parent, signal_name
 from .schema import FIELDS, SCHEMA_VERSION, HOISample
 
 __all__ = ["StoreWriter", "HOIDataset", "CorruptShardError", "write_dataset", "read_manifest", "parse_shard_spec",
@@ -58,15 +58,6 @@ _SCALAR = ("str", "int")
 
 class CorruptShardError(ValueError):
     """A shard that is missing, truncated or fails its checksums."""
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _atomic_create_bytes(path: Path, data: bytes) -> bool:
@@ -246,7 +237,7 @@ class StoreWriter:
             diff = sorted(k for k in set(old) | set(manifest) if k not in ignore and old.get(k) != manifest.get(k))
             if diff and replace_empty and not any((self.root / "shards").glob("*.zip")):
                 manifest["created"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-                _atomic_write_bytes(p, _json_bytes(manifest))
+                atomic_write_bytes(p, _json_bytes(manifest))
                 old, diff, self.created = manifest, [], True
             if diff:
                 raise ValueError(f"{self.root} already holds a dataset made with other parameters (differs in "
@@ -278,7 +269,7 @@ class StoreWriter:
             raise ValueError(f"shard {i} holds samples {r.start}..{r.stop - 1} ({len(r)}), got {len(samples)}")
         data = _encode_shard(samples, r.start, self.compress)
         path = self.shard_path(i)
-        _atomic_write_bytes(path, data)
+        atomic_write_bytes(path, data)
         return path
 
     def complete(self) -> bool:

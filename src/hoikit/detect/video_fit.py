@@ -45,7 +45,7 @@ from .reconstruct import (
     fit_hands, hand_model,
 )
 from .smoothing import OneEuroFilter
-from .tracking import HandTracker, TrackerConfig
+from .tracking import HandTracker, TrackerConfig, keypoint_cost
 
 __all__ = ["VideoConfig", "HandTrack", "VideoHands", "reconstruct_video", "smooth_track", "SMOOTHING_MODES"]
 
@@ -233,8 +233,6 @@ def _detect(rgb: np.ndarray, tracker: HandTracker, cfg: VideoConfig) -> list[Han
     dets = list(detect_hands(rgb, max_hands=cfg.max_hands, min_confidence=cfg.min_confidence, attempts=full))
     if not cfg.redetect:
         return dets
-    from .tracking import keypoint_cost
-
     for t in tracker.live():
         pred = t.predict(tracker.config.velocity_decay)
         if any(keypoint_cost(pred, d.keypoints_2d.double().numpy(), float(np.ptp(t.keypoints, 0).max())) <= tracker.config.max_cost

@@ -19,7 +19,6 @@ The library function behind ``hoikit predict hand --video / --frames / --camera`
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..jobs.files import atomic_write_json
 from .video_fit import VideoConfig, VideoHands, reconstruct_video
 
 __all__ = ["predict_video", "draw_video_frame", "jitter_per_frame"]
@@ -47,12 +47,6 @@ class _Drawn:
 @dataclass
 class _Keypoints:
     keypoints_2d: torch.Tensor
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    tmp.replace(path)
 
 
 def jitter_per_frame(track) -> np.ndarray:
@@ -216,12 +210,12 @@ def predict_video(
     t_rec = time.perf_counter() - t0
     doc = res.to_dict()
     doc["source"] = {"kind": src.kind, "name": src.name, "start": start, "step": step}
-    _write_json(out / "tracks.json", doc)
+    atomic_write_json(out / "tracks.json", doc)
     fdir = out / "frames"
     fdir.mkdir(exist_ok=True)
     width = max(4, len(str(res.num_frames - 1)))
     for i, hands in enumerate(_frame_records(res)):
-        _write_json(fdir / f"frame_{i:0{width}d}.json", {"frame": i, "source_frame": start + i * step if not live else i,
+        atomic_write_json(fdir / f"frame_{i:0{width}d}.json", {"frame": i, "source_frame": start + i * step if not live else i,
                                                            "time_s": i / res.fps, "hands": hands})
     files = {"tracks": str(out / "tracks.json"), "frames": str(fdir)}
 
@@ -284,5 +278,5 @@ def predict_video(
         write_report(out / "report.html", sections, title="hoikit predict hand: video",
                      subtitle=f"{src.name}, {res.num_frames} frames", parts=False)
         files["report"] = str(out / "report.html")
-    _write_json(out / "summary.json", summary)
+    atomic_write_json(out / "summary.json", summary)
     return summary

@@ -5,7 +5,7 @@
 * :mod:`.hand`: HandModel sequences: the 16 joints' local rotations, :func:`write_hand_bvh`,
   :func:`write_hand_gltf`.
 
-Layering: imports ``geometry`` and ``hand``.
+Layering: imports ``geometry``, ``hand`` and ``jobs``.
 """
 
 from .bvh import (

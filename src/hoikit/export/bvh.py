@@ -53,7 +53,7 @@ import numpy as np
 import torch
 
 from ..geometry.rotations import axis_angle_to_matrix, matrix_to_euler
-from ._io import atomic_write_bytes
+from ..jobs.files import atomic_write_bytes
 
 __all__ = [
     "BVHMotion", "BVHPose", "BVHFormatError", "ROTATION_CHANNELS", "POSITION_CHANNELS",

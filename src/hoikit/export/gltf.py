@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_write_bytes
+from ..jobs.files import atomic_write_bytes
 
 __all__ = ["write_gltf_sequence", "read_gltf_sequence", "GLTFSequence", "GLTFFormatError", "vertex_normals_np"]
 

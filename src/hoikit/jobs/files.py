@@ -1,20 +1,23 @@
-"""Atomic file writes for the exporters."""
+"""Atomic file writes: a reader sees the old file or the whole new one, never a partial write."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes"]
+__all__ = ["atomic_write_bytes", "atomic_write_json"]
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+def atomic_write_bytes(path: str | Path, data: bytes, fsync: bool = True) -> Path:
     """Write ``data`` to ``path`` atomically: a temporary file in the same folder, fsync, then
     ``os.replace``, so a reader sees the old file or the whole new one, never a partial write.
 
     Args:
         path: destination; its folder must exist.
         data: the file's bytes.
+        fsync: flush the bytes to the disk before the rename (survives a power cut, not only a
+            killed process); off for many small files that are cheap to rewrite.
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
@@ -31,10 +34,16 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     try:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_write_json(path: str | Path, obj, fsync: bool = False) -> Path:
+    """:func:`atomic_write_bytes` of ``json.dumps(obj, indent=1)``."""
+    return atomic_write_bytes(path, json.dumps(obj, indent=1).encode("utf-8"), fsync=fsync)
