@@ -61,6 +61,18 @@ def test_silhouette_loss_is_optimised_in_the_joint_phase_only(tiny_batch):
     assert "sil" not in DAPosePipeline(DAPoseConfig()).training_step(tiny_batch, ctx())
 
 
+def test_twin_term_runs_under_bf16_autocast(tiny_batch):
+    """The twin labels come out of g_FPE in bfloat16 under autocast (the trainer's --precision bf16):
+    they are stored in the batch's float32 and give the same term as float32 up to bf16 rounding."""
+    torch.manual_seed(0)
+    pl = DAPosePipeline(DAPoseConfig(w_twin=1.0))
+    losses = JOINT_LOSSES + ("twin",)
+    ref = pl.training_step(tiny_batch, ctx(losses=losses))["twin"].item()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = pl.training_step(tiny_batch, ctx(losses=losses))["twin"]
+    assert torch.isfinite(out) and out.item() == pytest.approx(ref, rel=0.1)
+
+
 def test_twin_term_labels_x_with_the_model_on_its_twin(tiny_batch):
     """With w_twin the joint phase returns ``twin``: exactly the model's own disagreement between a
     paired sample's HOI image and its twin. A twin equal to its HOI image costs nothing; a real twin

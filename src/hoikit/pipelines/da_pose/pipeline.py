@@ -193,7 +193,8 @@ class DAPosePipeline:
         s = self.cfg.map_size
         heat = b.twin.new_zeros(len(fpe.stages), b.size, fpe.heatmaps.shape[1], s, s)
         joints = b.twin.new_zeros(b.size, mesh.joints.shape[1], 3)
-        heat[:, sel], joints[sel] = torch.stack(fpe.stages), mesh.joints
+        # under bf16 autocast the stages come back in bfloat16: the labels keep the batch's dtype
+        heat[:, sel], joints[sel] = torch.stack(fpe.stages).to(heat.dtype), mesh.joints.to(joints.dtype)
         return heat, joints
 
     # -- evaluation -------------------------------------------------------------------------------
