@@ -176,3 +176,32 @@ def test_6d_rotation_runs_sec_3_5_inference_with_refinement(tiny_batch):
     pred = infer(net, tiny_batch["rgb"], tiny_batch["K"], refine=True)
     assert pred.params.shape == (6, 64) and torch.isfinite(pred.joints).all()
     assert (pred.energy[-1] <= pred.energy[0] + 1e-9).all()  # Eq. 6 descends
+
+
+def test_hourglass_backbone_maps_at_stride_4_and_trains_every_parameter(tiny_batch):
+    """g_FPE as a stacked hourglass: f and h at a quarter of the crop, one L_Heat stage per stack,
+    the GAN decoding 1/4 maps back to the crop, and the joint objective reaching every parameter."""
+    cfg = DAPoseConfig(fpe_backbone="hourglass", hg_channels=16, hg_stacks=2, hg_depth=2)
+    assert (cfg.downsample, cfg.map_size) == (4, 16)
+    net = DAPoseNet(cfg)
+    with torch.no_grad():
+        out = net(torch.rand(2, 3, 64, 64), _K(2, 64))
+    assert out.fpe.features.shape == (2, cfg.feature_channels, 16, 16) and out.fpe.heatmaps.shape == (2, 21, 16, 16)
+    assert len(out.fpe.stages) == 2 and out.fpe.stages[-1] is out.fpe.heatmaps
+    assert out.x_dprime.shape == (2, 3, 64, 64) and out.fpe_dprime.heatmaps.shape == (2, 21, 16, 16)
+    pl = DAPosePipeline(cfg)
+    losses = pl.training_step(tiny_batch, ctx())
+    sum(losses[k] for k in ("heat", "pos", "img_adv", "img_l1")).backward()
+    missing = [n for n, p in pl.net.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0]
+    assert not missing, missing
+
+
+def test_hourglass_backbone_checks_its_sizes():
+    with pytest.raises(ValueError, match="fpe_backbone must be one of"):
+        DAPoseConfig(fpe_backbone="resnet")
+    with pytest.raises(ValueError, match=r"multiple of 4 \* 2 \*\* hg_depth = 32"):
+        DAPoseConfig(fpe_backbone="hourglass", hg_depth=3, image_size=48)
+    with pytest.raises(ValueError, match="hg_channels >= 8"):
+        DAPoseConfig(fpe_backbone="hourglass", hg_channels=4)
+    # the CPM's own constraint is not applied to the hourglass, and the other way round
+    assert DAPoseConfig(fpe_backbone="hourglass", hg_depth=2, image_size=80, fpe_widths=(8, 8, 8, 8, 8)).map_size == 20

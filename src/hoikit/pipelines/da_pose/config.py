@@ -34,6 +34,16 @@ class DAPoseConfig:
     """Side of the square input crop x, pixels (Baek et al.: 256); divisible by 2 ** len(fpe_widths)."""
 
     # ------------------------------------------------------------------ g_FPE (Sec. 3.1)
+    fpe_backbone: str = "cpm"
+    """g_FPE's network: "cpm" (Baek et al., Sec. 3.1: the CPM of Wei et al. 2016, stride
+    2 ** len(fpe_widths)) or "hourglass" (not in the paper: a stacked hourglass of Newell et al.
+    2016, stride 4, ``hg_*`` sizes; every stack's heatmaps are a stage of L_Heat)."""
+    hg_channels: int = 64
+    """Feature channels of the hourglass backbone (Newell et al. 2016: 256)."""
+    hg_stacks: int = 2
+    """Hourglasses of the hourglass backbone (Newell et al. 2016: 8)."""
+    hg_depth: int = 3
+    """Poolings per hourglass (Newell et al. 2016: 4); image_size must be divisible by 4 * 2 ** hg_depth."""
     fpe_widths: tuple[int, ...] = (16, 24, 32)
     """Channels of the CPM feature extractor's levels; each level halves the resolution (3 levels: 8x)."""
     fpe_convs_per_level: int = 1
@@ -237,9 +247,20 @@ class DAPoseConfig:
     """Seed of random:N data."""
 
     def __post_init__(self) -> None:
-        ds = 2 ** len(self.fpe_widths)
-        if not self.fpe_widths or self.image_size < ds or self.image_size % ds:
-            raise ValueError(f"image_size must be a positive multiple of 2 ** len(fpe_widths) = {ds}, got {self.image_size}")
+        if self.fpe_backbone not in FPE_BACKBONES:
+            raise ValueError(f"fpe_backbone must be one of {FPE_BACKBONES} ('cpm': Baek et al.), got {self.fpe_backbone!r}")
+        if self.fpe_backbone == "hourglass":
+            if self.hg_channels < 8 or self.hg_stacks < 1 or self.hg_depth < 1:
+                raise ValueError(f"need hg_channels >= 8, hg_stacks >= 1 and hg_depth >= 1, got "
+                                 f"{self.hg_channels}, {self.hg_stacks}, {self.hg_depth}")
+            m = 4 * 2 ** self.hg_depth
+            if self.image_size < m or self.image_size % m:
+                raise ValueError(f"image_size must be a positive multiple of 4 * 2 ** hg_depth = {m} for the hourglass "
+                                 f"backbone, got {self.image_size}")
+        else:
+            ds = 2 ** len(self.fpe_widths)
+            if not self.fpe_widths or self.image_size < ds or self.image_size % ds:
+                raise ValueError(f"image_size must be a positive multiple of 2 ** len(fpe_widths) = {ds}, got {self.image_size}")
         if self.norm not in NORMS:
             raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
         if self.rotation not in ("axis_angle", "6d"):
@@ -277,8 +298,8 @@ class DAPoseConfig:
 
     @property
     def downsample(self) -> int:
-        """Stride of f and h relative to the image (Baek et al.: 8)."""
-        return 2 ** len(self.fpe_widths)
+        """Stride of f and h relative to the image (Baek et al.: 8; the hourglass backbone: 4)."""
+        return 4 if self.fpe_backbone == "hourglass" else 2 ** len(self.fpe_widths)
 
     @property
     def map_size(self) -> int:
@@ -309,6 +330,9 @@ _PRIOR = dict(w_pose_prior=0.1, w_shape_prior=0.01)
 #: -5.3 mm, mild -1.2, hand-only level; in three pairs of runs, two of them without the prior, its
 #: gain under severe occlusion replicated).
 _TWIN = dict(w_twin=1.0)
+
+#: g_FPE networks: "cpm" is Baek et al.'s (Sec. 3.1), "hourglass" a stacked hourglass (Newell et al. 2016).
+FPE_BACKBONES = ("cpm", "hourglass")
 
 #: Optimisers of the test-time refinement: "gd" is Eq. 6's steepest descent, "adam" the same energy
 #: under Adam, "lm" under Levenberg-Marquardt (``refine_steps`` iterations; ``refine_gamma`` unused).

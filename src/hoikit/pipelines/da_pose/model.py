@@ -35,13 +35,15 @@ from torch import Tensor, nn
 from ...geometry.camera import crop_intrinsics, unproject
 from ...geometry.rotations import axis_angle_to_matrix, rotation_6d_to_matrix
 from ...hand.model import HandModel
-from ...nn import ConvEncoder, ConvolutionalPoseMachine, CPMOutput, EncoderDecoder, MLP, PatchDiscriminator
+from ...nn import (
+    ConvBlock, ConvEncoder, ConvolutionalPoseMachine, CPMOutput, EncoderDecoder, MLP, PatchDiscriminator, StackedHourglass,
+)
 from ...render.scene import Lights
 from ...render.soft import SoftRasterSettings, SoftRender, soft_render
 from .config import DAPoseConfig
 
 __all__ = [
-    "ParamLayout", "HandMesh", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer", "HandImageGenerator",
+    "ParamLayout", "HandMesh", "HourglassFPE", "build_fpe", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer", "HandImageGenerator",
     "DAPoseOutput", "DAPoseNet", "build_discriminators", "check_inputs",
 ]
 
@@ -236,14 +238,46 @@ class NeuralRenderer(nn.Module):
             return soft_render([(vertices, self.faces, colors.to(dt))], K.to(dt), (S, S), self.settings, self.lights)
 
 
+class HourglassFPE(nn.Module):
+    """g^FPE as a stacked hourglass (Newell, Yang and Deng, ECCV 2016; not in Baek et al., whose
+    g_FPE is a CPM): ``(B, 3, S, S) -> CPMOutput`` with f and h at stride 4. Each stack's 21
+    heatmaps are one stage of L_Heat (the hourglass's intermediate supervision, as the CPM's
+    stages); f is the last stack's features mapped to ``feature_channels`` by a 1x1 block.
+    """
+
+    def __init__(self, cfg: DAPoseConfig):
+        super().__init__()
+        self.net = StackedHourglass(3, cfg.hg_channels, cfg.hg_stacks, cfg.hg_depth, NUM_JOINTS, cfg.norm)
+        for head in self.net.heads:  # start near empty heatmaps, as the CPM's stage outputs
+            head.weight.data.mul_(0.1)
+            head.bias.data.zero_()
+        self.project = ConvBlock(cfg.hg_channels, cfg.feature_channels, 1, 1, cfg.norm)
+        self.downsample = 4
+
+    def forward(self, x: Tensor) -> CPMOutput:
+        """x (B, 3, S, S) -> f (B, feature_channels, S/4, S/4), h and every stack's heatmaps (B, 21, S/4, S/4)."""
+        out = self.net(x)
+        return CPMOutput(features=self.project(out.features), heatmaps=out.heads[-1], stages=list(out.heads))
+
+
+def build_fpe(cfg: DAPoseConfig) -> nn.Module:
+    """g^FPE of ``cfg.fpe_backbone``: Baek et al.'s CPM or the :class:`HourglassFPE`."""
+    if cfg.fpe_backbone == "hourglass":
+        return HourglassFPE(cfg)
+    return ConvolutionalPoseMachine(
+        3, NUM_JOINTS, cfg.fpe_widths, cfg.fpe_convs_per_level, cfg.feature_channels, cfg.cpm_stages,
+        cfg.cpm_channels, cfg.cpm_depth, cfg.cpm_kernel, cfg.norm)
+
+
 class HandImageGenerator(nn.Module):
     """g^GAN: (f, h, f', h') -> refined hand-only image x'' (Sec. 3.3), an encoder-decoder
-    (CycleGAN-style, [85, 23]) from the concatenated 1/8-resolution maps of x and x' to the image."""
+    (CycleGAN-style, [85, 23]) from the concatenated 1/8-resolution (hourglass backbone: 1/4) maps of x and x' to the image."""
 
     def __init__(self, cfg: DAPoseConfig):
         super().__init__()
         c = 2 * (cfg.feature_channels + NUM_JOINTS)
-        self.net = EncoderDecoder(c, 3, cfg.gan_base, cfg.gan_down, cfg.gan_residual, upsample=len(cfg.fpe_widths), norm=cfg.norm)
+        self.net = EncoderDecoder(c, 3, cfg.gan_base, cfg.gan_down, cfg.gan_residual, upsample=cfg.downsample.bit_length() - 1,
+                                  norm=cfg.norm)
 
     def forward(self, f: Tensor, h: Tensor, f2: Tensor, h2: Tensor) -> Tensor:
         """Four (B, ., s, s) maps -> (B, 3, 8 s, 8 s) image in [0, 1]."""
@@ -294,9 +328,7 @@ class DAPoseNet(nn.Module):
     def __init__(self, cfg: DAPoseConfig):
         super().__init__()
         self.cfg = cfg
-        self.fpe = ConvolutionalPoseMachine(
-            3, NUM_JOINTS, cfg.fpe_widths, cfg.fpe_convs_per_level, cfg.feature_channels, cfg.cpm_stages,
-            cfg.cpm_channels, cfg.cpm_depth, cfg.cpm_kernel, cfg.norm)
+        self.fpe = build_fpe(cfg)
         self.hme = HandMeshEstimator(cfg)
         faces = self.hme.hand.faces
         self.tex = TextureEstimator(cfg, int(faces.shape[0]))
