@@ -243,10 +243,26 @@ def test_run_on_a_folder_matches_the_pipelines_evaluate(paired):
         want = net.hme.decode(refine_params(net.hme, px, pk.points, K, 64, 2, cfg.refine_gamma).params, K, 64).joints
     assert np.allclose(run.arrays["pred3d_init_refined"], want.double().numpy(), atol=1e-6)
     assert not np.allclose(run.arrays["pred3d_init_refined"], run.arrays["pred3d_init_mesh"], atol=1e-6)
+    # g_FPE's own 2D estimate: the peaks of h against the labels (these crops are the frames: K_full = K)
+    e = (pk.points.double() - b["joints_2d"].double()).norm(dim=-1)
+    for v in ev.metrics:
+        assert ev.metrics[v]["err2d_heatmaps_x_px"] == pytest.approx(float(e.mean()), rel=1e-5)
+        assert ev.metrics[v]["err2d_heatmaps_x_median_px"] == pytest.approx(float(e.median()), rel=1e-2)
     # without refinement: no refined column, the others unchanged
     run2 = run_evaluation(net, ds, batch_size=3, refine=False)
     assert list(run2.evaluation.metrics) == ["no_refine", "init_mesh"]
     assert run2.evaluation.metrics["no_refine"]["mpjpe_mm"] == pytest.approx(ev.metrics["no_refine"]["mpjpe_mm"], rel=1e-5)
+
+
+def test_crop_to_frame_pixels_is_the_same_ray():
+    from hoikit.geometry import intrinsics_from_fov, project
+    from hoikit.geometry.camera import crop_intrinsics
+    from hoikit.pipelines.da_pose.evaluate import crop_to_frame_pixels
+
+    K = intrinsics_from_fov(50.0, (200, 160)).double().reshape(1, 3, 3)
+    Kc = crop_intrinsics(K, torch.tensor([[30.0, 20.0, 130.0, 120.0]], dtype=torch.float64), (64, 64))
+    X = torch.tensor([[[0.03, -0.02, 0.5], [-0.05, 0.04, 0.7]]], dtype=torch.float64)
+    assert torch.allclose(crop_to_frame_pixels(project(X, Kc), Kc, K), project(X, K), atol=1e-9)
 
 
 def test_eval_dataset_refuses_unfit_folders(paired, synth_dataset):

@@ -483,6 +483,22 @@ class EvalRun:
         return out
 
 
+def crop_to_frame_pixels(uv: torch.Tensor, K_crop: torch.Tensor, K_frame: torch.Tensor) -> torch.Tensor:
+    """(B, J, 2) pixels of a crop (intrinsics ``K_crop`` (B, 3, 3)) -> the same rays' pixels under
+    ``K_frame`` (a crop changes only K: same camera centre and axes)."""
+    h = torch.cat([uv, torch.ones_like(uv[..., :1])], -1).to(K_crop.dtype)
+    rays = h @ torch.linalg.inv(K_crop).transpose(1, 2)
+    p = rays @ K_frame.to(K_crop).transpose(1, 2)
+    return p[..., :2] / p[..., 2:]
+
+
+def _peak_error_px(peaks: np.ndarray, gt2d: np.ndarray, valid: np.ndarray | None = None) -> dict[str, float]:
+    """Mean and median 2D error (pixels) of heatmap peaks (N, 21, 2) against the labels, over valid joints."""
+    e = np.linalg.norm(peaks - gt2d, axis=-1)
+    e = e[valid.astype(bool)] if valid is not None else e.reshape(-1)
+    return {"err2d_heatmaps_x_px": float(e.mean()), "err2d_heatmaps_x_median_px": float(np.median(e))}
+
+
 def parameter_spread(params: Any, layout) -> dict[str, float]:
     """Plausibility of predicted hands: the mean square of the articulation entries of p (radians^2
     about the mean pose, for axis_angle) and of its shape coefficients, over samples and entries.
@@ -556,7 +572,8 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
         # 2D metrics in the dataset's own pixels: a crop only changed K (same camera centre and axes)
         K2d = b.get("K_full", b["K"])
         rows = {"gt3d": b["joints_3d"], "gt2d": b.get("joints_2d_full", b["joints_2d"]), "K": K2d,
-                "energy": torch.stack([pred.energy[0], pred.energy[-1]], -1)}
+                "energy": torch.stack([pred.energy[0], pred.energy[-1]], -1),
+                "peaks2d_x": crop_to_frame_pixels(pred.heatmap_joints_x, K, K2d)}
         with torch.no_grad():
             for v in variants:
                 rows[f"pred3d_{v}"] = j3[v]
@@ -588,7 +605,10 @@ def run_evaluation(net: DAPoseNet, dataset, batch_size: int = 8, refine: bool = 
                               {v: arrays[f"pred2d_{v}"] for v in variants}, occlusion=arrays.get("occlusion"),
                               valid=arrays.get("valid"), **metric_kw)
     valid = arrays.get("valid", np.ones(arrays["gt3d"].shape[:2], bool))
+    # g_FPE's own 2D estimate: the sub-pixel peaks of h (x's heatmaps), the same for every variant
+    peak_err = _peak_error_px(arrays["peaks2d_x"], arrays["gt2d"], valid=arrays.get("valid"))
     for v in variants:  # how far p is from any hand the data engine makes (not joint metrics)
+        ev.metrics[v].update(peak_err)
         ev.metrics[v].update(parameter_spread(arrays[f"params_{v}"], net.hme.layout))
         # does the articulation help? the same hands with the mean pose's fingers, after Procrustes
         ev.metrics[v]["mpjpe_pa_no_articulation_mm"] = procrustes_error_mm(arrays[f"noart3d_{v}"], arrays["gt3d"], valid)
@@ -606,6 +626,8 @@ SUMMARY_ROWS = (
     ("mpjpe_tips_mm", "fingertip error (mm)"), ("mpjpe_root_tips_mm", "fingertip root-rel. error (mm)"),
     ("auc3d_tips_20_50", "fingertip 3D AUC 20-50 mm"), ("err2d_px", "2D error (px)"), ("pck2d_10px", "2D PCK @ 10 px"),
     ("auc2d_0_30", "2D AUC 0-30 px"), ("err2d_tips_px", "fingertip 2D error (px)"), ("auc2d_tips_0_30", "fingertip 2D AUC 0-30 px"),
+    ("err2d_heatmaps_x_px", "2D error of the heatmap peaks of x (px)"),
+    ("err2d_heatmaps_x_median_px", "the same, median (px)"),
     ("mpjpe_pa_no_articulation_mm", "Procrustes-aligned error, mean-pose fingers (mm)"),
     ("param_articulation_ms", "articulation mean square (rad^2; data ~0.07)"),
     ("param_shape_ms", "shape coefficients mean square (data ~1)"),
