@@ -247,3 +247,21 @@ def test_branch_continues_a_checkpoint_under_changed_settings(tmp_path):
     whole.fit()
     b, w = _state(Trainer(toy_config(tmp_path / "br", resume="last", **{**kw, "p_jitter": 0.2}), make_toy)), _state(whole)
     assert all(torch.equal(b[k], w[k]) for k in b) and not all(torch.equal(a[k], w[k]) for k in a)
+
+
+def test_branch_takes_the_new_learning_rate_and_keeps_the_moments(tmp_path):
+    """A branch under another lr / schedule trains at the new rates (a checkpoint's optimiser state
+    carries its own learning rates, which must not win), with the checkpoint's Adam moments."""
+    kw = dict(steps=6, schedule="cosine", lr=1e-3, weight_decay=0.0)
+    r = Trainer(toy_config(tmp_path / "base", **kw), make_toy).fit(stop_at=3)
+    ckpt = load_checkpoint(r.checkpoint)
+    br = Trainer(toy_config(tmp_path / "br", resume=str(r.checkpoint), branch=True,
+                            **{**kw, "lr": 2e-4, "schedule": "constant", "weight_decay": 0.01}), make_toy)
+    assert "lr: 0.001 (checkpoint) != 0.0002 (now)" in br.branched
+    for k, o in br.optimizers.items():
+        assert all(g["weight_decay"] == 0.01 for g in o.param_groups)
+        saved = ckpt["optimizers"][k]["state"]
+        assert saved and all(torch.equal(o.state_dict()["state"][i]["exp_avg"], v["exp_avg"]) for i, v in saved.items())
+    br.fit(stop_at=4)
+    lrs = [x["lr"] for x in read_jsonl(tmp_path / "br" / "log.jsonl") if x["kind"] == "train"]
+    assert lrs and lrs[0]["main"] == pytest.approx(2e-4), lrs  # "aux" runs at the toy pipeline's own rate

@@ -276,6 +276,11 @@ class Trainer:
         elif diffs:
             raise CheckpointError(f"checkpoint {path} was written with another config; resume with the same "
                                   f"settings or start a fresh out_dir:\n  " + "\n  ".join(diffs))
+        # a branch keeps the checkpoint's optimiser moments but takes the new config's hyperparameters
+        # (learning rates, betas, weight decay) and schedule base rates: loading a state restores the old ones
+        fresh_groups = {k: [{h: v for h, v in g.items() if h != "params"} for g in o.param_groups]
+                        for k, o in self.optimizers.items()}
+        fresh_schedules = {k: s.state_dict() for k, s in self.schedules.items()}
         for kind, mine in (("modules", self.modules), ("optimizers", self.optimizers), ("schedulers", self.schedules)):
             if set(ckpt[kind]) != set(mine):
                 raise CheckpointError(f"checkpoint {path} holds {kind} {sorted(ckpt[kind])}, the pipeline has {sorted(mine)}")
@@ -284,6 +289,12 @@ class Trainer:
                     obj.load_state_dict(ckpt[kind][k])
                 except (RuntimeError, ValueError, KeyError) as e:
                     raise CheckpointError(f"checkpoint {path}: {kind[:-1]} {k!r} does not fit: {e}") from e
+        if self.cfg.branch:
+            for k, o in self.optimizers.items():
+                for g, f in zip(o.param_groups, fresh_groups[k]):
+                    g.update({h: v for h, v in f.items() if h != "initial_lr"})
+            for k, sch in self.schedules.items():
+                sch.load_state_dict(fresh_schedules[k])
         if self.scaler is not None and ckpt.get("scaler"):
             self.scaler.load_state_dict(ckpt["scaler"])
         if ckpt.get("pipeline") is not None and callable(getattr(self.pipeline, "load_state_dict", None)):
