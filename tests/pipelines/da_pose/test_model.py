@@ -42,7 +42,7 @@ def test_decode_zero_params_is_centred_in_front_of_camera():
 @pytest.mark.parametrize("name", ["cpu-tiny", "cpu"])
 def test_full_pass_shapes(name):
     cfg = PRESETS[name]["pipeline"].replace()
-    S, s = cfg.image_size, cfg.image_size // 8
+    S, s = cfg.image_size, cfg.image_size // (8 if cfg.fpe_backbone == "cpm" else 4)
     net = DAPoseNet(cfg)
     with torch.no_grad():
         out = net(torch.rand(2, 3, S, S), _K(2, S))

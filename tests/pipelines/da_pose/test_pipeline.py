@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from hoikit.pipelines.da_pose import (
-    PRESETS, DAPoseConfig, DAPosePipeline, collate, make_pipeline, prepare_batch, resolve_dataset,
+    PRESETS, DAPoseConfig, DAPosePipeline, RandomHOIDataset, collate, make_pipeline, prepare_batch, resolve_dataset,
 )
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
@@ -14,13 +14,33 @@ from .helpers import JOINT_LOSSES, ctx
 
 def test_registry_finds_presets():
     e = get_pipeline("da_pose")
-    assert list(e.presets) == ["cpu-tiny", "cpu", "paper"] == list(PRESETS)
+    assert list(e.presets) == ["cpu-tiny", "cpu", "cpu-joint", "paper"] == list(PRESETS)
     sizes = {k: e.preset(k).pipeline.image_size for k in e.presets}
-    assert sizes == {"cpu-tiny": 64, "cpu": 128, "paper": 256}
+    assert sizes == {"cpu-tiny": 64, "cpu": 128, "cpu-joint": 128, "paper": 256}
+    # cpu-joint continues a cpu run: the same network, the joint phase right after its warm-up
+    cpu, joint = e.preset("cpu"), e.preset("cpu-joint")
+    assert joint.pipeline == cpu.pipeline.replace(balanced_batches=True)
+    assert joint.steps > cpu.steps == cpu.pipeline.pretrain_steps == joint.pipeline.pretrain_steps
     tiny = e.preset("cpu-tiny")
     assert tiny.steps == 2 and isinstance(make_pipeline(tiny), DAPosePipeline)
     p = make_pipeline(tiny)
     assert [ph.name for ph in p.phases()] == ["pretrain", "joint"] and set(p.optimizers()) == {"generator", "discriminator"}
+
+
+@pytest.mark.parametrize("preset", ["cpu-tiny", "cpu", "cpu-joint", "paper"])
+def test_two_step_training_of_every_preset(preset, tmp_path):
+    """Every preset's network and losses through the shared trainer at its own image size: a warm-up
+    step, then a joint step (the warm-up shortened to 1 step; batch 2)."""
+    base = get_pipeline("da_pose").preset(preset)
+    S = base.pipeline.image_size
+    data = RandomHOIDataset(4, S, seed=5)
+    cfg = dataclasses.replace(base, steps=2, batch_size=2, device="cpu", out_dir=str(tmp_path), tensorboard=False,
+                              progress=False, eval_every=0, checkpoint_every=0, log_every=1, warmup_steps=0,
+                              pipeline=base.pipeline.replace(pretrain_steps=1, refine_steps=1, balanced_batches=False))
+    res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline, train_data=data, eval_data=data), name="da_pose").fit()
+    assert res.finished and res.step == 2
+    assert {"heat", "pos", "img_adv", "img_l1", "d"} <= set(res.losses)
+    assert all(np.isfinite(v) for v in res.losses.values())
 
 
 def test_two_step_training_and_exact_resume(tmp_path, tiny_data):

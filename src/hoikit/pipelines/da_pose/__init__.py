@@ -28,13 +28,21 @@ from .api import (
     DEFAULT_CONTEXT, DAPoseModel, PhotoPrediction, implausible_hand, load, load_net, photo_box, predict_photo,
 )
 
+#: Steps at which the ``cpu-joint`` preset stops (its joint phase starts after the ``cpu`` run's 16000).
+CPU_JOINT_STEPS = 17000
+
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=4, lr=1e-3, device="cpu", progress=False, out_dir="out/da_pose/cpu-tiny",
                      pipeline=_MODEL_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
-    "cpu": dict(steps=4000, batch_size=8, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, grad_clip=10.0, device="cpu",
-                eval_every=1000, checkpoint_every=500, log_every=20, out_dir="out/da_pose/cpu",
-                pipeline=_MODEL_PRESETS["cpu"]()),
+    # the hand-only warm-up (also the paper's baseline estimator): 16000 steps of batch 16, bf16
+    "cpu": dict(steps=16000, batch_size=16, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, warmup_steps=300,
+                grad_clip=10.0, precision="bf16", device="cpu", eval_every=2000, checkpoint_every=1000, log_every=50,
+                out_dir="out/da_pose/cpu", pipeline=_MODEL_PRESETS["cpu"]()),
+    # the joint phase: hoikit train da-pose --preset cpu-joint --resume CPU_RUN/checkpoints/step_00016000.pt --branch
+    "cpu-joint": dict(steps=CPU_JOINT_STEPS, batch_size=8, lr=2e-4, schedule="constant", grad_clip=10.0, precision="bf16",
+                      device="cpu", eval_every=0, checkpoint_every=100, keep_checkpoints=50, log_every=10,
+                      out_dir="out/da_pose/cpu-joint", pipeline=_MODEL_PRESETS["cpu-joint"]()),
     "paper": dict(steps=150000, batch_size=32, lr=1e-4, schedule="step", lr_milestones=(100000,), grad_clip=10.0,
                   device="auto", eval_every=5000, checkpoint_every=5000, log_every=50, out_dir="out/da_pose/paper",
                   pipeline=_MODEL_PRESETS["paper"]()),
