@@ -18,9 +18,15 @@ def _x_path(net, ds) -> dict[str, float]:
 def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     assert SHIPPED.is_file() and SHIPPED.stat().st_size < 30e6
     meta = read_weights(SHIPPED)["meta"]
-    assert "hoikit train da-pose --preset cpu" in meta["command"] and meta["seed"] == 0 and meta["steps"] == 4000
+    # the cpu recipe: the hand-only warm-up (cpu preset), then the joint phase (cpu-joint) branched from it
+    from hoikit.pipelines.da_pose import CPU_JOINT_STEPS, PRESETS
+
+    first, second = meta["command"].split(" && ")
+    assert first.startswith("hoikit train da-pose --preset cpu ") and second.startswith("hoikit train da-pose --preset cpu-joint ")
+    assert meta["seed"] == 0 and meta["steps"] == CPU_JOINT_STEPS
     net, step = load_net("shipped")
-    assert step == 4000 and net.cfg.image_size == 128
+    assert step == CPU_JOINT_STEPS and net.cfg.image_size == 128
+    assert net.cfg.replace(train_data="", eval_data="") == PRESETS["cpu-joint"]["pipeline"]
     # predict / eval / demo refine with the cpu preset's recipe (docs/experiments.md, 2026-12-24), not Eq. 6
     from hoikit.pipelines.da_pose import REFINEMENTS
 
@@ -30,8 +36,10 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     trained = _x_path(net, ds)
     torch.manual_seed(0)
     untrained = _x_path(DAPoseNet(net.cfg), ds)
-    # measured (x path): 66.2 vs 170.0 mm mean joint error, 20.5 vs 32.7 px in 2D; articulation 0.10, shape 1.06
-    assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.6 * untrained["mpjpe_mm"]
+    # measured (x path): 49.9 vs 169.0 mm mean joint error, 63.4 vs 101.0 root-relative, 18.3 vs 32.7 px
+    # in 2D; articulation 0.03, shape 0.59 (the 2026-12-24 CPM weights: 66.2 mm, 20.5 px)
+    assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.4 * untrained["mpjpe_mm"]
+    assert trained["mpjpe_root_mm"] < 0.8 * untrained["mpjpe_root_mm"]
     assert trained["err2d_px"] < 0.8 * untrained["err2d_px"]
     # the meshes are hands (docs/experiments.md, 2026-12-24): p's articulation and shape within the
     # CLI's plausible range (the 2026-12-14 weights, trained without the parameter prior: 2.6 rad^2 and 26)
