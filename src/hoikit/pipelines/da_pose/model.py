@@ -43,8 +43,8 @@ from ...render.soft import SoftRasterSettings, SoftRender, soft_render
 from .config import DAPoseConfig
 
 __all__ = [
-    "ParamLayout", "HandMesh", "HourglassFPE", "build_fpe", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer", "HandImageGenerator",
-    "DAPoseOutput", "DAPoseNet", "build_discriminators", "check_inputs",
+    "ParamLayout", "HandMesh", "HourglassFPE", "build_fpe", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer",
+    "HandImageGenerator", "DAPoseOutput", "DAPoseNet", "build_discriminators", "check_inputs",
 ]
 
 NUM_JOINTS = 21
@@ -271,7 +271,8 @@ def build_fpe(cfg: DAPoseConfig) -> nn.Module:
 
 class HandImageGenerator(nn.Module):
     """g^GAN: (f, h, f', h') -> refined hand-only image x'' (Sec. 3.3), an encoder-decoder
-    (CycleGAN-style, [85, 23]) from the concatenated 1/8-resolution (hourglass backbone: 1/4) maps of x and x' to the image."""
+    (CycleGAN-style, [85, 23]) from the concatenated 1/8-resolution maps (the hourglass backbone's:
+    1/4) of x and x' to the image."""
 
     def __init__(self, cfg: DAPoseConfig):
         super().__init__()
@@ -280,7 +281,7 @@ class HandImageGenerator(nn.Module):
                                   norm=cfg.norm)
 
     def forward(self, f: Tensor, h: Tensor, f2: Tensor, h2: Tensor) -> Tensor:
-        """Four (B, ., s, s) maps -> (B, 3, 8 s, 8 s) image in [0, 1]."""
+        """Four (B, ., s, s) maps -> (B, 3, S, S) image in [0, 1] (S = s * cfg.downsample)."""
         return self.net(torch.cat([f, h, f2, h2], 1))
 
 
