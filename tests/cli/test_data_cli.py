@@ -58,10 +58,12 @@ def _start_generate(out, *extra):
     import subprocess
     import sys
 
+    from tests.jobs.helpers import default_sigint
+
     cmd = [sys.executable, "-m", "hoikit.cli.main", "data", "generate", "--preset", "hand-only", "--num", "400",
            "--out", str(out), "--workers", "2", "--shard-size", "2", "--no-progress", "--set", "image_size=32", *extra]
     return subprocess.Popen(cmd, env=dict(os.environ), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=default_sigint)
 
 
 def _wait_for(cond, timeout=120.0, what=""):

@@ -16,6 +16,7 @@ import torch
 from hoikit.cli import train as train_cli
 from hoikit.train import load_checkpoint, read_jsonl
 
+from tests.jobs.helpers import default_sigint
 from tests.train import toy  # noqa: F401  (registers the toy pipeline)
 
 
@@ -86,7 +87,7 @@ def test_a_signal_stops_training_with_a_checkpoint_and_the_resume_is_exact(tmp_p
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     p = subprocess.Popen([sys.executable, "-m", "hoikit.cli.main", "train", "--import", "tests.train.toy", *SLOW_TOY,
                           "--out-dir", str(run)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+                         text=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 120
         while not (run / "config.json").exists():  # written just before the first step

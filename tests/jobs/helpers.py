@@ -1,14 +1,23 @@
-"""Test helpers: a process that holds a folder lock, and the process tree read from /proc."""
+"""Test helpers: a process that holds a folder lock, the process tree read from /proc, and a
+default SIGINT for the jobs the signal tests start."""
 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from contextlib import contextmanager
 from pathlib import Path
 
 from hoikit.jobs import LOCK_NAME
+
+def default_sigint() -> None:
+    """``preexec_fn`` of a job a test sends SIGINT to: a suite started in the background (``nohup``,
+    ``&`` in a shell without job control) ignores SIGINT, its children inherit that, and Python then
+    keeps it ignored, so the job would never see the test's Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
 
 _HOLD = """
 import os, sys, time
