@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from ...geometry.camera import project
+from ...geometry.camera import project, unproject
 from ...metrics.pose import (
     FINGERTIP_JOINTS, THRESHOLDS_2D_0_30_PX, THRESHOLDS_3D_20_50_MM, auc, pck_curve, per_joint_errors, rotation_error_deg,
 )
@@ -486,16 +486,15 @@ class EvalRun:
 def crop_to_frame_pixels(uv: torch.Tensor, K_crop: torch.Tensor, K_frame: torch.Tensor) -> torch.Tensor:
     """(B, J, 2) pixels of a crop (intrinsics ``K_crop`` (B, 3, 3)) -> the same rays' pixels under
     ``K_frame`` (a crop changes only K: same camera centre and axes)."""
-    h = torch.cat([uv, torch.ones_like(uv[..., :1])], -1).to(K_crop.dtype)
-    rays = h @ torch.linalg.inv(K_crop).transpose(1, 2)
-    p = rays @ K_frame.to(K_crop).transpose(1, 2)
-    return p[..., :2] / p[..., 2:]
+    K_crop = K_crop.to(uv.dtype)
+    rays = unproject(uv, torch.ones_like(uv[..., 0]), K_crop)
+    return project(rays, K_frame.to(K_crop))
 
 
 def _peak_error_px(peaks: np.ndarray, gt2d: np.ndarray, valid: np.ndarray | None = None) -> dict[str, float]:
     """Mean and median 2D error (pixels) of heatmap peaks (N, 21, 2) against the labels, over valid joints."""
-    e = np.linalg.norm(peaks - gt2d, axis=-1)
-    e = e[valid.astype(bool)] if valid is not None else e.reshape(-1)
+    e = per_joint_errors(peaks, gt2d, visible=valid, unit_scale=1.0)
+    e = e[np.isfinite(e)]
     return {"err2d_heatmaps_x_px": float(e.mean()), "err2d_heatmaps_x_median_px": float(np.median(e))}
 
 
