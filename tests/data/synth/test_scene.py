@@ -260,3 +260,34 @@ def test_world_lights_give_every_view_the_same_shading(tmp_path):
         s = HOIDataset(out)[0]
         gaps[world] = np.mean([_cross_view_colour_gap(s, 0, 1), _cross_view_colour_gap(s, 1, 2)])
     assert gaps[True] < 0.005 and gaps[False] > 0.02, gaps
+
+
+def test_grasp_hand_poses_render_a_grasping_hand_without_its_object():
+    """hand_poses=["grasp"]: a hand-only scene whose hand is the hand of a grasp synthesised on an
+    object of the pool (the sample's mesh is that grasp's, moved rigidly by the crop camera; it
+    touches the left-out object and does not enter it), and no object in the render."""
+    import torch
+
+    from hoikit.data.synth.scene import SynthSampleMaker
+
+    cfg = preset_config("hand-only", image_size=64, hand_poses=["grasp"], families=["box", "cylinder"])
+    assert "mask_object" not in preset_fields(cfg)
+    maker = SynthSampleMaker(cfg, seed=3)
+    for i in range(2):
+        s = maker(i).validate()
+        rng = np.random.default_rng([3, i])
+        rng.integers(1)  # the kind
+        g = maker._grasped(rng)
+        with torch.no_grad():
+            v = maker.hand(g.side)(torch.as_tensor(g.pose, dtype=torch.float32)[None],
+                                   torch.as_tensor(g.shape, dtype=torch.float32)[None],
+                                   torch.as_tensor(g.trans, dtype=torch.float32)[None]).vertices[0].double().numpy()
+        # the sample's vertices are the grasp's under one rigid motion (Kabsch)
+        a, b = v - v.mean(0), s.hand_vertices.astype(np.float64) - s.hand_vertices.mean(0)
+        U, _, Vt = np.linalg.svd(a.T @ b)
+        R = (U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt).T
+        assert np.abs(a @ R.T - b).max() < 2e-4
+        obj = (g.obj.vertices.astype(np.float64), np.asarray(g.obj.faces))
+        sd = signed_distance(v, *obj)
+        assert (np.abs(sd) < 0.004).sum() >= 10 and sd.min() > -0.004
+        assert s.mask_hand.any()

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .grasp import HAND_POSE_KINDS
+from .grasp import SCENE_HAND_POSE_KINDS
 from .objects import FAMILIES
 
 __all__ = ["check_data_config", "MAX_IMAGE_SIZE", "MEMORY_BYTES_PER_PIXEL", "DISK_BYTES_PER_PIXEL"]
@@ -105,10 +105,10 @@ def check_data_config(cfg) -> None:
     if bad:
         raise ValueError(f"families={list(cfg.families)}: unknown object families {bad}; fix: choose from {list(FAMILIES)}")
     _num("left_prob", cfg.left_prob, 0.0, 1.0, 0.5)
-    _names("hand_poses", cfg.hand_poses, HAND_POSE_KINDS)
-    bad = [k for k in cfg.hand_poses if k not in HAND_POSE_KINDS]
+    _names("hand_poses", cfg.hand_poses, SCENE_HAND_POSE_KINDS)
+    bad = [k for k in cfg.hand_poses if k not in SCENE_HAND_POSE_KINDS]
     if bad:
-        raise ValueError(f"hand_poses={list(cfg.hand_poses)}: unknown kind(s) {bad}; fix: choose from {list(HAND_POSE_KINDS)}")
+        raise ValueError(f"hand_poses={list(cfg.hand_poses)}: unknown kind(s) {bad}; fix: choose from {list(SCENE_HAND_POSE_KINDS)}")
     _range("distance", cfg.distance, 0.0, None, (0.35, 0.7))
     _range("fill", cfg.fill, 0.0, 1.0, (0.55, 0.85))
     _num("crop_shift", cfg.crop_shift, 0.0, 0.5, 0.05)

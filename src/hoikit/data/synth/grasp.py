@@ -52,12 +52,16 @@ from ._grasp_sdf import object_field
 from ._grasp_types import FINGER_ORDER, GRASP_TYPES, GraspType
 
 __all__ = [
-    "GraspConfig", "Grasp", "GraspStats", "GraspType", "GRASP_TYPES", "HAND_POSE_KINDS",
+    "GraspConfig", "Grasp", "GraspStats", "GraspType", "GRASP_TYPES", "HAND_POSE_KINDS", "SCENE_HAND_POSE_KINDS",
     "synthesize_grasp", "random_hand_pose", "grasp_hand_vertices", "mirror_grasp",
 ]
 
 #: Kinds of hand-only pose of :func:`random_hand_pose`.
 HAND_POSE_KINDS: tuple[str, ...] = ("random", "relaxed", "gesture")
+#: Kinds of the data engine's hand-only scenes (``DataConfig.hand_poses``): those of
+#: :func:`random_hand_pose`, and "grasp", the pose of a grasp synthesised on an object of the pool
+#: (:func:`synthesize_grasp`), rendered without the object.
+SCENE_HAND_POSE_KINDS: tuple[str, ...] = HAND_POSE_KINDS + ("grasp",)
 
 @dataclass
 class GraspConfig:

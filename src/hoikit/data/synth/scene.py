@@ -87,7 +87,9 @@ class DataConfig:
     left_prob: float = 0.0
     """Probability of a left hand (the mirrored model)."""
     hand_poses: tuple[str, ...] = ("random", "relaxed", "gesture")
-    """Kinds of hand-only poses, drawn uniformly (one name: that kind alone)."""
+    """Kinds of hand-only poses, drawn uniformly (one name: that kind alone): "random", "relaxed",
+    "gesture" (:func:`~hoikit.data.synth.grasp.random_hand_pose`) or "grasp" (the hand of a grasp
+    synthesised on an object of the pool, which the scene leaves out; the poses of HOI images)."""
     distance: tuple[float, float] = (0.35, 0.7)
     """Camera-to-hand distance range of crop cameras, metres."""
     fill: tuple[float, float] = (0.55, 0.85)
@@ -279,8 +281,11 @@ class SynthSampleMaker:
         if c.content == "object":
             oid = int(rng.integers(c.num_objects))
             return _Content(obj=self.object(oid))
-        side = "left" if rng.random() < c.left_prob else "right"
         kind = c.hand_poses[int(rng.integers(len(c.hand_poses)))]
+        if kind == "grasp":  # a grasp's hand, the object left out of the scene
+            g = self._grasped(rng)
+            return _Content(g.side, g.pose, g.shape, g.trans)
+        side = "left" if rng.random() < c.left_prob else "right"
         pose = random_hand_pose(rng, self.hand(side), kind=kind).astype(np.float64)
         shape = rng.normal(0, 0.8, 10).clip(-2.5, 2.5)
         return _Content(side, pose, shape, np.zeros(3))
