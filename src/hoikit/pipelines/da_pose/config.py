@@ -247,6 +247,14 @@ class DAPoseConfig:
     """Evaluation set, same forms as train_data (empty: no evaluation)."""
     data_seed: int = 0
     """Seed of random:N data."""
+    occluder_prob: float = 0.0
+    """Share of the labelled hand-only training images that get an object pasted near the hand
+    (:mod:`~hoikit.pipelines.da_pose.occluders`; not in the paper); 0: none."""
+    occluder_data: str = ""
+    """The folder the pasted objects are cut from: a ``hoi`` or ``paired`` folder, whose object
+    masks (weak labels) are read, never its joints. Needed when ``occluder_prob > 0``."""
+    occluder_scale: tuple[float, float] = (0.7, 1.3)
+    """Range of the pasted objects' scale factor (1: the size they had in their HOI image)."""
 
     def __post_init__(self) -> None:
         if self.fpe_backbone not in FPE_BACKBONES:
@@ -295,6 +303,10 @@ class DAPoseConfig:
         for name in ("heatmap_sigma", "hand_extent_m", "crop_fill", "render_sigma", "render_gamma", "depth_range"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.occluder_prob <= 1:
+            raise ValueError(f"occluder_prob must be in [0, 1], got {self.occluder_prob}")
+        if len(self.occluder_scale) != 2 or not 0 < self.occluder_scale[0] <= self.occluder_scale[1]:
+            raise ValueError(f"occluder_scale must be (lo, hi) with 0 < lo <= hi, got {self.occluder_scale}")
         if len(self.mean_orientation) != 3:
             raise ValueError(f"mean_orientation must be 3 numbers (axis-angle), got {self.mean_orientation}")
 

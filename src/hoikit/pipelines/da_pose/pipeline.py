@@ -17,6 +17,7 @@ unweighted terms of L_d.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from typing import Any, Iterator
 
 import torch
@@ -28,6 +29,7 @@ from .batch import HAND, HOI, collate, prepare_batch
 from .config import DAPoseConfig
 from .losses import discriminator_losses, generator_losses
 from .model import DAPoseNet, build_discriminators
+from .occluders import occluder_bank, paste_occluders
 from .refine import infer
 from .synthetic import RandomHOIDataset
 
@@ -115,6 +117,8 @@ class DAPosePipeline:
         self._train_spec = train_data if train_data is not None else self.cfg.train_data
         self._eval_spec = eval_data if eval_data is not None else self.cfg.eval_data
         self._fake: tuple[int, int, torch.Tensor] | None = None
+        self._occluded: tuple[int, int, torch.Tensor] | None = None
+        self._bank = None  # the occluder sprites, cut on first use
 
     # -- what the trainer asks for ----------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:
@@ -154,6 +158,8 @@ class DAPosePipeline:
         phase) and the diagnostic ``mpjpe_mm``; ``discriminator`` -> d and its terms."""
         b = prepare_batch(batch, self.cfg.image_size, self.cfg.use_hoi_pose_labels)
         key = (int(ctx.step), id(batch))
+        if self.cfg.occluder_prob > 0:
+            b = self._occlude(b, key)
         if ctx.losses is not None and not any(k in ctx.losses for k in ("img_adv", "img_l1", "d")):
             # warm-up: only labelled samples carry L_Heat / L_Pos, so the rest is not run at all
             labelled = b.pose | b.pose3d
@@ -182,6 +188,27 @@ class DAPosePipeline:
         if ctx.losses is None:  # every returned loss would be optimised: no diagnostics
             losses = {k: v for k, v in losses.items() if k in GENERATOR_LOSSES}
         return losses
+
+    @torch.no_grad()
+    def _occlude(self, b, key: tuple) -> Any:
+        """``b`` with objects pasted onto a ``cfg.occluder_prob`` share of its labelled hand-only
+        images (:func:`~hoikit.pipelines.da_pose.occluders.paste_occluders`, global torch RNG, which
+        checkpoints keep); only x changes, so L_Img's target stays the unoccluded hand. Every
+        optimiser's call of one step gets the same images."""
+        if self._occluded is not None and self._occluded[:2] == key:
+            rgb = self._occluded[2]
+        else:
+            if self._bank is None:
+                if not self.cfg.occluder_data:
+                    raise ValueError("pipeline.occluder_prob > 0 needs pipeline.occluder_data, an HOI folder to cut "
+                                     "the objects from (`hoikit data generate --preset hoi`)")
+                self._bank = occluder_bank(self.cfg.occluder_data)
+            draw = torch.rand(b.size) < self.cfg.occluder_prob
+            apply = draw.to(b.domain.device) & b.pose & (b.domain == HAND)
+            rgb = paste_occluders(b.rgb, b.joints_2d, apply, self._bank, self.cfg.occluder_scale)[0]
+            self._occluded = (*key, rgb)
+        b = dataclasses.replace(b, rgb=rgb)
+        return b
 
     @torch.no_grad()
     def _twin_targets(self, b) -> tuple[torch.Tensor, torch.Tensor]:
