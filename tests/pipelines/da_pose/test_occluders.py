@@ -22,7 +22,7 @@ def _bank(h=6, w=4, value=0.4):
 
 def test_bank_cuts_the_visible_objects_of_an_hoi_folder(synth_dataset):
     root = synth_dataset("hoi")
-    bank = occluder_bank(root, min_pixels=1)
+    bank = occluder_bank(root, 64, min_pixels=1)
     ds = HOIDataset(root, fields=("rgb", "mask_object"))
     assert 0 < len(bank) <= len(ds)
     d = ds[0].to_dict()
@@ -36,10 +36,12 @@ def test_bank_cuts_the_visible_objects_of_an_hoi_folder(synth_dataset):
 
 
 def test_bank_errors_name_the_folder_and_the_fix(synth_dataset):
-    with pytest.raises(ValueError, match="no mask_object.*--preset hoi"):
-        occluder_bank(synth_dataset("hand-only"))
+    with pytest.raises(ValueError, match="lacks.*mask_object.*--preset hoi"):
+        occluder_bank(synth_dataset("hand-only"), 64)
     with pytest.raises(ValueError, match="visible pixels"):
-        occluder_bank(synth_dataset("hoi"), min_pixels=10 ** 9)
+        occluder_bank(synth_dataset("hoi"), 64, min_pixels=10 ** 9)
+    with pytest.raises(ValueError, match="image_size=128"):
+        occluder_bank(synth_dataset("hoi"), 128)
 
 
 def test_paste_puts_the_sprite_at_the_joint_and_leaves_the_rest():
@@ -144,3 +146,21 @@ def test_two_steps_with_occluders_resume_exactly(tmp_path, synth_dataset):
     b.fit()
     sa, sb = load_checkpoint(res.checkpoint)["modules"], load_checkpoint(b.last_checkpoint)["modules"]
     assert all(torch.equal(sa[m][k], sb[m][k]) for m in sa for k in sa[m])
+
+
+def test_bank_of_a_converted_real_dataset_is_cut_from_the_model_crops(tmp_path):
+    """A converted ObMan store (256x256, source 'obman'): the objects come from the crops around the
+    hand that the model sees (DomainDataset's), so they fit the model's input."""
+    from hoikit.data.adapters import convert
+    from hoikit.pipelines.da_pose.data import DomainDataset
+    from tests.data.adapters.test_obman import write_obman
+
+    root = tmp_path / "obman"
+    write_obman(root)
+    conv = tmp_path / "obman_store"
+    convert("obman", root, "test", conv, progress=False)
+    bank = occluder_bank(conv, 64, min_pixels=1)
+    ds = DomainDataset(conv, "hoi", 64)
+    assert len(bank) >= 1 and all(r.shape[1] <= 64 and r.shape[2] <= 64 for r in bank.rgb)
+    m = ds[0]["mask_object"].reshape(64, 64) > 0
+    assert int(bank.mask[0].sum()) == int(m.sum())

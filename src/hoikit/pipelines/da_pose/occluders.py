@@ -43,12 +43,16 @@ class OccluderBank:
         return len(self.rgb)
 
 
-def occluder_bank(root: str | Path, max_items: int = 4000, min_pixels: int = 64) -> OccluderBank:
+def occluder_bank(root: str | Path, image_size: int, max_items: int = 4000, min_pixels: int = 64) -> OccluderBank:
     """Cut the visible objects out of an ``hoikit.data`` folder that has ``mask_object``.
 
     Args:
         root: a ``hoi`` or ``paired`` folder (``hoikit data generate --preset hoi``) or a
-            converted HOI dataset with object masks.
+            converted HOI dataset with object masks (DexYCB, ObMan), read as the ``hoi`` domain
+            of :class:`~hoikit.pipelines.da_pose.data.DomainDataset`: frames of other sizes are
+            cropped around their hand as the model's inputs are, so the objects keep their size
+            relative to the hand.
+        image_size: the model's input size.
         max_items: how many evenly spaced samples to read.
         min_pixels: objects with fewer visible pixels are skipped.
 
@@ -56,28 +60,26 @@ def occluder_bank(root: str | Path, max_items: int = 4000, min_pixels: int = 64)
         The bank (at most ``max_items`` sprites).
 
     Raises:
-        ValueError: a folder without object masks, or one whose objects are all smaller than
-            ``min_pixels``.
+        ValueError: a folder without object masks (with the command that makes one), or one whose
+            objects are all smaller than ``min_pixels``.
     """
-    from ...data import HOIDataset, read_manifest
+    import numpy as np
 
-    fields = read_manifest(root).get("fields")
-    if fields is not None and "mask_object" not in fields:
-        raise ValueError(f"{root} has no mask_object, so no objects can be cut from it; give an HOI folder "
-                         "(`hoikit data generate --preset hoi`) as pipeline.occluder_data")
-    ds = HOIDataset(root, fields=("rgb", "mask_object"))
+    from .data import DomainDataset
+
+    ds = DomainDataset(root, "hoi", image_size)
     n = len(ds)
     idx = sorted({int(i) for i in torch.linspace(0, n - 1, min(n, max_items)).round().tolist()}) if n else []
     rgbs, masks = [], []
     for i in idx:
-        d = ds[i].to_dict()
-        m = torch.as_tensor(d["mask_object"]).reshape(d["rgb"].shape[:2]).bool()
+        d = ds[i]
+        rgb = torch.as_tensor(np.asarray(d["rgb"]))
+        m = torch.as_tensor(np.asarray(d["mask_object"])).reshape(rgb.shape[:2]) > 0
         if int(m.sum()) < min_pixels:
             continue
         ys, xs = m.any(1).nonzero()[:, 0], m.any(0).nonzero()[:, 0]
         y0, y1, x0, x1 = int(ys[0]), int(ys[-1]) + 1, int(xs[0]), int(xs[-1]) + 1
-        rgb = torch.as_tensor(d["rgb"])[y0:y1, x0:x1].permute(2, 0, 1).contiguous()
-        rgbs.append(rgb.to(torch.uint8))
+        rgbs.append(rgb[y0:y1, x0:x1].permute(2, 0, 1).contiguous().to(torch.uint8))
         masks.append(m[None, y0:y1, x0:x1].clone())
     if not rgbs:
         raise ValueError(f"no object of {root} has {min_pixels} or more visible pixels ({n} samples read)")

@@ -202,7 +202,7 @@ class DAPosePipeline:
                 if not self.cfg.occluder_data:
                     raise ValueError("pipeline.occluder_prob > 0 needs pipeline.occluder_data, an HOI folder to cut "
                                      "the objects from (`hoikit data generate --preset hoi`)")
-                self._bank = occluder_bank(self.cfg.occluder_data)
+                self._bank = occluder_bank(self.cfg.occluder_data, self.cfg.image_size)
             draw = torch.rand(b.size) < self.cfg.occluder_prob
             apply = draw.to(b.domain.device) & b.pose & (b.domain == HAND)
             rgb = paste_occluders(b.rgb, b.joints_2d, apply, self._bank, self.cfg.occluder_scale)[0]
