@@ -3,9 +3,10 @@ training's wall-clock time, from ``hoikit eval da-pose`` runs on a run's checkpo
 Draws docs/figures/da_pose_curves.png.
 
 Each ``--run`` is ``LABEL=LOG:EVAL_GLOB[:PATH]``: the run's ``log.jsonl`` (images seen per step
-and wall-clock time), a glob of the ``hoikit eval da-pose --out`` folders of its checkpoints on one
-validation set, and the prediction path to plot (``init_refined``, ``init_mesh``, ``refined``;
-default ``init_refined``)::
+and wall-clock time; ``LOG_A+LOG_B`` for a run branched from another), a glob of the ``hoikit
+eval da-pose --out`` folders of its checkpoints on one validation set (``GLOB_A+GLOB_B`` for
+several), and the prediction path to plot (``init_refined``, ``init_mesh``, ``refined``; default
+``init_refined``)::
 
     .venv/bin/python docs/figures/da_pose_curves.py \\
         --run "hourglass estimator (cpu preset), hand-only val=da/hg_hand/log.jsonl:da/eval/hg*_val_hand" \\
@@ -30,16 +31,24 @@ PANELS = (("mpjpe_root_mm", "root-relative error (mm)", 20.0), ("mpjpe_pa_mm", "
           ("err2d_px", "2D error at 128 x 128 (px)", 4.0))
 
 
-def _log(path: str) -> tuple[dict[int, float], int]:
-    """``({step: wall-clock seconds}, batch size)`` of a training log."""
-    times, batch = {0: 0.0}, 0
-    for line in Path(path).read_text().splitlines():
-        rec = json.loads(line)
-        if rec.get("kind") == "train" and "time_s" in rec:
-            times[int(rec["step"])] = float(rec["time_s"])
-            if not batch and rec.get("samples_per_s") and rec.get("step_s"):
-                batch = round(rec["samples_per_s"] * rec["step_s"])
-    return times, batch
+def _log(paths: str) -> tuple[dict[int, float], dict[int, float]]:
+    """``({step: wall-clock seconds}, {step: images seen})`` of a training log, or of ``+``-joined
+    logs of runs each branched from the one before (``--resume ... --branch``): a later log's clock
+    and images continue from the earlier one's at its first step, at its own batch size."""
+    times, images = {0: 0.0}, {0: 0.0}
+    for path in paths.split("+"):
+        every = [json.loads(line) for line in Path(path).read_text().splitlines()]
+        recs = [r for r in every if r.get("kind") == "train" and "time_s" in r]
+        if not recs:
+            continue
+        batch = next((round(r["samples_per_s"] * r["step_s"]) for r in recs if r.get("samples_per_s") and r.get("step_s")), 0)
+        start = next((int(r["step"]) for r in every if r.get("kind") == "start"), 0)  # the step a branch starts at
+        base = max(k for k in times if k <= start)
+        t0, i0 = times[base], images[base]
+        for r in recs:
+            st = int(r["step"])
+            times[st], images[st] = t0 + float(r["time_s"]), i0 + (st - base) * batch
+    return times, images
 
 
 def _points(eval_glob: str, path: str) -> list[tuple[int, dict]]:
@@ -64,16 +73,19 @@ def main() -> None:
         label, rest = spec.split("=", 1)
         parts = rest.split(":")
         log, pattern, path = parts[0], parts[1], parts[2] if len(parts) > 2 else "init_refined"
-        times, batch = _log(log)
-        pts = _points(pattern, path)
+        times, images = _log(log)
+        pts = []
+        for pat in pattern.split("+"):
+            pts += _points(pat, path)
         if not pts:
             raise SystemExit(f"--run {spec}: no metrics.json under {pattern}")
+        pts.sort(key=lambda t: t[0])
         steps = [s for s, _ in pts]
-        near = lambda s: times[min(times, key=lambda k: abs(k - s))]  # noqa: E731
+        near = lambda d, s: d[min(d, key=lambda k: abs(k - s))]  # noqa: E731
         for col, (key, name, target) in enumerate(PANELS):
             ys = [m[key] for _, m in pts]
-            axes[0, col].plot([s * batch / 1000 for s in steps], ys, "o-", label=label)
-            axes[1, col].plot([near(s) / 3600 for s in steps], ys, "o-", label=label)
+            axes[0, col].plot([near(images, s) / 1000 for s in steps], ys, "o-", label=label)
+            axes[1, col].plot([near(times, s) / 3600 for s in steps], ys, "o-", label=label)
     for spec in args.reference:
         label, rest = spec.split("=", 1)
         d, _, path = rest.partition(":")

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from hoikit.pipelines.da_pose import (
-    PRESETS, DAPoseConfig, DAPosePipeline, RandomHOIDataset, collate, make_pipeline, prepare_batch, resolve_dataset,
+    CPU_JOINT_STEPS, CPU_OCCLUDE_STEPS, CPU_STEPS, PRESETS, DAPoseConfig, DAPosePipeline, RandomHOIDataset, collate, make_pipeline, prepare_batch, resolve_dataset,
 )
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
@@ -14,29 +14,35 @@ from .helpers import JOINT_LOSSES, ctx
 
 def test_registry_finds_presets():
     e = get_pipeline("da_pose")
-    assert list(e.presets) == ["cpu-tiny", "cpu", "cpu-joint", "paper"] == list(PRESETS)
+    assert list(e.presets) == ["cpu-tiny", "cpu", "cpu-occlude", "cpu-joint", "paper"] == list(PRESETS)
     sizes = {k: e.preset(k).pipeline.image_size for k in e.presets}
-    assert sizes == {"cpu-tiny": 64, "cpu": 128, "cpu-joint": 128, "paper": 256}
-    # cpu-joint continues a cpu run: the same network, the joint phase right after its warm-up
-    cpu, joint = e.preset("cpu"), e.preset("cpu-joint")
-    assert joint.pipeline == cpu.pipeline.replace(balanced_batches=True)
-    assert joint.steps > cpu.steps == cpu.pipeline.pretrain_steps == joint.pipeline.pretrain_steps
+    assert sizes == {"cpu-tiny": 64, "cpu": 128, "cpu-occlude": 128, "cpu-joint": 128, "paper": 256}
+    # cpu-occlude continues a cpu run and cpu-joint a cpu-occlude run: the same network; the
+    # warm-up phase lasts through cpu-occlude, the joint phase follows right after it
+    cpu, occ, joint = e.preset("cpu"), e.preset("cpu-occlude"), e.preset("cpu-joint")
+    assert cpu.steps == cpu.pipeline.pretrain_steps == CPU_STEPS and cpu.pipeline.occluder_prob == 0
+    assert occ.pipeline == cpu.pipeline.replace(pretrain_steps=CPU_OCCLUDE_STEPS, occluder_prob=0.5)
+    assert occ.steps == occ.pipeline.pretrain_steps == joint.pipeline.pretrain_steps == CPU_OCCLUDE_STEPS > CPU_STEPS
+    assert joint.pipeline == occ.pipeline.replace(balanced_batches=True)
+    assert joint.steps == CPU_JOINT_STEPS > occ.steps
     tiny = e.preset("cpu-tiny")
     assert tiny.steps == 2 and isinstance(make_pipeline(tiny), DAPosePipeline)
     p = make_pipeline(tiny)
     assert [ph.name for ph in p.phases()] == ["pretrain", "joint"] and set(p.optimizers()) == {"generator", "discriminator"}
 
 
-@pytest.mark.parametrize("preset", ["cpu-tiny", "cpu", "cpu-joint", "paper"])
-def test_two_step_training_of_every_preset(preset, tmp_path):
+@pytest.mark.parametrize("preset", ["cpu-tiny", "cpu", "cpu-occlude", "cpu-joint", "paper"])
+def test_two_step_training_of_every_preset(preset, tmp_path, synth_dataset):
     """Every preset's network and losses through the shared trainer at its own image size: a warm-up
-    step, then a joint step (the warm-up shortened to 1 step; batch 2)."""
+    step, then a joint step (the warm-up shortened to 1 step; batch 2; the occluders, where a preset
+    pastes them, cut from a generated HOI folder)."""
     base = get_pipeline("da_pose").preset(preset)
     S = base.pipeline.image_size
     data = RandomHOIDataset(4, S, seed=5)
+    occ = dict(occluder_data=str(synth_dataset("hoi"))) if base.pipeline.occluder_prob > 0 else {}
     cfg = dataclasses.replace(base, steps=2, batch_size=2, device="cpu", out_dir=str(tmp_path), tensorboard=False,
                               progress=False, eval_every=0, checkpoint_every=0, log_every=1, warmup_steps=0,
-                              pipeline=base.pipeline.replace(pretrain_steps=1, refine_steps=1, balanced_batches=False))
+                              pipeline=base.pipeline.replace(pretrain_steps=1, refine_steps=1, balanced_batches=False, **occ))
     res = Trainer(cfg, lambda c: DAPosePipeline(c.pipeline, train_data=data, eval_data=data), name="da_pose").fit()
     assert res.finished and res.step == 2
     assert {"heat", "pos", "img_adv", "img_l1", "d"} <= set(res.losses)

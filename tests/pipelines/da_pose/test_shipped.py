@@ -18,15 +18,16 @@ def _x_path(net, ds) -> dict[str, float]:
 def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     assert SHIPPED.is_file() and SHIPPED.stat().st_size < 30e6
     meta = read_weights(SHIPPED)["meta"]
-    # the cpu recipe: the hand-only warm-up (cpu preset), then the joint phase (cpu-joint) branched from it
+    # the cpu recipe: the hand-only warm-up (cpu preset), the occluder stage (cpu-occlude) branched
+    # from it, then the joint phase (cpu-joint) branched from that
     from hoikit.pipelines.da_pose import CPU_JOINT_STEPS, PRESETS
 
-    first, second = meta["command"].split(" && ")
-    assert first.startswith("hoikit train da-pose --preset cpu ") and second.startswith("hoikit train da-pose --preset cpu-joint ")
+    runs = meta["command"].split(" && ")
+    assert [r.split(" --out-dir")[0] for r in runs] == [f"hoikit train da-pose --preset {p}" for p in ("cpu", "cpu-occlude", "cpu-joint")]
     assert meta["seed"] == 0 and meta["steps"] == CPU_JOINT_STEPS
     net, step = load_net("shipped")
     assert step == CPU_JOINT_STEPS and net.cfg.image_size == 128
-    assert net.cfg.replace(train_data="", eval_data="") == PRESETS["cpu-joint"]["pipeline"]
+    assert net.cfg.replace(train_data="", eval_data="", occluder_data="") == PRESETS["cpu-joint"]["pipeline"]
     # predict / eval / demo refine with the cpu preset's recipe (docs/experiments.md, 2026-12-24), not Eq. 6
     from hoikit.pipelines.da_pose import REFINEMENTS
 
@@ -36,8 +37,8 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     trained = _x_path(net, ds)
     torch.manual_seed(0)
     untrained = _x_path(DAPoseNet(net.cfg), ds)
-    # measured (x path): 49.9 vs 169.0 mm mean joint error, 63.4 vs 101.0 root-relative, 18.3 vs 32.7 px
-    # in 2D; articulation 0.03, shape 0.59 (the 2026-12-24 CPM weights: 66.2 mm, 20.5 px)
+    # measured (x path): 53.8 vs 169.0 mm mean joint error, 49.9 vs 101.0 root-relative, 13.7 vs 32.7 px
+    # in 2D; articulation 0.04, shape 0.61 (the 2026-12-24 CPM weights: 66.2 mm, 20.5 px)
     assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.4 * untrained["mpjpe_mm"]
     assert trained["mpjpe_root_mm"] < 0.8 * untrained["mpjpe_root_mm"]
     assert trained["err2d_px"] < 0.8 * untrained["err2d_px"]

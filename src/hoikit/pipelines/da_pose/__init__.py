@@ -6,7 +6,7 @@ shared trainer (``hoikit.train.registry.discover``) as ``da_pose``.
 """
 
 from .batch import HAND, HOI, PAIRED, DABatch, collate, prepare_batch, to_sample
-from .config import _MODEL_PRESETS, MEAN_ORIENTATION, DAPoseConfig
+from .config import _MODEL_PRESETS, CPU_OCCLUDE_STEPS, CPU_STEPS, MEAN_ORIENTATION, DAPoseConfig
 from .losses import (
     DiscriminatorLosses, GeneratorLosses, discriminator_losses, discriminator_terms, generator_adversarial,
     aligned_pose_loss, generator_losses, heatmap_loss, heatmap_targets, image_l1, masked_mean, pose_loss, silhouette_terms,
@@ -28,18 +28,23 @@ from .api import (
     DEFAULT_CONTEXT, DAPoseModel, PhotoPrediction, implausible_hand, load, load_net, photo_box, predict_photo,
 )
 
-#: Steps at which the ``cpu-joint`` preset stops (its joint phase starts after the ``cpu`` run's 16000).
-CPU_JOINT_STEPS = 17000
+#: Steps at which the ``cpu-joint`` preset stops (its joint phase starts after ``cpu-occlude``'s
+#: CPU_OCCLUDE_STEPS).
+CPU_JOINT_STEPS = 22000
 
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=4, lr=1e-3, device="cpu", progress=False, out_dir="out/da_pose/cpu-tiny",
                      pipeline=_MODEL_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
     # the hand-only warm-up (also the paper's baseline estimator): 16000 steps of batch 16, bf16
-    "cpu": dict(steps=16000, batch_size=16, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, warmup_steps=300,
+    "cpu": dict(steps=CPU_STEPS, batch_size=16, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, warmup_steps=300,
                 grad_clip=10.0, precision="bf16", device="cpu", eval_every=2000, checkpoint_every=1000, log_every=50,
                 out_dir="out/da_pose/cpu", pipeline=_MODEL_PRESETS["cpu"]()),
-    # the joint phase: hoikit train da-pose --preset cpu-joint --resume CPU_RUN/checkpoints/step_00016000.pt --branch
+    # the occluder stage: hoikit train da-pose --preset cpu-occlude --resume CPU_RUN/checkpoints/step_00016000.pt --branch
+    "cpu-occlude": dict(steps=CPU_OCCLUDE_STEPS, batch_size=16, lr=2e-4, schedule="constant", grad_clip=10.0,
+                        precision="bf16", device="cpu", eval_every=0, checkpoint_every=500, log_every=50,
+                        out_dir="out/da_pose/cpu-occlude", pipeline=_MODEL_PRESETS["cpu-occlude"]()),
+    # the joint phase: hoikit train da-pose --preset cpu-joint --resume OCCLUDE_RUN/checkpoints/step_00020000.pt --branch
     "cpu-joint": dict(steps=CPU_JOINT_STEPS, batch_size=8, lr=2e-4, schedule="constant", grad_clip=10.0, precision="bf16",
                       device="cpu", eval_every=0, checkpoint_every=100, keep_checkpoints=50, log_every=10,
                       out_dir="out/da_pose/cpu-joint", pipeline=_MODEL_PRESETS["cpu-joint"]()),
@@ -49,7 +54,7 @@ PRESETS = {
 }
 
 __all__ = [
-    "PRESETS", "make_pipeline", "DAPosePipeline", "PhaseSpec", "resolve_dataset",
+    "PRESETS", "CPU_STEPS", "CPU_OCCLUDE_STEPS", "CPU_JOINT_STEPS", "make_pipeline", "DAPosePipeline", "PhaseSpec", "resolve_dataset",
     "DAPoseConfig", "MEAN_ORIENTATION",
     "DAPoseNet", "DAPoseOutput", "HandMesh", "HandMeshEstimator", "TextureEstimator", "NeuralRenderer",
     "HandImageGenerator", "ParamLayout", "build_discriminators",

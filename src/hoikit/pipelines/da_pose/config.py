@@ -2,8 +2,9 @@
 
 Presets: ``cpu-tiny`` (64x64, a few channels: the 2-step test), ``cpu`` (128x128, a stacked-hourglass
 g_FPE: the hand-only warm-up, which is also the paper's baseline estimator, about 70 minutes on two
-cores), ``cpu-joint`` (the joint phase of Sec. 3.4, branched from a ``cpu`` run with ``--resume
-CHECKPOINT --branch``), ``paper`` (256x256 and the sizes of Baek et al.'s Table 1 / Sec. 3.1:
+cores), ``cpu-occlude`` (the warm-up continued with objects pasted onto half of the hand-only
+images, branched from a ``cpu`` run with ``--resume CHECKPOINT --branch``), ``cpu-joint`` (the
+joint phase of Sec. 3.4, branched from a ``cpu-occlude`` run), ``paper`` (256x256 and the sizes of Baek et al.'s Table 1 / Sec. 3.1:
 features 128x32x32, heatmaps 21x32x32, a 3-stage CPM with 7x7 stage kernels; for a GPU).
 """
 
@@ -380,7 +381,8 @@ def _cpu() -> DAPoseConfig:
     # g_FPE a stacked hourglass at stride 4, trained first as the hand-only estimator on 30k
     # generated hand-only images (16000 steps of batch 16; docs/experiments.md, 2026-12-25): at the
     # same images seen it matches the CPM of 2026-12-24, and at 256k images it halves its errors;
-    # the joint phase is the ``cpu-joint`` preset, branched from that run. The CPM fields below are
+    # then come the ``cpu-occlude`` and ``cpu-joint`` presets, each branched from the run before.
+    # The CPM fields below are
     # unused with the hourglass (kept so ``fpe_backbone=cpm`` gives the 2026-12-24 network).
     # balanced batches in the joint phase: the labelled stream is the one a hand-only estimator of
     # the same batch sees; render_geometry_grad=False: better at equal steps on held-out HOI and
@@ -392,15 +394,28 @@ def _cpu() -> DAPoseConfig:
         fpe_widths=(24, 48, 64), fpe_convs_per_level=1, feature_channels=64, cpm_channels=48,
         cpm_depth=3, cpm_kernel=5, hme_widths=(64, 96), hme_hidden=(256,), tex_widths=(48, 64), tex_hidden=(128,),
         gan_base=32, gan_down=1, gan_residual=2, disc_base=24, disc_layers=3, heatmap_sigma=1.0,
-        pretrain_steps=16000, disc_lr=2e-4, train_data="", eval_data="", balanced_batches=False,
+        pretrain_steps=CPU_STEPS, disc_lr=2e-4, train_data="", eval_data="", balanced_batches=False,
         render_geometry_grad=False, **_POS_BALANCE, **_PRIOR, **_TWIN, **REFINEMENTS["adam"],
     )
 
 
+#: Steps of the ``cpu`` preset (the hand-only warm-up) and the step the ``cpu-occlude`` preset,
+#: branched from its end, stops at (still hand-only: the warm-up phase lasts until then).
+CPU_STEPS, CPU_OCCLUDE_STEPS = 16000, 20000
+
+
+def _cpu_occlude() -> DAPoseConfig:
+    # the second stage of the cpu recipe: the warm-up continued on hand-only images with objects of
+    # pipeline.occluder_data pasted onto half of them (docs/experiments.md, 2026-12-25, "Occluders
+    # and grasp poses"), the warm-up phase extended to its end
+    return _cpu().replace(pretrain_steps=CPU_OCCLUDE_STEPS, occluder_prob=0.5)
+
+
 def _cpu_joint() -> DAPoseConfig:
     # the joint phase of the cpu recipe (Sec. 3.4): every loss of Eq. 5 plus the twin term, on
-    # balanced batches of hand-only and HOI / paired samples, after the cpu preset's 16000 steps
-    return _cpu().replace(balanced_batches=True)
+    # balanced batches of hand-only and HOI / paired samples, after the cpu-occlude preset's steps;
+    # the occluders stay on (an occluded hand-only image's L_Img target is its clean original)
+    return _cpu_occlude().replace(balanced_batches=True)
 
 
 def _paper() -> DAPoseConfig:
@@ -414,4 +429,4 @@ def _paper() -> DAPoseConfig:
 
 # The model configs of the named presets; the one public table is :data:`hoikit.pipelines.da_pose.PRESETS`
 # (the trainer fields, with this config as ``pipeline``).
-_MODEL_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "cpu-joint": _cpu_joint, "paper": _paper}
+_MODEL_PRESETS = {"cpu-tiny": _cpu_tiny, "cpu": _cpu, "cpu-occlude": _cpu_occlude, "cpu-joint": _cpu_joint, "paper": _paper}
