@@ -39,7 +39,7 @@ def test_two_step_training_of_every_preset(preset, tmp_path, synth_dataset):
     base = get_pipeline("da_pose").preset(preset)
     S = base.pipeline.image_size
     data = RandomHOIDataset(4, S, seed=5)
-    occ = dict(occluder_data=str(synth_dataset("hoi"))) if base.pipeline.occluder_prob > 0 else {}
+    occ = dict(occluder_data=str(synth_dataset("hoi", image_size=S))) if base.pipeline.occluder_prob > 0 else {}
     cfg = dataclasses.replace(base, steps=2, batch_size=2, device="cpu", out_dir=str(tmp_path), tensorboard=False,
                               progress=False, eval_every=0, checkpoint_every=0, log_every=1, warmup_steps=0,
                               pipeline=base.pipeline.replace(pretrain_steps=1, refine_steps=1, balanced_batches=False, **occ))

@@ -281,11 +281,16 @@ class SynthSampleMaker:
         if c.content == "object":
             oid = int(rng.integers(c.num_objects))
             return _Content(obj=self.object(oid))
+        # the order of the draws fixes every dataset's bytes: side, then kind; with the "grasp" kind
+        # among the choices the kind comes first, and a grasp draws its own side
+        grasps = "grasp" in c.hand_poses
+        side = None if grasps else ("left" if rng.random() < c.left_prob else "right")
         kind = c.hand_poses[int(rng.integers(len(c.hand_poses)))]
         if kind == "grasp":  # a grasp's hand, the object left out of the scene
             g = self._grasped(rng)
             return _Content(g.side, g.pose, g.shape, g.trans)
-        side = "left" if rng.random() < c.left_prob else "right"
+        if side is None:
+            side = "left" if rng.random() < c.left_prob else "right"
         pose = random_hand_pose(rng, self.hand(side), kind=kind).astype(np.float64)
         shape = rng.normal(0, 0.8, 10).clip(-2.5, 2.5)
         return _Content(side, pose, shape, np.zeros(3))

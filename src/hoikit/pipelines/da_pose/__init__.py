@@ -36,7 +36,7 @@ CPU_JOINT_STEPS = 22000
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=4, lr=1e-3, device="cpu", progress=False, out_dir="out/da_pose/cpu-tiny",
                      pipeline=_MODEL_PRESETS["cpu-tiny"]().replace(train_data="random:8", pretrain_steps=1)),
-    # the hand-only warm-up (also the paper's baseline estimator): 16000 steps of batch 16, bf16
+    # the hand-only warm-up: 16000 steps of batch 16, bf16 (with cpu-occlude: the paper's baseline estimator)
     "cpu": dict(steps=CPU_STEPS, batch_size=16, lr=1e-3, schedule="cosine", min_lr_ratio=0.05, warmup_steps=300,
                 grad_clip=10.0, precision="bf16", device="cpu", eval_every=2000, checkpoint_every=1000, log_every=50,
                 out_dir="out/da_pose/cpu", pipeline=_MODEL_PRESETS["cpu"]()),

@@ -10,6 +10,10 @@ Modules ``net`` (g_FPE, g_HME, g_Tex, g_NR, g_GAN), ``d1`` and ``d2``; optimiser
    L_d (Eq. 5). The discriminator step reuses the x'' of the generator's pass of the same step
    (detached), as CycleGAN-style training does, instead of a second full forward.
 
+With ``cfg.occluder_prob > 0`` (not in the paper) a share of the labelled hand-only images of x
+gets an object cut from ``cfg.occluder_data`` pasted near the hand, in either phase
+(:mod:`.occluders`); L_Img's target for them stays the clean image.
+
 Losses logged besides the optimised ones: ``mpjpe_mm`` (joints of x, labelled samples) and the
 unweighted terms of L_d.
 """
