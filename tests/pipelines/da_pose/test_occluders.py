@@ -14,6 +14,8 @@ from hoikit.pipelines.da_pose.occluders import OccluderBank, occluder_bank, past
 from hoikit.pipelines.da_pose.synthetic import RandomHOIDataset
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
+from .helpers import ctx
+
 
 def _bank(h=6, w=4, value=0.4):
     rgb = torch.full((3, h, w), round(value * 255), dtype=torch.uint8)
@@ -106,9 +108,8 @@ def test_config_checks_the_occluder_settings():
         DAPoseConfig(occluder_scale=(0.0, 1.0))
     p = DAPosePipeline(DAPoseConfig(occluder_prob=0.5), train_data=RandomHOIDataset(4, 64, seed=0))
     batch = collate([RandomHOIDataset(4, 64, seed=0)[i] for i in range(4)])
-    ctx = type("Ctx", (), {"step": 1, "losses": ("heat", "pos", "prior"), "optimizer": "generator"})()
     with pytest.raises(ValueError, match="occluder_data"):
-        p.training_step(batch, ctx)
+        p.training_step(batch, ctx(phase="pretrain", losses=("heat", "pos", "prior")))
 
 
 def test_training_step_occludes_labelled_hand_images_only(synth_dataset):

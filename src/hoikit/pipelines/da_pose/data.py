@@ -24,7 +24,7 @@ from .batch import HAND, HOI, PAIRED
 
 __all__ = [
     "DomainDataset", "BalancedDomains", "parse_data_spec", "mixed_dataset", "balanced_dataset", "DOMAIN_FIELDS",
-    "implied_hand_extent", "fit_hand_extent",
+    "implied_hand_extent", "fit_hand_extent", "evenly_spaced",
 ]
 
 _BASE = ("rgb", "K", "mask_hand", "joints_2d", "joints_3d")
@@ -134,6 +134,11 @@ def implied_hand_extent(anchor_depth: Any, focal: Any, image_size: int, crop_fil
     return z * crop_fill * float(image_size) / f
 
 
+def evenly_spaced(n: int, k: int) -> list[int]:
+    """Up to ``k`` distinct, sorted, evenly spaced indices into ``range(n)`` (first and last included)."""
+    return sorted({int(i) for i in torch.linspace(0, n - 1, min(n, k)).round().tolist()}) if n else []
+
+
 def fit_hand_extent(dataset: torch.utils.data.Dataset, crop_fill: float, image_size: int,
                     max_samples: int = 1000) -> float:
     """Fit the camera prior to labelled training crops: the median of :func:`implied_hand_extent`
@@ -159,7 +164,7 @@ def fit_hand_extent(dataset: torch.utils.data.Dataset, crop_fill: float, image_s
     n = len(dataset)
     if n == 0:
         raise ValueError("fit_hand_extent needs a non-empty dataset")
-    idx = sorted({int(i) for i in torch.linspace(0, n - 1, min(n, max_samples)).round().tolist()})
+    idx = evenly_spaced(n, max_samples)
     z, f = [], []
     for i in idx:
         d = dataset[i]

@@ -65,11 +65,11 @@ def occluder_bank(root: str | Path, image_size: int, max_items: int = 4000, min_
     """
     import numpy as np
 
-    from .data import DomainDataset
+    from .data import DomainDataset, evenly_spaced
 
     ds = DomainDataset(root, "hoi", image_size)
     n = len(ds)
-    idx = sorted({int(i) for i in torch.linspace(0, n - 1, min(n, max_items)).round().tolist()}) if n else []
+    idx = evenly_spaced(n, max_items)
     rgbs, masks = [], []
     for i in idx:
         d = ds[i]
