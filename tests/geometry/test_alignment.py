@@ -85,3 +85,18 @@ def test_gradcheck_float64():
         return a.apply(x), a.rotation, a.scale
 
     assert torch.autograd.gradcheck(f, (src.requires_grad_(), dst.requires_grad_(), w.requires_grad_()))
+
+
+def test_half_precision_inputs_and_autocast_solve_in_float32():
+    """Under bf16 autocast (a training with --precision bf16) the rotation is the float32 one to the
+    bit; bf16 inputs give a float32 rotation of the rounded points (SVD has no bf16 kernel)."""
+    src, dst, R, *_ = random_case(seed=2)
+    src32, dst32 = src.float(), (src @ R.transpose(1, 2)).float()
+    ref, tr = orthogonal_procrustes(src32, dst32)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        got, tr_got = orthogonal_procrustes(src32, dst32)
+    assert got.dtype == torch.float32 and torch.equal(got, ref) and torch.equal(tr_got, tr)
+    half, _ = orthogonal_procrustes(src32.bfloat16(), dst32.bfloat16())
+    assert half.dtype == torch.float32
+    torch.testing.assert_close(half, R.float(), atol=2e-2, rtol=0)  # bf16 keeps ~3 significant digits
+    assert torch.allclose(torch.linalg.det(half), torch.ones(3), atol=1e-5)

@@ -51,18 +51,23 @@ def orthogonal_procrustes(src: Tensor, dst: Tensor, weights: Tensor | None = Non
 
     Returns:
         ``(R, trace)``: (B, D, D) with ``dst ~ src @ R.T``, and (B,) ``sum_i D_ii S_i``, the
-        maximised ``sum_i w_i <src_i @ R.T, dst_i>`` (Umeyama's scale numerator).
+        maximised ``sum_i w_i <src_i @ R.T, dst_i>`` (Umeyama's scale numerator); float32 for
+        half-precision inputs, else the inputs' dtype.
     """
     w = _check(src, dst, weights)
-    a = src if w is None else src * w[..., None]
-    H = a.transpose(-1, -2) @ dst  # (B, D, D) = sum w src^T dst
-    U, S, Vh = torch.linalg.svd(H)
-    if allow_reflection:
-        return (U @ Vh).transpose(-1, -2), S.sum(-1)
-    d = torch.where(torch.linalg.det(U @ Vh) < 0, -1.0, 1.0).to(S.dtype)
-    D = torch.ones_like(S)
-    D[:, -1] = d
-    return ((U * D[:, None, :]) @ Vh).transpose(-1, -2), (S * D).sum(-1)
+    # SVD and det have no half-precision kernels: under autocast (or with bf16 / fp16 inputs) the
+    # 3x3 problem is solved in float32
+    ft = torch.promote_types(torch.promote_types(src.dtype, dst.dtype), torch.float32)
+    with torch.autocast(device_type=src.device.type, enabled=False):
+        a = src.to(ft) if w is None else src.to(ft) * w[..., None].to(ft)
+        H = a.transpose(-1, -2) @ dst.to(ft)  # (B, D, D) = sum w src^T dst
+        U, S, Vh = torch.linalg.svd(H)
+        if allow_reflection:
+            return (U @ Vh).transpose(-1, -2), S.sum(-1)
+        d = torch.where(torch.linalg.det(U @ Vh) < 0, -1.0, 1.0).to(S.dtype)
+        D = torch.ones_like(S)
+        D[:, -1] = d
+        return ((U * D[:, None, :]) @ Vh).transpose(-1, -2), (S * D).sum(-1)
 
 
 @dataclass(frozen=True)

@@ -172,6 +172,19 @@ def test_ablation_variants_train(variant, tmp_path, rgbd_ds):
     assert ("sdf" in res.losses) == variant.get("use_scm", True)
 
 
+def test_bf16_autocast_training(tmp_path, rgbd_ds):
+    """--precision bf16 trains (the hand placement's Kabsch solves in float32 under autocast) and its
+    first-step losses are those of float32 to bf16's precision."""
+    res = {}
+    for prec in ("fp32", "bf16"):
+        t = _train("cpu-tiny", tmp_path / prec, rgbd_ds, steps=1, rotate_deg=0.0, color_jitter=0.0)
+        t.cfg = dataclasses.replace(t.cfg, precision=prec)
+        res[prec] = Trainer(t.cfg, lambda c: RGBDReconPipeline(c.pipeline, train_data=rgbd_ds), name="rgbd-recon").fit()
+    assert res["bf16"].finished and all(np.isfinite(v) for v in res["bf16"].losses.values())
+    for k in ("pose2d", "vertex", "sdf"):
+        assert res["bf16"].losses[k] == pytest.approx(res["fp32"].losses[k], rel=0.05), k
+
+
 def test_training_decreases_loss_determinism_and_exact_resume(tmp_path, rgbd_ds):
     """Same seed, same losses bit for bit; 2 + 2 steps with a resume equal 4 straight steps; on a
     fixed batch the loss falls."""
