@@ -280,6 +280,34 @@ def test_sdf_fn_matches_batched_sdf_and_determinism():
         a.sdf_fn(oa, which="both")
 
 
+@pytest.mark.parametrize("hidden", [(16, 12, 10), (12,), (8, 8, 8, 8)])
+def test_folded_sdf_equals_the_decoders_in_float64(hidden):
+    """FoldedSDF (the input stage folded per image) against SurfaceConstraintModule.forward, float64,
+    for both decoders, with and without a skip layer."""
+    from hoikit.pipelines.rgbd_recon import FoldedSDF
+
+    torch.manual_seed(4)
+    net = RGBDReconNet(RGBDReconConfig(sdf_hidden=hidden, sdf_feature_dim=20)).double().eval()
+    for p in net.scm.parameters():  # larger biases than the init's zeros, so every constant term counts
+        with torch.no_grad():
+            p.add_(0.1 * torch.randn_like(p))
+    rgb, depth, K = _inputs()
+    with torch.no_grad():
+        out = net(rgb.double(), depth.double(), K.double())
+        pts = torch.randn(2, 40, 3, dtype=torch.float64) * 0.05 + out.hand_center[:, None]
+        full = net.sdf(pts, out)
+        for which, ref in (("hand", full.hand), ("object", full.object)):
+            fn = net.sdf_fn(out, index=1, which=which, chunk=7)
+            torch.testing.assert_close(fn(pts[1]), ref[1], atol=1e-12, rtol=1e-10)
+            assert ref[1].std() > 2e-4  # not a constant field
+    one = type(out.context)(*[getattr(out.context, f) for f in ("maps", "global_feat", "K", "hand_rotation", "hand_center",
+                                                                   "object_center")])
+    with pytest.raises(ValueError, match="one image"):
+        FoldedSDF(net.scm, one, "hand")
+    with pytest.raises(ValueError, match="which"):
+        FoldedSDF(net.scm, one, "both")
+
+
 def test_mac_counter_on_known_layers():
     from hoikit.nn.graph import GraphConv
 

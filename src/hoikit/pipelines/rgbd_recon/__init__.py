@@ -25,7 +25,7 @@ from .mam import PALM_JOINTS, DenseMeshNet, MeshStages, box_trilinear
 from .model import RGBDReconNet, RGBDReconOutput, SDFValues
 from .pipeline import PhaseSpec, RGBDReconPipeline, compute_losses, make_pipeline, resolve_dataset
 from .pom import NUM_CORNERS, NUM_HAND, NUM_NODES, SparsePose, SparsePoseNet, soft_argmax, sparse_edges
-from .scm import SDFContext, SDFDecoder, SurfaceConstraintModule, hand_point_features, object_point_features
+from .scm import FoldedSDF, SDFContext, SDFDecoder, SurfaceConstraintModule, hand_point_features, object_point_features
 
 #: Trainer presets: ``{name: TrainConfig fields}``, ``pipeline`` holding the model config.
 PRESETS = {
@@ -48,7 +48,7 @@ __all__ = [
     "AdaptiveFusion", "FusionOutput", "occlusion_weight", "pixel_occlusion_weight", "reference_depth", "normalize_depth", "sample_at",
     "SparsePoseNet", "SparsePose", "sparse_edges", "soft_argmax", "NUM_HAND", "NUM_CORNERS", "NUM_NODES",
     "DenseMeshNet", "MeshStages", "box_trilinear", "PALM_JOINTS",
-    "SurfaceConstraintModule", "SDFDecoder", "SDFContext", "hand_point_features", "object_point_features",
+    "SurfaceConstraintModule", "SDFDecoder", "SDFContext", "FoldedSDF", "hand_point_features", "object_point_features",
     "RGBDDataset", "RGBDBatch", "object_occluded_joints", "collate", "prepare_batch", "augment", "rotate_batch", "color_jitter",
     "FIELDS", "canonical_object_box", "canonical_object_labels", "object_view_frame",
     "LOSS_WEIGHTS", "INTERACTION_TERMS", "RGBDLosses", "masked_mean", "clamped_sdf_l1", "interpenetration", "contact_loss", "normal_loss",

@@ -19,7 +19,7 @@ from .fusion import AdaptiveFusion, sample_at
 from .graphs import hand_hierarchy, object_hierarchy
 from .mam import DenseMeshNet
 from .pom import NUM_HAND, NUM_NODES, SparsePoseNet
-from .scm import SDFContext, SurfaceConstraintModule
+from .scm import FoldedSDF, SDFContext, SurfaceConstraintModule
 
 __all__ = ["RGBDReconNet", "RGBDReconOutput", "SDFValues"]
 
@@ -187,6 +187,9 @@ class RGBDReconNet(nn.Module):
     def sdf_fn(self, out: RGBDReconOutput, index: int = 0, which: str = "hand", chunk: int = 65536):
         """A ``(N, 3) -> (N,)`` function of one image's hand or object SDF, for marching cubes.
 
+        It is :class:`~.scm.FoldedSDF` (the decoder's linear input stage folded per image: the
+        values of :meth:`sdf` up to float rounding, at about 60 % of its cost), called in chunks.
+
         Args:
             out: a forward pass's output; index: the image in its batch; which: "hand" or "object".
             chunk: points per decoder call.
@@ -198,15 +201,12 @@ class RGBDReconNet(nn.Module):
         c = out.context
         one = SDFContext([m[index: index + 1] for m in c.maps], c.global_feat[index: index + 1], c.K[index: index + 1],
                          c.hand_rotation[index: index + 1], c.hand_center[index: index + 1], c.object_center[index: index + 1])
+        folded = FoldedSDF(self.scm, one, which)
 
         def fn(p: Tensor) -> Tensor:
             if p.dim() != 2 or p.shape[-1] != 3:
                 raise ValueError(f"sdf points must be (N, 3), got {tuple(p.shape)}")
-            res = []
-            with torch.no_grad():
-                for i in range(0, p.shape[0], chunk):
-                    h, o = self.scm(p[i: i + chunk][None].to(c.K.dtype), one, which=which)
-                    res.append((h if which == "hand" else o)[0])
+            res = [folded(p[i: i + chunk].to(c.K.dtype)) for i in range(0, p.shape[0], chunk)]
             return torch.cat(res) if res else p.new_zeros(0)
 
         return fn

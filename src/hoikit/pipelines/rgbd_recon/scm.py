@@ -29,7 +29,7 @@ from ...geometry.camera import project
 from .config import RGBDReconConfig
 from .fusion import sample_at
 
-__all__ = ["SDFDecoder", "SDFContext", "SurfaceConstraintModule", "hand_point_features", "object_point_features"]
+__all__ = ["SDFDecoder", "SDFContext", "SurfaceConstraintModule", "FoldedSDF", "hand_point_features", "object_point_features"]
 
 
 class SDFDecoder(nn.Module):
@@ -138,3 +138,80 @@ class SurfaceConstraintModule(nn.Module):
         if which != "hand":
             o = u * self.object(torch.cat([self.feat_object(img), object_point_features(points, ch, co, u)], -1))
         return h, o
+
+
+class FoldedSDF:
+    """One image's hand or object SDF with the decoder's linear input stage folded, for meshing.
+
+    The point's image feature ``W_f [g, l] + b_f`` (``g`` the global feature, ``l`` the sampled
+    maps) enters the decoder only through linear maps (its first layer and the DeepSDF skip), so
+    ``W_0 [W_f [g, l] + b_f, p] + b_0 = (W_0^f W_fg g + W_0^f b_f + b_0) + (W_0^f W_fl) l + W_0^p p``:
+    the first bracket is one vector per image and the rest a narrow matrix on ``[l, p]``
+    (``n_maps * sample_channels + 6`` wide instead of ``sdf_feature_dim + 6``), the same for the
+    skip layer. The values are those of :meth:`SurfaceConstraintModule.forward` up to float
+    rounding, at about 60 % of its multiply-adds per point. Parameters are read when the object is
+    built: build it again after changing them.
+
+    Args:
+        scm: the module.
+        ctx: an :class:`SDFContext` of one image (batch 1).
+        which: ``"hand"`` or ``"object"``.
+
+    Call: ``(N, 3)`` camera-frame points, metres -> ``(N,)`` signed distances, metres, no gradient.
+    """
+
+    def __init__(self, scm: SurfaceConstraintModule, ctx: SDFContext, which: str):
+        if which not in ("hand", "object"):
+            raise ValueError(f"which must be 'hand' or 'object', got {which!r}")
+        if ctx.K.shape[0] != 1:
+            raise ValueError(f"FoldedSDF needs the context of one image, got a batch of {ctx.K.shape[0]}")
+        self.scm, self.ctx, self.which = scm, ctx, which
+        cfg = scm.cfg
+        dec = scm.hand if which == "hand" else scm.object
+        feat = scm.feat_hand if which == "hand" else scm.feat_object
+        G, F_ = cfg.global_channels, cfg.sdf_feature_dim
+        with torch.no_grad():
+            Wf = feat.weight.to(ctx.K.dtype)
+            fg = ctx.global_feat[0].to(Wf.dtype) @ Wf[:, :G].T + feat.bias.to(Wf.dtype)  # (F,) per image
+            Wfl = Wf[:, G:]  # (F, L)
+            mats, consts, self.skip_dims = [], [], []
+            for i, layer in enumerate(dec.layers):
+                if i != 0 and i != dec.skip_at:
+                    continue
+                off = 0 if i == 0 else layer.in_features - (F_ + 6)
+                W = layer.weight.to(Wf.dtype)
+                Wfe, Wp = W[:, off: off + F_], W[:, off + F_: off + F_ + 6]
+                mats.append(torch.cat([Wfe @ Wfl, Wp], 1))
+                consts.append(Wfe @ fg + layer.bias.to(Wf.dtype))
+                if i != 0:
+                    self.skip_h = W[:, :off]  # the skip layer's weight on the hidden features
+            self.in_mat = torch.cat(mats, 0)  # (h0 [+ h_skip], L + 6)
+            self.in_const = torch.cat(consts, 0)
+            self.h0 = dec.layers[0].out_features
+        self.dec = dec
+
+    def __call__(self, points: Tensor) -> Tensor:
+        if points.dim() != 2 or points.shape[-1] != 3:
+            raise ValueError(f"sdf points must be (N, 3), got {tuple(points.shape)}")
+        scm, ctx, dec = self.scm, self.ctx, self.dec
+        u = scm.cfg.unit_m
+        p = points[None].to(self.in_mat.dtype)
+        with torch.no_grad():
+            stride = scm.cfg.image_size // ctx.maps[0].shape[-1]
+            uv = project(p, ctx.K.to(p.dtype))
+            local = torch.cat([sample_at(m, uv, stride) for m in ctx.maps], -1)[0].to(p.dtype)  # (N, L)
+            ch = ctx.hand_center.to(p.dtype)
+            if self.which == "hand":
+                pf = hand_point_features(p, ch, ctx.hand_rotation.to(p.dtype), u)[0]
+            else:
+                pf = object_point_features(p, ch, ctx.object_center.to(p.dtype), u)[0]
+            pre = torch.addmm(self.in_const, torch.cat([local, pf], -1), self.in_mat.T)  # (N, h0 [+ h_skip])
+            h = torch.relu(pre[:, : self.h0])
+            for i, layer in enumerate(dec.layers):
+                if i == 0:
+                    continue
+                if i == dec.skip_at:
+                    h = torch.relu(torch.addmm(pre[:, self.h0:], h, self.skip_h.T))
+                else:
+                    h = torch.relu(layer(h.to(layer.weight.dtype)).to(p.dtype))
+            return u * dec.out(h.to(dec.out.weight.dtype))[:, 0].to(p.dtype)
