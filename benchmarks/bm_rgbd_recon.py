@@ -2,7 +2,7 @@
 the CPU (and a GPU).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
-        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--band 1]] [--device cpu|cuda]
+        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--unfolded] [--band 1]] [--device cpu|cuda]
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bm_rgbd_recon.py --train-step [--presets cpu] [--batch 8] [--reps 3]
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py --shrink-wrap [--objects 3] [--reps 3]
 
@@ -35,12 +35,17 @@ per-image total is forward + both meshes, the paper's 3.429 s (RTX 4090) is of t
 ``--dense`` also meshes both SDFs on every grid point and reports the speed-up and whether the two
 meshes are the same (identical vertices and faces, and their vertex sets' Chamfer distance): the coarse-to-fine
 guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not be.
+``--unfolded`` also meshes both SDFs coarse-to-fine through the decoders' module forward (the
+image feature computed per point, the naive form) instead of ``sdf_fn``'s
+:class:`~hoikit.pipelines.rgbd_recon.FoldedSDF`, with the speed-up, whether the faces are the
+same, and the largest vertex difference (float rounding only).
 
 Training step (``--train-step``): forward, every loss term and backward of one batch of
 ``--batch`` real training frames (the rgbd preset, seed 0, regenerated in a temporary folder) per
 preset, with the vertex-penetration queries running one SDF decoder each (the code) against both
 decoders with one result kept (the naive form, before 2026-12-24); the two are the same to the
-bit (tests), so only the time differs. Median of ``--reps``, the two forms interleaved.
+bit (tests), so only the time differs. A third column runs the code's form under bf16 autocast
+(``hoikit train --precision bf16``). Median of ``--reps``, the forms interleaved.
 
 Object labels (``--shrink-wrap``): the ray casting of the template shrink-wrap
 (:func:`~hoikit.pipelines.rgbd_recon.graphs.shrink_wrap`, one ray per template vertex from the
@@ -183,7 +188,25 @@ def network(res: int, presets: list[str], device: str) -> None:
               + ("   (no surface: untrained decoder)" if m.empty else ""))
 
 
-def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: float = 1.0) -> None:
+def _unfolded_fn(net, out, part: str, chunk: int = 65536):
+    """One image's SDF through ``net.scm``'s module forward (the naive form of ``sdf_fn``)."""
+    from hoikit.pipelines.rgbd_recon import SDFContext
+
+    c = out.context
+    one = SDFContext([m[:1] for m in c.maps], c.global_feat[:1], c.K[:1], c.hand_rotation[:1], c.hand_center[:1],
+                     c.object_center[:1])
+
+    def fn(p):
+        with torch.no_grad():
+            res = [net.scm(p[i: i + chunk][None].to(c.K.dtype), one, which=part)[0 if part == "hand" else 1][0]
+                   for i in range(0, len(p), chunk)]
+        return torch.cat(res)
+
+    return fn
+
+
+def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: float = 1.0,
+            unfolded: bool = False) -> None:
     from hoikit.cli.rgbd_recon import check_inputs, load_net, prepare_inputs
     from hoikit.data import HOIDataset
     from hoikit.data.synth.generate import generate
@@ -203,6 +226,8 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
             f"{'peak MB':>8}")
     if dense:
         head += f" {'dense s':>8} {'speed-up':>9} {'same mesh':>10} {'Chamfer cm2':>12}"
+    if unfolded:
+        head += f" {'unfolded s':>10} {'speed-up':>9} {'same faces':>10} {'Chamfer cm2':>12}"
     print(head)
     for i, smp in enumerate(samples):
         rgb, depth = np.asarray(smp.rgb), np.asarray(smp.depth, np.float32)
@@ -239,6 +264,17 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
                            if len(mc.faces) and len(md.faces) else float("nan"))
             row += (f" {t_dense:8.2f} {t_dense / (t_c2f['hand'] + t_c2f['object']):8.1f}x {'yes' if same else 'NO':>10} "
                     f"{max(cds):12.2e}")
+        if unfolded:
+            t_unf, same, cds = 0.0, True, []
+            for part in ("hand", "object"):
+                t0 = time.perf_counter()
+                mu = marching_cubes_coarse_to_fine(_unfolded_fn(net, out, part), b, res, base=16, band=band, device=dev)
+                t_unf += time.perf_counter() - t0
+                mc = meshes[part]
+                same &= mc.faces.shape == mu.faces.shape and np.array_equal(mc.faces, mu.faces)
+                cds.append(chamfer_cm2(mc.vertices, mu.vertices) if len(mc.faces) and len(mu.faces) else float("nan"))
+            row += (f" {t_unf:10.2f} {t_unf / (t_c2f['hand'] + t_c2f['object']):8.2f}x {'yes' if same else 'NO':>10} "
+                    f"{max(cds):12.2e}")
         print(row, flush=True)
 
 
@@ -256,7 +292,8 @@ def train_step(presets: list[str], batch: int, reps: int, device: str) -> None:
         raw = collate([ds[i] for i in range(batch)])
     print(f"training step (forward, all loss terms, backward) of {batch} frames on {dev} "
           f"({torch.get_num_threads()} thread(s)), median of {reps}")
-    print(f"  {'preset':<9} {'size':>5} {'one decoder s':>14} {'both decoders s':>16} {'ratio':>6}")
+    print(f"  {'preset':<9} {'size':>5} {'one decoder s':>14} {'both decoders s':>16} {'ratio':>6} {'bf16 s':>7} "
+          f"{'fp32 / bf16':>11}")
     for name in presets:
         torch.manual_seed(0)
         cfg = PRESETS[name]["pipeline"]
@@ -269,21 +306,24 @@ def train_step(presets: list[str], batch: int, reps: int, device: str) -> None:
         def both_decoders(points, out, frozen=False, which="both"):  # the naive form: run both, keep one
             return one_decoder(points, out, frozen=frozen)
 
-        def step():
+        def step(bf16: bool = False):
             net.zero_grad(set_to_none=True)
-            compute_losses(net, b, cfg)[1].total.backward()
+            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+                loss = compute_losses(net, b, cfg)[1].total
+            loss.backward()
 
-        times = {"one": [], "both": []}
-        for form in ("one", "both"):  # warm-up
-            net.sdf = one_decoder if form == "one" else both_decoders
-            step()
+        times = {"one": [], "both": [], "bf16": []}
+        forms = {"one": (one_decoder, False), "both": (both_decoders, False), "bf16": (one_decoder, True)}
+        for fn, bf16 in forms.values():  # warm-up
+            net.sdf = fn
+            step(bf16)
         for _ in range(reps):
-            for form in ("one", "both"):
-                net.sdf = one_decoder if form == "one" else both_decoders
-                times[form].append(median_seconds(step, 1))
+            for form, (fn, bf16) in forms.items():
+                net.sdf = fn
+                times[form].append(median_seconds(lambda: step(bf16), 1))
         net.sdf = one_decoder
-        t1, t2 = float(np.median(times["one"])), float(np.median(times["both"]))
-        print(f"  {name:<9} {cfg.image_size:5d} {t1:14.3f} {t2:16.3f} {t2 / t1:5.2f}x", flush=True)
+        t1, t2, t3 = (float(np.median(times[k])) for k in ("one", "both", "bf16"))
+        print(f"  {name:<9} {cfg.image_size:5d} {t1:14.3f} {t2:16.3f} {t2 / t1:5.2f}x {t3:7.3f} {t1 / t3:10.2f}x", flush=True)
 
 
 def shrink_wrap_rays(objects: int, reps: int) -> None:
@@ -327,6 +367,8 @@ def main() -> None:
     ap.add_argument("--ckpt", help="also time a trained model (a checkpoint, or 'shipped') on held-out frames")
     ap.add_argument("--frames", type=int, default=3, help="held-out frames for --ckpt (default 3)")
     ap.add_argument("--dense", action="store_true", help="with --ckpt: also mesh densely and compare")
+    ap.add_argument("--unfolded", action="store_true",
+                    help="with --ckpt: also mesh through the decoders' module forward (the naive form) and compare")
     ap.add_argument("--band", type=float, default=1.0,
                     help="with --ckpt: the coarse-to-fine band, the Lipschitz bound assumed (default 1, the eval's)")
     ap.add_argument("--train-step", action="store_true", help="time only the training step (one SDF decoder against both)")
@@ -343,7 +385,7 @@ def main() -> None:
     if not args.no_network:  # first, so that the CPU's peak RSS is the network's
         network(args.resolution, [p for p in args.presets.split(",") if p], args.device)
     if args.ckpt:
-        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band)
+        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band, args.unfolded)
     if not args.no_meshing:
         meshing(args.resolution, args.reps)
 

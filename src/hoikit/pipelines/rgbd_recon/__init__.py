@@ -31,8 +31,8 @@ from .scm import FoldedSDF, SDFContext, SDFDecoder, SurfaceConstraintModule, han
 PRESETS = {
     "cpu-tiny": dict(steps=2, batch_size=2, lr=1e-3, optimizer="adam", device="cpu", progress=False,
                      out_dir="out/rgbd_recon/cpu-tiny", pipeline=_MODEL_PRESETS["cpu-tiny"]()),
-    "cpu": dict(steps=6000, batch_size=8, lr=5e-4, optimizer="adam", schedule="cosine", min_lr_ratio=0.05,
-                grad_clip=10.0, device="cpu", eval_every=1000, checkpoint_every=250, log_every=20,
+    "cpu": dict(steps=8000, batch_size=8, lr=5e-4, optimizer="adam", schedule="cosine", min_lr_ratio=0.05,
+                grad_clip=10.0, device="cpu", num_workers=1, eval_every=1000, checkpoint_every=250, log_every=20,
                 out_dir="out/rgbd_recon/cpu", pipeline=_MODEL_PRESETS["cpu"]()),
     "paper": dict(steps=200000, batch_size=32, lr=1e-4, optimizer="adam", schedule="step", lr_milestones=(150000,),
                   lr_gamma=0.5, grad_clip=10.0, device="auto", eval_every=5000, checkpoint_every=5000, log_every=50,

@@ -1,7 +1,8 @@
 """Configuration of the ``rgbd_recon`` pipeline (the Sensors 2026 RGB-D method) and its named presets.
 
-Presets: ``cpu-tiny`` (64x64 crops, a few channels: the 2-step tests), ``cpu`` (128x128: its 6000
-steps took 88 min on two cores, two threads, nothing else running; 2026-12-23), ``paper`` (256x256
+Presets: ``cpu-tiny`` (64x64 crops, a few channels: the 2-step tests), ``cpu`` (128x128, for a
+training set of tens of thousands of generated frames read by one persistent loader worker: its
+8000 steps of batch 8 take about 1.8 h on two cores, two threads), ``paper`` (256x256
 crops and the paper's sizes where it gives them: Adam 1e-4, batch 32, 1000 SDF points per object;
 widths chosen so the dense-mesh network has about Table 1's 9.59 M parameters; for a GPU).
 """
