@@ -174,7 +174,7 @@ class FoldedSDF:
             Wf = feat.weight.to(ctx.K.dtype)
             fg = ctx.global_feat[0].to(Wf.dtype) @ Wf[:, :G].T + feat.bias.to(Wf.dtype)  # (F,) per image
             Wfl = Wf[:, G:]  # (F, L)
-            mats, consts, self.skip_dims = [], [], []
+            mats, consts = [], []
             for i, layer in enumerate(dec.layers):
                 if i != 0 and i != dec.skip_at:
                     continue
