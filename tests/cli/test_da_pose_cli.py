@@ -324,19 +324,25 @@ def test_predict_errors_are_clear(tmp_path, ckpt, photo, capsys):
 def test_eval_with_the_depth_held_during_refinement(tmp_path, ckpt, folders, capsys):
     runs = {}
     for name, extra in (("eq6", ["--refinement", "eq6"]), ("held", ["--refinement", "eq6", "--refine-hold-depth"]),
-                        ("adam", ["--refinement", "adam"]), ("adam24", ["--refinement", "adam24"]), ("own", [])):
+                        ("adam", ["--refinement", "adam"]), ("adam24", ["--refinement", "adam24"]), ("own", []),
+                        ("lm", ["--refinement", "lm"]), ("lm-fingers", ["--refinement", "lm-fingers"])):
         out = tmp_path / name
         assert main(["eval", "da-pose", "--ckpt", str(ckpt), "--data", str(folders["paired"]), "--out", str(out),
                      "--limit", "2", "--report", "0", *extra]) == 0
         runs[name] = json.loads((out / "metrics.json").read_text())
-    capsys.readouterr()
+    printed = capsys.readouterr().out
+    assert "fingers held at prox 0.1" in printed  # the lm-fingers run's banner
     assert runs["eq6"]["refine_depth"] is True and runs["held"]["refine_depth"] is False
+    assert runs["lm-fingers"]["refinement"] == {**runs["lm"]["refinement"], "refine_prox_articulation": 0.1}
+    assert runs["lm-fingers"]["metrics"]["no_refine"] == runs["lm"]["metrics"]["no_refine"]
+    assert runs["lm-fingers"]["metrics"]["refined"] != runs["lm"]["metrics"]["refined"]
+    prox = {"refine_prox": 1e-3, "refine_prox_articulation": None}
     assert runs["eq6"]["refinement"] == {"refine_optimizer": "gd", "refine_steps": 50, "refine_gamma": 0.01,
-                                         "refine_confidence": False, "refine_depth": True, "refine_starts": 1}
+                                         "refine_confidence": False, "refine_depth": True, "refine_starts": 1, **prox}
     # the checkpoint's own: the cpu-tiny preset's recipe (adam), with the fixture's 2 steps
     assert runs["own"]["refinement"] == {**runs["adam"]["refinement"], "refine_steps": 2}
     assert runs["adam"]["refinement"] == {"refine_optimizer": "adam", "refine_steps": 100, "refine_gamma": 0.02,
-                                          "refine_confidence": True, "refine_depth": False, "refine_starts": 1}
+                                          "refine_confidence": True, "refine_depth": False, "refine_starts": 1, **prox}
     assert runs["adam24"]["refinement"] == {**runs["adam"]["refinement"], "refine_starts": 24}
     assert runs["adam24"]["metrics"]["no_refine"] == runs["adam"]["metrics"]["no_refine"]
     assert runs["adam"]["metrics"]["no_refine"] == runs["eq6"]["metrics"]["no_refine"]

@@ -36,7 +36,8 @@ def _refinement_fields(cfg) -> dict:
 def _refinement_text(cfg) -> str:
     return (f"{cfg.refine_optimizer}, T={cfg.refine_steps}, step {cfg.refine_gamma:g}"
             f"{', confidence weights' if cfg.refine_confidence else ''}{', depth held' if not cfg.refine_depth else ''}"
-            f"{f', {cfg.refine_starts} starts' if cfg.refine_starts > 1 else ''}")
+            f"{f', {cfg.refine_starts} starts' if cfg.refine_starts > 1 else ''}"
+            f"{f', fingers held at prox {cfg.refine_prox_articulation:g}' if cfg.refine_optimizer == 'lm' and cfg.refine_prox_articulation is not None else ''}")
 
 
 def _apply_refinement(net, args: argparse.Namespace) -> None:
@@ -57,7 +58,9 @@ def _add_refinement_arg(p: argparse.ArgumentParser) -> None:
                    help="test-time refinement recipe: eq6 (the paper's Eq. 6: steepest descent, T=50, gamma=0.01) "
                         "or adam (ours: Adam, T=100, lr 0.02, heatmap-confidence weights, depth held) "
                         "or adam24 (adam from 24 starting rotations, the least-energy one kept: better "
-                        "Procrustes error, worse root-relative error under severe occlusion); "
+                        "Procrustes error, worse root-relative error under severe occlusion) "
+                        "or lm (adam's energy under Levenberg-Marquardt, T=8) or lm-fingers (lm with the "
+                        "articulation and shape held near the network's: the cpu-occlude and cpu-joint presets'); "
                         "default: the checkpoint's own settings")
 
 

@@ -123,6 +123,32 @@ def test_lm_refinement_reaches_the_known_joints_in_few_iterations_and_holds_dept
         DAPoseConfig(refine_prox=-1.0)
 
 
+
+
+def test_lm_articulation_prox_holds_the_fingers_and_moves_the_rest():
+    """prox_articulation weighs the proximal term on the articulation and shape entries only: equal
+    to the plain term when it equals prox, a near-hold of those entries when large (while the
+    rotation and camera still reduce the energy), and checked for bad values."""
+    hme, p0, target, K, S = _known_hand()
+    lay = hme.layout
+    fingers = slice(lay.rotation, lay.rotation + lay.articulation + lay.shape)
+    kw = dict(steps=8, hold_depth=True, optimizer="lm")
+    plain = refine_params(hme, p0, target, K, S, prox=1e-3, **kw)
+    same = refine_params(hme, p0, target, K, S, prox=1e-3, prox_articulation=1e-3, **kw)
+    assert torch.equal(plain.params, same.params)
+    held = refine_params(hme, p0, target, K, S, prox=1e-3, prox_articulation=1e6, **kw)
+    moved = (plain.params - p0)[:, fingers].abs().max()
+    assert (held.params - p0)[:, fingers].abs().max() < 1e-3 * moved
+    assert (held.params - p0)[:, :lay.rotation].abs().max() > 0.05  # the hand still turns
+    assert (held.energy[1] < held.energy[0]).all() and (plain.energy[1] <= held.energy[1]).all()
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="prox_articulation"):
+            refine_params(hme, p0, target, K, S, prox_articulation=bad, **kw)
+        with pytest.raises(ValueError, match="refine_prox_articulation"):
+            DAPoseConfig(refine_prox_articulation=bad)
+    # the named recipe: plain lm but for the fingers' weight
+    lmf, lm = REFINEMENTS["lm-fingers"], REFINEMENTS["lm"]
+    assert lmf.keys() == lm.keys() and {k for k in lm if lm[k] != lmf[k]} == {"refine_prox_articulation"}
 def test_confidence_weights():
     c = torch.tensor([[2.0, 1.0, 0.0] + [1.0] * 18, [-1.0] * 21, [0.5] * 20 + [-3.0]])
     w = refine_weights(c)
@@ -201,6 +227,7 @@ def test_refinement_settings_are_validated():
     assert DAPoseConfig().refine_optimizer == "gd" and not DAPoseConfig().refine_confidence  # the paper's Eq. 6
     for rec in REFINEMENTS.values():
         DAPoseConfig(**rec)  # every recipe is a valid config
+    assert len({frozenset(rec) for rec in REFINEMENTS.values()}) == 1  # and sets the same fields
     from hoikit.pipelines.da_pose import PRESETS
 
     # the trained cpu preset refines with Adam; the paper preset keeps Eq. 6

@@ -219,7 +219,8 @@ class DAPoseModel:
 
     def set_refinement(self, name: str | None = None, hold_depth: bool = False) -> None:
         """Use the named refinement recipe (:data:`~hoikit.pipelines.da_pose.REFINEMENTS`: ``eq6``,
-        ``adam``, ``adam24``) instead of the weights' own; ``hold_depth`` holds the camera depth."""
+        ``adam``, ``adam24``, ``lm``, ``lm-fingers``) instead of the weights' own; ``hold_depth``
+        holds the camera depth."""
         if name is not None:
             if name not in REFINEMENTS:
                 raise ValueError(f"refinement {name!r}: expected one of {sorted(REFINEMENTS)}")

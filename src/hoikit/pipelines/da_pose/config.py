@@ -217,6 +217,12 @@ class DAPoseConfig:
     refine_prox: float = 1e-3
     """Weight of ``|p - p(0)|^2`` added to the energy under ``refine_optimizer = "lm"`` (chosen on the
     96 + 96 validation images from 1e-3, 1e-2 and 0.1; docs/benchmarks.md, da_pose refinement)."""
+    refine_prox_articulation: float | None = None
+    """Weight of that proximal term on p's finger articulation and shape entries under ``"lm"``
+    (None: ``refine_prox``; not in the paper). Heatmap peaks of occluded joints are coarse, and a
+    2D fit of the fingers to them undoes what a network trained with ``w_pos3d_aligned`` learnt
+    about articulation; a stronger pull towards p(0) there lets the refinement turn and place the
+    hand and keep the network's fingers (the ``lm-fingers`` recipe of :data:`REFINEMENTS`)."""
     refine_confidence: bool = False
     """Weight each joint of Eq. 6's energy by its heatmap peak value, normalised to mean 1 per
     sample (:func:`~hoikit.pipelines.da_pose.refine.refine_weights`; not in the paper: Eq. 6 has
@@ -296,6 +302,9 @@ class DAPoseConfig:
             raise ValueError(f"refine_optimizer must be one of {REFINE_OPTIMIZERS} ('gd': Eq. 6), got {self.refine_optimizer!r}")
         if not (math.isfinite(self.refine_prox) and self.refine_prox >= 0):
             raise ValueError(f"refine_prox must be a finite number >= 0, got {self.refine_prox!r}")
+        pa = self.refine_prox_articulation
+        if pa is not None and not (isinstance(pa, (int, float)) and math.isfinite(pa) and pa >= 0):
+            raise ValueError(f"refine_prox_articulation must be None or a finite number >= 0, got {pa!r}")
         if not 1 <= self.refine_starts <= 24:
             raise ValueError(f"refine_starts must be in 1..24 (the rotations of the cube), got {self.refine_starts}")
         for name in ("pretrain_steps", "refine_steps"):
@@ -360,16 +369,22 @@ REFINE_OPTIMIZERS = ("gd", "adam", "lm")
 #: root-relative error by 10.5 mm where Eq. 6 lowers it by 1.6: docs/experiments.md, 2026-12-24);
 #: "adam24" is "adam" from 24 starting rotations (``refine_starts``; docs/experiments.md,
 #: 2026-12-24: better Procrustes error, worse root-relative error under severe occlusion; no preset
-#: uses it).
+#: uses it). Every recipe sets the same fields, so one replaces another whole.
+_PROX = dict(refine_prox=1e-3, refine_prox_articulation=None)
 REFINEMENTS = {
     "eq6": dict(refine_optimizer="gd", refine_steps=50, refine_gamma=0.01, refine_confidence=False, refine_depth=True,
-                refine_starts=1),
+                refine_starts=1, **_PROX),
     "adam": dict(refine_optimizer="adam", refine_steps=100, refine_gamma=0.02, refine_confidence=True,
-                 refine_depth=False, refine_starts=1),
+                 refine_depth=False, refine_starts=1, **_PROX),
 }
 REFINEMENTS["adam24"] = dict(REFINEMENTS["adam"], refine_starts=24)
 #: "lm": the "adam" recipe's energy (confidence weights, the depth held) under Levenberg-Marquardt.
 REFINEMENTS["lm"] = dict(REFINEMENTS["adam"], refine_optimizer="lm", refine_steps=8)
+#: "lm-fingers": "lm" with the articulation and shape pulled towards p(0) a hundred times harder
+#: (``refine_prox_articulation``), for networks trained with ``w_pos3d_aligned``: the ``cpu-occlude``
+#: and ``cpu-joint`` presets' (0.1 chosen on the validation sets from 1e-3 (plain "lm"), 0.01, 0.03,
+#: 0.1, 0.3, 1 and a full hold; docs/experiments.md, 2026-12-25, "Articulation from the aligned term").
+REFINEMENTS["lm-fingers"] = dict(REFINEMENTS["lm"], refine_prox_articulation=0.1)
 
 
 def _cpu_tiny() -> DAPoseConfig:

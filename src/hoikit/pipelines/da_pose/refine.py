@@ -24,7 +24,9 @@ stable for every sample moves p little in 50 steps; Adam's per-entry step sizes 
 peaks' 2D positions much further (docs/experiments.md, 2026-12-24, the ``adam`` refinement).
 ``refine_optimizer = "lm"`` (not in the paper) minimises the same energy plus
 ``refine_prox |p - p(0)|^2`` by a few Levenberg-Marquardt iterations: about the accuracy of the
-``adam`` recipe at a third of its time (docs/benchmarks.md).
+``adam`` recipe at a third of its time (docs/benchmarks.md). ``refine_prox_articulation`` gives
+the finger articulation and shape entries their own, stronger proximal weight (the ``lm-fingers``
+recipe), so the 2D energy mostly turns and places the hand and the network's fingers stay.
 ``refine_starts = n > 1`` (not in the paper) also starts the same refinement from p(0) with its
 global rotation turned by the first n - 1 non-identity rotations of the cube
 (:func:`rotated_starts`) and keeps, per sample, the start of least final energy.
@@ -32,6 +34,7 @@ global rotation turned by the first n - 1 non-identity rotations of the cube
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -98,7 +101,8 @@ def rotated_starts(hme: HandMeshEstimator, p: Tensor, rotations: Tensor) -> Tens
 
 def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int = 50,
                   gamma: float = 0.01, weights: Tensor | None = None, hold_depth: bool = False,
-                  optimizer: str = "gd", starts: int = 1, prox: float = 1e-3) -> RefineResult:
+                  optimizer: str = "gd", starts: int = 1, prox: float = 1e-3,
+                  prox_articulation: float | None = None) -> RefineResult:
     """Eq. 6: ``p(t + 1) = p(t) - gamma * grad_p E(p(t))`` for ``steps`` iterations from ``p0``
     (``optimizer="gd"``), or ``steps`` Adam updates of learning rate ``gamma`` on the same energy
     (``"adam"``, default betas; not in the paper).
@@ -119,6 +123,8 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
             Levenberg-Marquardt on the same energy (not in the paper; ``gamma`` unused); its
             ``energy`` holds the first and the last value only.
         prox: weight of ``|p - p0|^2`` under ``"lm"`` (the others ignore it).
+        prox_articulation: under ``"lm"``, the weight of that term on the articulation and shape
+            entries instead (None: ``prox``).
         starts: 1 (from p0 alone), or up to 24: also from p0 turned by the next ``starts - 1``
             rotations of :func:`~hoikit.geometry.cube_rotations` (:func:`rotated_starts`); every start
             is refined alike, and per sample the one of least final energy is kept (ties: the
@@ -135,6 +141,9 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         raise ValueError(f"need steps >= 0 and gamma >= 0, got {steps}, {gamma}")
     if optimizer not in REFINE_OPTIMIZERS:
         raise ValueError(f"optimizer must be one of {REFINE_OPTIMIZERS}, got {optimizer!r}")
+    for name, v in (("prox", prox), ("prox_articulation", prox_articulation)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
     if weights is not None and (weights.shape != (B, 21) or not torch.isfinite(weights).all() or (weights < 0).any()):
         raise ValueError(f"weights must be (B, 21) = ({B}, 21), finite and >= 0, got {tuple(weights.shape)}")
     if not 1 <= starts <= 24:
@@ -143,7 +152,7 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
         starts_p = rotated_starts(hme, p0.detach(), cube_rotations(torch.float64, p0.device)[:starts])
         rep = lambda t: None if t is None else t.repeat_interleave(starts, 0)  # noqa: E731
         res = refine_params(hme, starts_p.reshape(B * starts, -1), rep(target), rep(K), image_size, steps, gamma,
-                            rep(weights), hold_depth, optimizer, prox=prox)
+                            rep(weights), hold_depth, optimizer, prox=prox, prox_articulation=prox_articulation)
         final = torch.nan_to_num(res.energy[-1].view(B, starts), nan=float("inf"))
         best = final.argmin(1)  # the first minimum: the earlier start wins ties
         pick = torch.arange(B, device=p0.device) * starts + best
@@ -153,7 +162,11 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
     if hold_depth:
         moves[hme.layout.depth_index] = 0.0
     if optimizer == "lm":
-        return _refine_lm(hme, p0.detach(), target, K, image_size, steps, weights, moves, prox)
+        proxes = torch.full_like(moves, prox)
+        if prox_articulation is not None:
+            lay = hme.layout
+            proxes[lay.rotation:lay.rotation + lay.articulation + lay.shape] = prox_articulation
+        return _refine_lm(hme, p0.detach(), target, K, image_size, steps, weights, moves, proxes)
     history = []
     with torch.enable_grad():
         p = p0.detach().clone().requires_grad_(True)
@@ -175,9 +188,9 @@ def refine_params(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor,
 
 
 def _refine_lm(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, image_size: int, steps: int,
-               weights: Tensor | None, moves: Tensor, prox: float) -> RefineResult:
+               weights: Tensor | None, moves: Tensor, prox: Tensor) -> RefineResult:
     """Levenberg-Marquardt (:func:`hoikit.geometry.optim.levenberg_marquardt`) on Eq. 6's energy plus
-    a proximal term, ``|r|^2 + prox |p - p0|^2`` with ``r_j = sqrt(w_j) (project(y_j(p)) - target_j) / S``
+    a proximal term, ``|r|^2 + sum_i prox_i (p_i - p0_i)^2`` (``prox`` (P,) per entry) with ``r_j = sqrt(w_j) (project(y_j(p)) - target_j) / S``
     (without it the 2D energy pulls articulation and shape far off: their mean squares reached 280
     and 3200 on the validation sets); forward-difference Jacobians in the hand model's float32
     (step 1e-3 on p's entries)."""
@@ -192,7 +205,7 @@ def _refine_lm(hme: HandMeshEstimator, p0: Tensor, target: Tensor, K: Tensor, im
         r = (project(hme.decode(p, Kn, image_size).joints, Kn) - tn) / S
         if sw is not None:
             r = r * sw.repeat_interleave(n, 0)[..., None]
-        return torch.cat([r.reshape(p.shape[0], -1), prox ** 0.5 * (p - p0.repeat_interleave(n, 0)) * moves], 1)
+        return torch.cat([r.reshape(p.shape[0], -1), prox.sqrt() * (p - p0.repeat_interleave(n, 0)) * moves], 1)
 
     history: list[float] = []
     with torch.no_grad():
@@ -308,4 +321,4 @@ def refine_to_heatmaps(net: DAPoseNet, p0: Tensor, points: Tensor, confidence: T
     return refine_params(net.hme, p0, points, K, cfg.image_size, cfg.refine_steps if steps is None else steps,
                          cfg.refine_gamma if gamma is None else gamma, weights=weights,
                          hold_depth=not cfg.refine_depth, optimizer=cfg.refine_optimizer, starts=cfg.refine_starts,
-                         prox=cfg.refine_prox)
+                         prox=cfg.refine_prox, prox_articulation=cfg.refine_prox_articulation)
