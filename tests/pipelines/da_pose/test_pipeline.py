@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from hoikit.pipelines.da_pose import (
-    CPU_JOINT_STEPS, CPU_OCCLUDE_STEPS, CPU_STEPS, PRESETS, DAPoseConfig, DAPosePipeline, RandomHOIDataset, collate, make_pipeline, prepare_batch, resolve_dataset,
+    CPU_JOINT_STEPS, CPU_OCCLUDE_STEPS, CPU_STEPS, PRESETS, REFINEMENTS, DAPoseConfig, DAPosePipeline, RandomHOIDataset, collate, make_pipeline, prepare_batch, resolve_dataset,
 )
 from hoikit.train import Trainer, get_pipeline, load_checkpoint
 
@@ -21,7 +21,8 @@ def test_registry_finds_presets():
     # warm-up phase lasts through cpu-occlude, the joint phase follows right after it
     cpu, occ, joint = e.preset("cpu"), e.preset("cpu-occlude"), e.preset("cpu-joint")
     assert cpu.steps == cpu.pipeline.pretrain_steps == CPU_STEPS and cpu.pipeline.occluder_prob == 0
-    assert occ.pipeline == cpu.pipeline.replace(pretrain_steps=CPU_OCCLUDE_STEPS, occluder_prob=0.5)
+    assert occ.pipeline == cpu.pipeline.replace(pretrain_steps=CPU_OCCLUDE_STEPS, occluder_prob=0.5, w_pos3d_aligned=0.05,
+                                                **REFINEMENTS["lm-fingers"])
     assert occ.steps == occ.pipeline.pretrain_steps == joint.pipeline.pretrain_steps == CPU_OCCLUDE_STEPS > CPU_STEPS
     assert joint.pipeline == occ.pipeline.replace(balanced_batches=True)
     assert joint.steps == CPU_JOINT_STEPS > occ.steps

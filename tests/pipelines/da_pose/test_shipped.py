@@ -28,17 +28,17 @@ def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     net, step = load_net("shipped")
     assert step == CPU_JOINT_STEPS and net.cfg.image_size == 128
     assert net.cfg.replace(train_data="", eval_data="", occluder_data="") == PRESETS["cpu-joint"]["pipeline"]
-    # predict / eval / demo refine with the cpu preset's recipe (docs/experiments.md, 2026-12-24), not Eq. 6
+    # predict / eval / demo refine with the cpu-joint preset's recipe (docs/experiments.md, 2026-12-25), not Eq. 6
     from hoikit.pipelines.da_pose import REFINEMENTS
 
-    assert "'adam'" in meta["notes"] and all(getattr(net.cfg, k) == v for k, v in REFINEMENTS["adam"].items())
+    assert "'lm-fingers'" in meta["notes"] and all(getattr(net.cfg, k) == v for k, v in REFINEMENTS["lm-fingers"].items())
     # 128x128 paired scenes of another seed than the training data's (seed 2), so unseen crops
     ds = EvalDataset(str(synth_dataset("paired", num=6, seed=7, image_size=128)), 128)
     trained = _x_path(net, ds)
     torch.manual_seed(0)
     untrained = _x_path(DAPoseNet(net.cfg), ds)
-    # measured (x path): 53.8 vs 169.0 mm mean joint error, 49.9 vs 101.0 root-relative, 13.7 vs 32.7 px
-    # in 2D; articulation 0.04, shape 0.61 (the 2026-12-24 CPM weights: 66.2 mm, 20.5 px)
+    # measured (x path, six crops): 61.5 vs 169.0 mm mean joint error, 54.8 vs 101.0 root-relative,
+    # 16.5 vs 32.7 px in 2D; articulation 0.03, shape 0.34 (the 2026-12-24 CPM weights: 66.2 mm, 20.5 px)
     assert np.isfinite(trained["mpjpe_mm"]) and trained["mpjpe_mm"] < 0.4 * untrained["mpjpe_mm"]
     assert trained["mpjpe_root_mm"] < 0.8 * untrained["mpjpe_root_mm"]
     assert trained["err2d_px"] < 0.8 * untrained["err2d_px"]

@@ -171,7 +171,9 @@ class DAPoseConfig:
     the prior, 4000 steps; docs/experiments.md, 2026-12-24, "a rigidly aligned 3D term"): at 0.05
     the hand-only test images score 14.5 mm after Procrustes (29.2 without it) and 8 mm less
     root-relative error, but under severe occlusion the global rotation breaks (+27 mm
-    root-relative), so no preset uses it."""
+    root-relative). On the stacked-hourglass estimator, whose rotations are good, it is what makes
+    the fingers informative: the ``cpu-occlude`` and ``cpu-joint`` presets use 0.05
+    (docs/experiments.md, 2026-12-25, "Articulation from the aligned term")."""
     w_img_adv: float = 0.1
     """Weight of the adversarial terms of L_Img (Eq. 2) for the generator side."""
     w_img_l1: float = 5.0
@@ -422,8 +424,11 @@ CPU_STEPS, CPU_OCCLUDE_STEPS = 16000, 20000
 def _cpu_occlude() -> DAPoseConfig:
     # the second stage of the cpu recipe: the warm-up continued on hand-only images with objects of
     # pipeline.occluder_data pasted onto half of them (docs/experiments.md, 2026-12-25, "Occluders
-    # and grasp poses"), the warm-up phase extended to its end
-    return _cpu().replace(pretrain_steps=CPU_OCCLUDE_STEPS, occluder_prob=0.5)
+    # and grasp poses"), the warm-up phase extended to its end; with the rigidly aligned 3D term,
+    # which makes the articulation informative, and the refinement that keeps it (2026-12-25,
+    # "Articulation from the aligned term")
+    return _cpu().replace(pretrain_steps=CPU_OCCLUDE_STEPS, occluder_prob=0.5, w_pos3d_aligned=0.05,
+                          **REFINEMENTS["lm-fingers"])
 
 
 def _cpu_joint() -> DAPoseConfig:
