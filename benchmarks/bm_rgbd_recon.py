@@ -2,7 +2,8 @@
 the CPU (and a GPU).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
-        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--unfolded] [--band 1]] [--device cpu|cuda]
+        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--unfolded] [--band 1] [--refine depth]]
+        [--device cpu|cuda]
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bm_rgbd_recon.py --train-step [--presets cpu] [--batch 8] [--reps 3]
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py --shrink-wrap [--objects 3] [--reps 3]
 
@@ -39,6 +40,9 @@ guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not b
 image feature computed per point, the naive form) instead of ``sdf_fn``'s
 :class:`~hoikit.pipelines.rgbd_recon.FoldedSDF`, with the speed-up, whether the faces are the
 same, and the largest vertex difference (float rounding only).
+``--refine depth`` also times the depth-consistent refinement of the GCN reconstruction
+(:func:`~hoikit.pipelines.rgbd_recon.refine_reconstruction`) and its start fit alone (the hand model
+fitted to the network's joints and vertices), and the image's total with it.
 
 Training step (``--train-step``): forward, every loss term and backward of one batch of
 ``--batch`` real training frames (the rgbd preset, seed 0, regenerated in a temporary folder) per
@@ -206,7 +210,7 @@ def _unfolded_fn(net, out, part: str, chunk: int = 65536):
 
 
 def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: float = 1.0,
-            unfolded: bool = False) -> None:
+            unfolded: bool = False, refine: str | None = None) -> None:
     from hoikit.cli.rgbd_recon import check_inputs, load_net, prepare_inputs
     from hoikit.data import HOIDataset
     from hoikit.data.synth.generate import generate
@@ -228,6 +232,8 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
         head += f" {'dense s':>8} {'speed-up':>9} {'same mesh':>10} {'Chamfer cm2':>12}"
     if unfolded:
         head += f" {'unfolded s':>10} {'speed-up':>9} {'same faces':>10} {'Chamfer cm2':>12}"
+    if refine:
+        head += f" {'refine s':>9} {'start fit s':>11} {'refined image s':>16}"
     print(head)
     for i, smp in enumerate(samples):
         rgb, depth = np.asarray(smp.rgb), np.asarray(smp.depth, np.float32)
@@ -275,6 +281,21 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
                 cds.append(chamfer_cm2(mc.vertices, mu.vertices) if len(mc.faces) and len(mu.faces) else float("nan"))
             row += (f" {t_unf:10.2f} {t_unf / (t_c2f['hand'] + t_c2f['object']):8.2f}x {'yes' if same else 'NO':>10} "
                     f"{max(cds):12.2e}")
+        if refine:
+            import dataclasses
+
+            from hoikit.pipelines.rgbd_recon import reconstructions_from_output, refine_reconstruction
+            from hoikit.pipelines.rgbd_recon.refine import resolve_depth_refinement
+
+            cfg = resolve_depth_refinement(refine)
+            (gcn,) = reconstructions_from_output(net, out, "gcn")
+            t_ref = {}
+            for name, c in (("full", cfg), ("start", dataclasses.replace(cfg, steps=0, object_steps=0))):
+                t0 = time.perf_counter()
+                refine_reconstruction(gcn, dep[0, 0].cpu(), Kc[0].cpu(), out.uv[0, :21].cpu(), c)
+                t_ref[name] = time.perf_counter() - t0
+            row += (f" {t_ref['full']:9.2f} {t_ref['start']:11.2f} "
+                    f"{t_fwd + t_c2f['hand'] + t_c2f['object'] + t_ref['full']:16.2f}")
         print(row, flush=True)
 
 
@@ -371,6 +392,8 @@ def main() -> None:
                     help="with --ckpt: also mesh through the decoders' module forward (the naive form) and compare")
     ap.add_argument("--band", type=float, default=1.0,
                     help="with --ckpt: the coarse-to-fine band, the Lipschitz bound assumed (default 1, the eval's)")
+    ap.add_argument("--refine", default=None, help="with --ckpt: also time the depth-consistent refinement of this "
+                    "recipe (e.g. depth) and its start fit alone")
     ap.add_argument("--train-step", action="store_true", help="time only the training step (one SDF decoder against both)")
     ap.add_argument("--batch", type=int, default=8, help="frames per training step for --train-step (the cpu preset's 8)")
     ap.add_argument("--shrink-wrap", action="store_true", help="time only the object labels' ray casting")
@@ -385,7 +408,7 @@ def main() -> None:
     if not args.no_network:  # first, so that the CPU's peak RSS is the network's
         network(args.resolution, [p for p in args.presets.split(",") if p], args.device)
     if args.ckpt:
-        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band, args.unfolded)
+        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band, args.unfolded, args.refine)
     if not args.no_meshing:
         meshing(args.resolution, args.reps)
 

@@ -285,3 +285,35 @@ def test_load_net_rejects_other_checkpoints(tmp_path, ckpt):
         R.load_net(tmp_path / "other.pt")
     net, step = R.load_net(ckpt)
     assert step == 2 and not net.training
+
+
+def test_predict_and_eval_with_the_depth_refinement(tmp_path, data, ckpt):
+    from hoikit.data import HOIDataset
+    from hoikit.hand import HandModel
+
+    s = HOIDataset(data)[0]
+    Image.fromarray(s.rgb).save(tmp_path / "frame.png")
+    np.save(tmp_path / "frame_depth.npy", np.asarray(s.depth, np.float32))
+    k = s.K
+    args = _parser().parse_args(["predict", "--rgb", str(tmp_path / "frame.png"), "--depth", str(tmp_path / "frame_depth.npy"),
+                                 "--K", f"{k[0, 0]},{k[1, 1]},{k[0, 2]},{k[1, 2]}", "--ckpt", str(ckpt),
+                                 "--out", str(tmp_path / "out"), "--no-sdf"])  # --refine depth: the default
+    assert args.func(args) == 0
+    doc = json.loads((tmp_path / "out" / "frame_pred.json").read_text())
+    assert doc["refine"] == "depth" and doc["seconds_refine"] > 0 and doc["refine_hand_points"] >= 0
+    ref = np.asarray(doc["refined"]["joints_3d"])
+    assert ref.shape == (21, 3) and not np.allclose(ref, doc["joints_3d"])
+    np.testing.assert_allclose(doc["refined"]["joints_2d"], project(torch.tensor(ref)[None], torch.tensor(k, dtype=torch.float64)[None])[0],
+                               atol=1e-6)
+    hand = trimesh.load(tmp_path / "out" / "frame_hand_refined.ply", process=False)
+    np.testing.assert_array_equal(hand.faces, HandModel().faces.numpy())
+    assert (tmp_path / "out" / "frame_object_refined.ply").is_file()
+    ev = _parser().parse_args(["rgbd-recon", "--ckpt", str(ckpt), "--data", str(data), "--out", str(tmp_path / "ev"),
+                               "--limit", "2", "--samples", "500", "--mesher", "gcn,refined"])
+    assert ev.func(ev) == 0
+    m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert set(m["metrics"]) == {"gcn", "refined"} and m["refine"] == "depth" and m["seconds_refine_per_frame"] > 0
+    assert m["metrics"]["refined"]["samples"] == 2 and np.isfinite(m["metrics"]["refined"]["table"]["Eh"])
+    bad = _parser().parse_args(["rgbd-recon", "--ckpt", str(ckpt), "--data", str(data), "--mesher", "gcn,icp"])
+    with pytest.raises(ValueError, match="gcn, sdf and refined"):
+        bad.func(bad)

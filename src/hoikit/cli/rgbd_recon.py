@@ -13,7 +13,10 @@ The whole frame is resized to the model's input size (as in training; intrinsics
 Outputs: ``<stem>_hand.ply`` / ``<stem>_object.ply`` (the dense GCN meshes), with the SDF decoders
 also ``<stem>_hand_sdf.ply`` / ``<stem>_object_sdf.ply`` (marching cubes, 128^3 coarse-to-fine),
 ``<stem>_pred.json`` (joints, box corners, object centre in the camera frame, metres, and their
-pixels) and ``<stem>_overlay.png`` (skeleton, box and mesh vertices over the image).
+pixels) and ``<stem>_overlay.png`` (skeleton, box and mesh vertices over the image). With the
+depth-consistent refinement (``--refine depth``, the default) also ``<stem>_hand_refined.ply`` /
+``<stem>_object_refined.ply`` and the refined joints, box and centre under ``refined`` in the JSON;
+the overlay then draws the refined reconstruction.
 
 :func:`configure_predict` / :func:`run_predict` and :func:`add_eval_parser` are wired by
 :mod:`hoikit.cli.predict` and :mod:`hoikit.cli.eval`.
@@ -29,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..pipelines.rgbd_recon.api import RGBDReconModel, check_inputs, load_depth, load_net, load_rgb, prepare_inputs
+from ..pipelines.rgbd_recon.refine import DEPTH_REFINEMENTS
 from ..jobs import ProgressBar
 from ._lock import writes_folder
 
@@ -37,7 +41,7 @@ __all__ = ["configure_predict", "run_predict", "add_eval_parser", "write_outputs
 
 # ----------------------------------------------------------------------------- outputs
 def write_outputs(out: Path, stem: str, rgb: np.ndarray, K: np.ndarray, gcn, sdf=None, mesh_format: str = "ply",
-                  extra: dict | None = None) -> dict[str, str]:
+                  extra: dict | None = None, refined=None) -> dict[str, str]:
     """Write meshes, ``<stem>_pred.json`` and ``<stem>_overlay.png``; returns name -> path."""
     from ..hand.joints import KEYPOINT_NAMES
     from ..pipelines.rgbd_recon.report import BOX_EDGES, _project, draw_overlay
@@ -52,11 +56,15 @@ def write_outputs(out: Path, stem: str, rgb: np.ndarray, K: np.ndarray, gcn, sdf
     meshes = [("hand", gcn.hand_vertices, gcn.hand_faces), ("object", gcn.object_vertices, gcn.object_faces)]
     if sdf is not None:
         meshes += [("hand_sdf", sdf.hand_vertices, sdf.hand_faces), ("object_sdf", sdf.object_vertices, sdf.object_faces)]
+    if refined is not None:
+        meshes += [("hand_refined", refined.hand_vertices, refined.hand_faces),
+                   ("object_refined", refined.object_vertices, refined.object_faces)]
     for name, v, f in meshes:
         if len(v) and len(f):
             files[name] = str(export_mesh(v, f, out / f"{stem}_{name}.{mesh_format}"))
     zoom = max(1, int(np.ceil(480 / max(rgb.shape[:2]))))
-    files["overlay"] = str(_write_png(out / f"{stem}_overlay.png", draw_overlay(rgb, K, gcn, zoom)))
+    shown = refined if refined is not None else gcn  # the final output
+    files["overlay"] = str(_write_png(out / f"{stem}_overlay.png", draw_overlay(rgb, K, shown, zoom)))
     doc = {
         "frame": "camera (OpenCV: x right, y down, z forward), metres", "K": K.tolist(),
         "joint_names": list(KEYPOINT_NAMES), "joints_3d": gcn.joints.tolist(), "joints_2d": _project(gcn.joints, K).tolist(),
@@ -65,6 +73,10 @@ def write_outputs(out: Path, stem: str, rgb: np.ndarray, K: np.ndarray, gcn, sdf
         "box_edges": [list(e) for e in BOX_EDGES],
         "object_center": None if gcn.center is None else gcn.center.tolist(),
         "sdf_meshes": None if sdf is None else {"hand_empty": sdf.hand_empty, "object_empty": sdf.object_empty},
+        "refined": None if refined is None else {
+            "joints_3d": refined.joints.tolist(), "joints_2d": _project(refined.joints, K).tolist(),
+            "box_corners_3d": None if refined.corners is None else refined.corners.tolist(),
+            "object_center": None if refined.center is None else refined.center.tolist()},
         **(extra or {}), "files": files,
     }
     js = out / f"{stem}_pred.json"
@@ -89,17 +101,22 @@ def run_predict(args: argparse.Namespace) -> int:
         raise ValueError("--K sidecar is not supported here; pass fx,fy,cx,cy or a 3x3 .npy/.txt file")
     K = check_inputs(rgb, depth, K_arg)
     model = RGBDReconModel(*load_net(args.ckpt, args.device), str(args.ckpt))
-    rec = model.predict(rgb, depth, K, sdf=not args.no_sdf, resolution=args.resolution, coarse_to_fine=not args.dense)
+    rec = model.predict(rgb, depth, K, sdf=not args.no_sdf, resolution=args.resolution, coarse_to_fine=not args.dense,
+                        refine=args.refine)
     net, step, gcn, sdf = model.net, model.step, rec.gcn, rec.sdf
     t_net, t_mesh = rec.seconds_network, rec.seconds_meshing
     stem = Path(args.rgb).stem
     extra = {"rgb": str(args.rgb), "depth": str(args.depth), "depth_scale": scale, "checkpoint": str(args.ckpt),
              "step": step, "model_input_size": net.cfg.image_size, "seconds_network": t_net,
-             "seconds_meshing": t_mesh, "resolution": args.resolution if sdf is not None else None}
-    files = write_outputs(Path(args.out), stem, rgb, K, gcn, sdf, args.mesh_format, extra)
+             "seconds_meshing": t_mesh, "resolution": args.resolution if sdf is not None else None,
+             "refine": args.refine, "seconds_refine": rec.seconds_refine}
+    if rec.refinement is not None:
+        extra.update(refine_hand_points=rec.refinement.hand_points, refine_object_points=rec.refinement.object_points)
+    files = write_outputs(Path(args.out), stem, rgb, K, gcn, sdf, args.mesh_format, extra, refined=rec.refined)
     H, W = rgb.shape[:2]
     print(f"hoikit predict rgbd-recon: {args.rgb} ({W}x{H}) -> {net.cfg.image_size} px; wrist at "
-          f"{gcn.joints[0, 2]:.3f} m depth; network {1000 * t_net:.0f} ms, meshing {1000 * t_mesh:.0f} ms")
+          f"{gcn.joints[0, 2]:.3f} m depth; network {1000 * t_net:.0f} ms, meshing {1000 * t_mesh:.0f} ms"
+          + (f", depth refinement {1000 * rec.seconds_refine:.0f} ms" if rec.refined is not None else ""))
     for k, v in files.items():
         print(f"  {k}: {v}")
     return 0
@@ -121,6 +138,9 @@ def configure_predict(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resolution", type=int, default=128, help="marching-cubes grid points per axis (default 128)")
     p.add_argument("--dense", action="store_true", help="evaluate the SDF on the full grid (default: coarse-to-fine)")
     p.add_argument("--no-sdf", action="store_true", help="write the GCN meshes only (skip marching cubes)")
+    p.add_argument("--refine", default="depth", choices=("none", *DEPTH_REFINEMENTS),
+                   help="depth (default): also fit the hand model to the depth after the network and write "
+                        "<stem>_hand_refined / <stem>_object_refined meshes; none: the network's meshes only")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default cpu)")
     p.set_defaults(func=writes_folder(run_predict))
 
@@ -135,6 +155,7 @@ def _eval(args: argparse.Namespace) -> int:
         check_mesh_resolution, evaluate_reconstructions, ground_truth_from_sample, metric_table,
         reconstructions_from_output,
     )
+    from ..pipelines.rgbd_recon.refine import refine_reconstruction, resolve_depth_refinement
     from .predict import _write_json
 
     if args.limit is not None and args.limit < 1:
@@ -142,8 +163,9 @@ def _eval(args: argparse.Namespace) -> int:
     if args.report < 0:
         raise ValueError(f"--report must be >= 0 examples, got {args.report}")
     meshers = [m.strip() for m in args.mesher.split(",") if m.strip()]
-    if not meshers or any(m not in ("gcn", "sdf") for m in meshers):
-        raise ValueError(f"--mesher must be gcn, sdf or gcn,sdf, got {args.mesher!r}")
+    if not meshers or any(m not in ("gcn", "sdf", "refined") for m in meshers) or len(set(meshers)) < len(meshers):
+        raise ValueError(f"--mesher must be a comma list of gcn, sdf and refined (e.g. gcn,sdf), got {args.mesher!r}")
+    refine_cfg = resolve_depth_refinement(args.refine) if "refined" in meshers else None
     if "sdf" in meshers:
         check_mesh_resolution(args.resolution, "--resolution")
     check_output_dir(args.out, "--out")
@@ -157,7 +179,7 @@ def _eval(args: argparse.Namespace) -> int:
     n = len(ds) if args.limit is None else min(args.limit, len(ds))
     print(f"hoikit eval rgbd-recon: {n} samples of {args.data}, checkpoint step {step}, meshes {','.join(meshers)}", flush=True)
     preds = {m: [] for m in meshers}
-    gts, inputs, t_net, t_mesh = [], [], 0.0, 0.0
+    gts, inputs, t_net, t_mesh, t_ref = [], [], 0.0, 0.0, 0.0
     props: dict[str, list] = {"occluded_joints": [], "hidden_joints": [], "rgb_weight": []}
     dev = next(net.parameters()).device
     bar = ProgressBar(n, label="eval", unit="frames")
@@ -171,6 +193,11 @@ def _eval(args: argparse.Namespace) -> int:
         t_net += time.perf_counter() - t0
         for m in meshers:
             t0 = time.perf_counter()
+            if m == "refined":
+                (gcn,) = reconstructions_from_output(net, out, "gcn")
+                preds[m].append(refine_reconstruction(gcn, d[0, 0], Kc[0], out.uv[0, :21].cpu(), refine_cfg)[0])
+                t_ref += time.perf_counter() - t0
+                continue
             preds[m] += reconstructions_from_output(net, out, m, resolution=args.resolution)
             t_mesh += (time.perf_counter() - t0) if m == "sdf" else 0.0
         gts.append(ground_truth_from_sample(s))
@@ -194,6 +221,7 @@ def _eval(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     doc = {"checkpoint": str(args.ckpt), "step": step, "data": str(args.data), "samples": n, "frame": args.frame,
            "resolution": args.resolution, "seconds_network_per_frame": t_net / n, "seconds_meshing_per_frame": t_mesh / n,
+           "refine": args.refine if "refined" in meshers else None, "seconds_refine_per_frame": t_ref / n,
            "metrics": {m: {"table": r.table(), **r.to_dict(),
                            "per_sample": {k: [None if not np.isfinite(x) else float(x) for x in v] for k, v in r.per_sample.items()}}
                        for m, r in results.items()},
@@ -288,7 +316,11 @@ def add_eval_parser(sub) -> None:
                    help="checkpoint of `hoikit train rgbd-recon` or exported weights (default: the shipped cpu model)")
     p.add_argument("--data", type=Path, required=True, help="dataset folder with rgb, depth, K and 3D labels")
     p.add_argument("--out", type=Path, default=Path("out/eval_rgbd_recon"), help="output folder")
-    p.add_argument("--mesher", default="gcn,sdf", help="which meshes to score: gcn, sdf or gcn,sdf (default both)")
+    p.add_argument("--mesher", default="gcn,sdf,refined",
+                   help="which meshes to score, a comma list of gcn, sdf and refined (the GCN reconstruction after the "
+                        "depth-consistent refinement of --refine; default all three)")
+    p.add_argument("--refine", default="depth", choices=tuple(DEPTH_REFINEMENTS),
+                   help="the refinement recipe of --mesher refined (default depth)")
     p.add_argument("--resolution", type=int, default=128, help="marching-cubes grid points per axis (default 128)")
     p.add_argument("--frame", choices=("hand_root", "camera"), default="hand_root",
                    help="hand_root: the ObMan/DexYCB protocol (each side centred on its wrist); camera: absolute")

@@ -51,3 +51,27 @@ def test_bad_frames_name_the_problem(model, frame):
         model.predict(rgb, depth, np.eye(2))
     with pytest.raises(ValueError, match="resolution"):
         model.predict(rgb, depth, K, resolution=100000)
+
+
+def test_predict_with_the_depth_refinement_fits_the_measured_hand(model, frame):
+    """``refine="depth"`` (the default): the refined hand (the hand model's mesh) lies closer to the depth of the true
+    hand pixels than the network's GCN hand, which is kept as it was."""
+    from hoikit.hand import HandModel
+
+    rgb, depth, K, s = frame
+    base = model.predict(rgb, depth, K, sdf=False, refine=None)
+    rec = model.predict(rgb, depth, K, sdf=False)
+    assert base.refined is None and base.seconds_refine == 0.0
+    assert rec.refined is not None and rec.seconds_refine > 0 and rec.refinement.hand_points > 30
+    np.testing.assert_array_equal(rec.gcn.hand_vertices, base.gcn.hand_vertices)
+    np.testing.assert_array_equal(rec.refined.hand_faces, HandModel().faces.numpy())
+    vv, uu = np.nonzero((np.asarray(s.mask_hand) > 0) & (depth > 0))
+    z = depth[vv, uu].astype(np.float64)
+    pts = np.stack([(uu - K[0, 2]) * z / K[0, 0], (vv - K[1, 2]) * z / K[1, 1], z], 1)
+
+    def gap(v):  # mean distance of the hand's depth points to the closest vertex, metres
+        return float(torch.cdist(torch.tensor(pts), torch.tensor(v)).min(1).values.mean())
+
+    assert gap(rec.refined.hand_vertices) < 0.8 * gap(rec.gcn.hand_vertices)
+    with pytest.raises(ValueError, match="expected none"):
+        model.predict(rgb, depth, K, sdf=False, refine="icp")

@@ -24,6 +24,10 @@ from .losses import (
 from .mam import PALM_JOINTS, DenseMeshNet, MeshStages, box_trilinear
 from .model import RGBDReconNet, RGBDReconOutput, SDFValues
 from .pipeline import PhaseSpec, RGBDReconPipeline, compute_losses, make_pipeline, resolve_dataset
+from .refine import (
+    DEPTH_REFINEMENTS, DepthRefineConfig, DepthRefinement, backproject_depth, refine_reconstruction, refine_to_depth,
+    resolve_depth_refinement, split_depth_points,
+)
 from .pom import NUM_CORNERS, NUM_HAND, NUM_NODES, SparsePose, SparsePoseNet, soft_argmax, sparse_edges
 from .scm import FoldedSDF, SDFContext, SDFDecoder, SurfaceConstraintModule, hand_point_features, object_point_features
 
@@ -57,5 +61,7 @@ __all__ = [
     "MeshHierarchy", "hand_hierarchy", "object_hierarchy", "shrink_wrap", "normalized_adjacency",
     "Reconstruction", "ReconMetrics", "sample_metrics", "evaluate_reconstructions", "metric_table",
     "ground_truth_from_sample", "mesh_sdf", "reconstructions_from_output",
+    "DepthRefineConfig", "DepthRefinement", "DEPTH_REFINEMENTS", "refine_to_depth", "refine_reconstruction",
+    "resolve_depth_refinement", "backproject_depth", "split_depth_points",
     "load", "load_net", "RGBDReconModel", "RGBDPrediction", "load_rgb", "load_depth", "check_inputs", "prepare_inputs",
 ]

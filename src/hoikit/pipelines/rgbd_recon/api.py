@@ -5,6 +5,7 @@ object of one RGB-D frame.
     model = rgbd_recon.load()                          # the shipped weights; or a checkpoint / weights path
     rec = model.predict(rgb, depth, K)                 # (H, W, 3) uint8, (H, W) metres, (3, 3) pixels
     rec.gcn.hand_vertices, rec.gcn.joints, rec.sdf     # GCN meshes, joints, SDF meshes (camera frame, metres)
+    rec.refined.hand_vertices, rec.refined.joints      # the hand model fitted to the depth after the network
 
 Readers for files users bring (:func:`load_rgb`, :func:`load_depth`: 16-bit PNG in millimetres or
 ``.npy``), the checks a frame must pass (:func:`check_inputs`) and the resizing to the network's
@@ -217,6 +218,10 @@ class RGBDPrediction:
             model has no SDF decoders or ``sdf=False``.
         K: (3, 3) the frame's intrinsics.
         seconds_network: the network's forward time. seconds_meshing: marching cubes' time (0 without).
+        refined: the depth-consistent refinement of the GCN reconstruction (``refine``; else None): the
+            fitted hand model's mesh and joints, the object mesh, box and centre moved onto the depth.
+        refinement: its :class:`~hoikit.pipelines.rgbd_recon.DepthRefinement` (pose, shape, points used).
+        seconds_refine: the refinement's time (0 without).
     """
 
     gcn: object
@@ -224,6 +229,9 @@ class RGBDPrediction:
     K: np.ndarray
     seconds_network: float
     seconds_meshing: float
+    refined: object | None = None
+    refinement: object | None = None
+    seconds_refine: float = 0.0
 
 
 class RGBDReconModel:
@@ -244,7 +252,7 @@ class RGBDReconModel:
         return self.net.cfg
 
     def predict(self, rgb, depth, K, sdf: bool = True, resolution: int = 128,
-                coarse_to_fine: bool = True) -> RGBDPrediction:
+                coarse_to_fine: bool = True, refine="depth") -> RGBDPrediction:
         """Hand and object meshes of one frame.
 
         Args:
@@ -255,6 +263,9 @@ class RGBDReconModel:
             resolution: marching-cubes grid points per axis (3..512).
             coarse_to_fine: evaluate the SDF only near its surface (the same mesh as the dense grid
                 for a 1-Lipschitz SDF; see :func:`hoikit.geometry.marching_cubes_coarse_to_fine`).
+            refine: ``"depth"`` (default), a :class:`~hoikit.pipelines.rgbd_recon.DepthRefineConfig`,
+                or None / ``"none"`` (off): fit the hand model to the frame's depth after the network
+                (:mod:`.refine`; 0.6-1 s on two CPU threads).
 
         Returns:
             :class:`RGBDPrediction`.
@@ -262,7 +273,9 @@ class RGBDReconModel:
         import torch
 
         from .evaluate import check_mesh_resolution, reconstructions_from_output
+        from .refine import refine_reconstruction, resolve_depth_refinement
 
+        refine_cfg = resolve_depth_refinement(refine)
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"rgb: expected an (H, W, 3) uint8 image, got {rgb.dtype} {tuple(rgb.shape)}")
@@ -282,7 +295,13 @@ class RGBDReconModel:
             t0 = time.perf_counter()
             (meshes,) = reconstructions_from_output(net, out, "sdf", resolution=resolution, coarse_to_fine=coarse_to_fine)
             t_mesh = time.perf_counter() - t0
-        return RGBDPrediction(gcn=gcn, sdf=meshes, K=K, seconds_network=t_net, seconds_meshing=t_mesh)
+        refined, refinement, t_ref = None, None, 0.0
+        if refine_cfg is not None:
+            t0 = time.perf_counter()
+            refined, refinement = refine_reconstruction(gcn, d[0, 0], Kc[0], out.uv[0, :21].cpu(), refine_cfg)
+            t_ref = time.perf_counter() - t0
+        return RGBDPrediction(gcn=gcn, sdf=meshes, K=K, seconds_network=t_net, seconds_meshing=t_mesh,
+                              refined=refined, refinement=refinement, seconds_refine=t_ref)
 
 
 def load(spec: str | Path = "shipped", device: str = "cpu") -> RGBDReconModel:
