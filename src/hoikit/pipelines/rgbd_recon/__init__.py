@@ -8,6 +8,7 @@ it with the shared trainer (``hoikit.train.registry.discover``) as ``rgbd-recon`
 """
 
 from .batch import FIELDS, RGBDBatch, RGBDDataset, augment, collate, color_jitter, object_occluded_joints, prepare_batch, rotate_batch
+from .controls import MeanHand, mean_articulation_control, mean_hand, palm_rotation_error_deg, pose_on_palm
 from .canonical import canonical_object_box, canonical_object_labels, object_view_frame
 from .config import _MODEL_PRESETS, INPUT_MODES, OCCLUSION_LABELS, OCCLUSION_MASKS, RGBDReconConfig
 from .evaluate import (
@@ -63,5 +64,6 @@ __all__ = [
     "ground_truth_from_sample", "mesh_sdf", "reconstructions_from_output",
     "DepthRefineConfig", "DepthRefinement", "DEPTH_REFINEMENTS", "refine_to_depth", "refine_reconstruction",
     "resolve_depth_refinement", "backproject_depth", "split_depth_points",
+    "MeanHand", "mean_hand", "pose_on_palm", "palm_rotation_error_deg", "mean_articulation_control",
     "load", "load_net", "RGBDReconModel", "RGBDPrediction", "load_rgb", "load_depth", "check_inputs", "prepare_inputs",
 ]
