@@ -219,7 +219,8 @@ class RGBDPrediction:
         K: (3, 3) the frame's intrinsics.
         seconds_network: the network's forward time. seconds_meshing: marching cubes' time (0 without).
         refined: the depth-consistent refinement of the GCN reconstruction (``refine``; else None): the
-            fitted hand model's mesh and joints, the object mesh, box and centre moved onto the depth.
+            fitted hand model's mesh and joints; the object mesh, box and centre as the network gave
+            them unless the recipe moves the object (``DepthRefineConfig.object_steps``).
         refinement: its :class:`~hoikit.pipelines.rgbd_recon.DepthRefinement` (pose, shape, points used).
         seconds_refine: the refinement's time (0 without).
     """
