@@ -139,6 +139,8 @@ def test_bad_inputs_name_the_problem(scene, hand_model):
     bad[0, 0] = float("nan")
     with pytest.raises(ValueError, match="depth contains NaN"):
         refine_to_depth(*a[:4], bad, a[5], model=hand_model)
+    with pytest.raises(ValueError, match="needs the object mesh"):
+        refine_to_depth(a[0], a[1], a[2][:0], *a[3:], model=hand_model)
     with pytest.raises(ValueError, match="needs joints_2d"):
         refine_to_depth(*a, config=DepthRefineConfig(w_joints2d=1.0), model=hand_model)
     with pytest.raises(ValueError, match="w_depth"):

@@ -344,6 +344,9 @@ def refine_to_depth(
             raise ValueError(f"refine_to_depth: {name} must be a tensor of shape {shape} (None: any), got {got}")
         if not torch.isfinite(x).all():
             raise ValueError(f"refine_to_depth: {name} contains NaN or inf")
+    if len(object_vertices) < 4:
+        raise ValueError(f"refine_to_depth: object_vertices holds {len(object_vertices)} vertices; the refinement needs "
+                         "the object mesh (for the depth split and the penetration term): pass the GCN object mesh")
     if cfg.w_joints2d > 0 and joints_2d is None:
         raise ValueError("refine_to_depth: w_joints2d > 0 needs joints_2d (21, 2)")
     hv, jn, ov = hand_vertices.detach().to(dt), joints.detach().to(dt), object_vertices.detach().to(dt)
