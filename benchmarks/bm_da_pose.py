@@ -18,7 +18,8 @@ Inference is :func:`hoikit.pipelines.da_pose.infer` on one crop (batch 1, no gra
 -> p(0) -> the refinement -> z. A training step is what the shared trainer does in the joint
 phase, minus data loading and logging: the generator's pass and losses (L_Heat, L_Pos, L_Img),
 backward and AdamW step, then the discriminators' L_d, backward and step, on a pre-collated batch of
-synthetic samples. Each figure is the median of ``--repeats`` timed calls after one warm-up call.
+synthetic samples; the presets that paste occluders (``cpu-occlude``, ``cpu-joint``) cut them from
+8 generated HOI frames in a temporary folder. Each figure is the median of ``--repeats`` timed calls after one warm-up call.
 Baek et al. report 600 ms per frame on a GTX 1080 Ti (GPU); the target is under
 60 ms per frame with refinement on an H100 (``--device cuda``; GPU times are read after a CUDA
 synchronisation, see ``_timing.py``).
@@ -44,6 +45,25 @@ from hoikit.train import StepContext  # noqa: E402
 from hoikit.train.data import move_to  # noqa: E402
 
 
+_OCCLUDERS: dict[int, str] = {}
+
+
+def _occluder_folder(size: int) -> str:
+    """A small HOI folder (8 frames, seed 0) in a temporary directory, for the presets that paste occluders."""
+    if size not in _OCCLUDERS:
+        import atexit
+        import shutil
+        import tempfile
+
+        from hoikit.data.synth.generate import generate
+
+        d = tempfile.mkdtemp(prefix="bm_da_pose_occluders_")
+        atexit.register(shutil.rmtree, d, True)
+        generate(d, 8, preset="hoi", seed=0, progress=False, image_size=size)
+        _OCCLUDERS[size] = d
+    return _OCCLUDERS[size]
+
+
 def bench(preset: str, batch: int, repeats: int, device: str = "cpu", train: bool = True,
           **changes) -> tuple[float, float, float, int]:
     """(ms per frame with refinement, without, training images/s (nan without ``train``), parameters
@@ -51,6 +71,8 @@ def bench(preset: str, batch: int, repeats: int, device: str = "cpu", train: boo
     torch.manual_seed(0)
     dev = torch.device(device)
     cfg = PRESETS[preset]["pipeline"].replace(**changes)
+    if cfg.occluder_prob > 0 and not cfg.occluder_data:  # the occluder presets cut objects from an HOI folder
+        cfg = cfg.replace(occluder_data=_occluder_folder(cfg.image_size))
     pipe = DAPosePipeline(cfg)
     for m in pipe.modules().values():
         m.to(dev)
