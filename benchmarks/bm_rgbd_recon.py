@@ -2,7 +2,7 @@
 the CPU (and a GPU).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py [--resolution 128] [--no-network]
-        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--unfolded] [--band 1] [--refine depth]]
+        [--no-meshing] [--ckpt shipped [--frames 3] [--dense] [--unfolded] [--band 1] [--chunk N] [--refine depth]]
         [--device cpu|cuda]
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bm_rgbd_recon.py --train-step [--presets cpu] [--batch 8] [--reps 3]
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bm_rgbd_recon.py --shrink-wrap [--objects 3] [--reps 3]
@@ -40,6 +40,9 @@ guarantee assumes a ``--band``-Lipschitz SDF, which a trained decoder need not b
 image feature computed per point, the naive form) instead of ``sdf_fn``'s
 :class:`~hoikit.pipelines.rgbd_recon.FoldedSDF`, with the speed-up, whether the faces are the
 same, and the largest vertex difference (float rounding only).
+``--chunk N`` also meshes both SDFs with ``sdf_fn(..., chunk=N)`` points per decoder call
+instead of its default, with the speed-up of the default and whether the meshes are the same (the
+values do not depend on the chunk; the time does, through the CPU's caches).
 ``--refine depth`` also times the depth-consistent refinement of the GCN reconstruction
 (:func:`~hoikit.pipelines.rgbd_recon.refine_reconstruction`) and its start fit alone (the hand model
 fitted to the network's joints and vertices), and the image's total with it.
@@ -210,7 +213,7 @@ def _unfolded_fn(net, out, part: str, chunk: int = 65536):
 
 
 def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: float = 1.0,
-            unfolded: bool = False, refine: str | None = None) -> None:
+            unfolded: bool = False, refine: str | None = None, chunk: int | None = None) -> None:
     from hoikit.cli.rgbd_recon import check_inputs, load_net, prepare_inputs
     from hoikit.data import HOIDataset
     from hoikit.data.synth.generate import generate
@@ -232,6 +235,8 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
         head += f" {'dense s':>8} {'speed-up':>9} {'same mesh':>10} {'Chamfer cm2':>12}"
     if unfolded:
         head += f" {'unfolded s':>10} {'speed-up':>9} {'same faces':>10} {'Chamfer cm2':>12}"
+    if chunk:
+        head += f" {'chunk ' + str(chunk) + ' s':>13} {'speed-up':>9} {'same mesh':>10}"
     if refine:
         head += f" {'refine s':>9} {'start fit s':>11} {'refined image s':>16}"
     print(head)
@@ -281,6 +286,17 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
                 cds.append(chamfer_cm2(mc.vertices, mu.vertices) if len(mc.faces) and len(mu.faces) else float("nan"))
             row += (f" {t_unf:10.2f} {t_unf / (t_c2f['hand'] + t_c2f['object']):8.2f}x {'yes' if same else 'NO':>10} "
                     f"{max(cds):12.2e}")
+        if chunk:
+            t_ch, same = 0.0, True
+            for part in ("hand", "object"):
+                t0 = time.perf_counter()
+                mk = marching_cubes_coarse_to_fine(net.sdf_fn(out, 0, part, chunk=chunk), b, res, base=16, band=band,
+                                                   device=dev)
+                t_ch += time.perf_counter() - t0
+                mc = meshes[part]
+                same &= (mc.vertices.shape == mk.vertices.shape and np.array_equal(mc.vertices, mk.vertices)
+                         and np.array_equal(mc.faces, mk.faces))
+            row += f" {t_ch:13.2f} {t_ch / (t_c2f['hand'] + t_c2f['object']):8.2f}x {'yes' if same else 'NO':>10}"
         if refine:
             import dataclasses
 
@@ -392,6 +408,8 @@ def main() -> None:
                     help="with --ckpt: also mesh through the decoders' module forward (the naive form) and compare")
     ap.add_argument("--band", type=float, default=1.0,
                     help="with --ckpt: the coarse-to-fine band, the Lipschitz bound assumed (default 1, the eval's)")
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="with --ckpt: also mesh both SDFs with sdf_fn's chunk of this many points (e.g. 65536) and compare")
     ap.add_argument("--refine", default=None, help="with --ckpt: also time the depth-consistent refinement of this "
                     "recipe (e.g. depth) and its start fit alone")
     ap.add_argument("--train-step", action="store_true", help="time only the training step (one SDF decoder against both)")
@@ -408,7 +426,8 @@ def main() -> None:
     if not args.no_network:  # first, so that the CPU's peak RSS is the network's
         network(args.resolution, [p for p in args.presets.split(",") if p], args.device)
     if args.ckpt:
-        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band, args.unfolded, args.refine)
+        trained(args.ckpt, args.frames, args.resolution, args.device, args.dense, args.band, args.unfolded, args.refine,
+                args.chunk)
     if not args.no_meshing:
         meshing(args.resolution, args.reps)
 

@@ -184,7 +184,7 @@ class RGBDReconNet(nn.Module):
         h, o = self.scm(points, out.context, frozen=frozen, which=which)
         return SDFValues(h, o)
 
-    def sdf_fn(self, out: RGBDReconOutput, index: int = 0, which: str = "hand", chunk: int = 65536):
+    def sdf_fn(self, out: RGBDReconOutput, index: int = 0, which: str = "hand", chunk: int = 4096):
         """A ``(N, 3) -> (N,)`` function of one image's hand or object SDF, for marching cubes.
 
         It is :class:`~.scm.FoldedSDF` (the decoder's linear input stage folded per image: the
@@ -192,7 +192,9 @@ class RGBDReconNet(nn.Module):
 
         Args:
             out: a forward pass's output; index: the image in its batch; which: "hand" or "object".
-            chunk: points per decoder call.
+            chunk: points per decoder call. The values do not depend on it; the time does: 4,096
+                points keep a layer's activations (4 MiB at 256 channels) in the CPU's cache and mesh
+                1.6-1.7x faster than 65,536 (docs/benchmarks.md).
         """
         if which not in ("hand", "object"):
             raise ValueError(f"which must be 'hand' or 'object', got {which!r}")
