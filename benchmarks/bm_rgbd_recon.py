@@ -306,7 +306,8 @@ def trained(ckpt: str, frames: int, res: int, device: str, dense: bool, band: fl
             cfg = resolve_depth_refinement(refine)
             (gcn,) = reconstructions_from_output(net, out, "gcn")
             t_ref = {}
-            for name, c in (("full", cfg), ("start", dataclasses.replace(cfg, steps=0, object_steps=0))):
+            start = dataclasses.replace(cfg, steps=0, object_steps=0, object_deform_steps=0)
+            for name, c in (("full", cfg), ("start", start)):
                 t0 = time.perf_counter()
                 refine_reconstruction(gcn, dep[0, 0].cpu(), Kc[0].cpu(), out.uv[0, :21].cpu(), c)
                 t_ref[name] = time.perf_counter() - t0

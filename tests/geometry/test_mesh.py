@@ -4,7 +4,8 @@ import torch
 import trimesh
 
 from hoikit.geometry import (
-    face_areas, face_normals, is_watertight, mesh_edges, sample_surface, self_intersections, vertex_normals,
+    face_areas, face_normals, is_watertight, mesh_edges, sample_surface, self_intersections, uniform_laplacian,
+    vertex_normals,
 )
 
 
@@ -31,6 +32,36 @@ def test_batched_normals_match_unbatched():
     vb = torch.stack([v, v * 2.0])
     assert torch.allclose(vertex_normals(vb, f)[1], vertex_normals(v, f))
     assert torch.allclose(face_areas(vb, f)[1], 4 * face_areas(v, f))
+
+
+def test_mesh_edges_are_the_sorted_unique_undirected_edges():
+    f = torch.tensor(trimesh.creation.icosphere(subdivisions=2).faces, dtype=torch.int64)
+    f = f[torch.randperm(len(f), generator=torch.Generator().manual_seed(1))]
+    e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    ref = torch.unique(torch.sort(e, dim=1).values, dim=0)
+    assert torch.equal(mesh_edges(f), ref) and mesh_edges(f).dtype == torch.int64
+    assert len(ref) == 3 * len(f) // 2  # a closed mesh: every edge in two faces
+    assert mesh_edges(torch.zeros(0, 3, dtype=torch.int64)).shape == (0, 2)
+
+
+def test_uniform_laplacian_against_a_loop():
+    m = trimesh.creation.icosphere(subdivisions=2)
+    g = torch.Generator().manual_seed(0)
+    v = torch.tensor(m.vertices, dtype=torch.float64) + 0.05 * torch.randn(len(m.vertices), 3, generator=g, dtype=torch.float64)
+    f = torch.tensor(m.faces, dtype=torch.int64)
+    nbrs = [set() for _ in range(len(v))]
+    for a, b, c in f.tolist():
+        for x, y in ((a, b), (b, c), (c, a)):
+            nbrs[x].add(y)
+            nbrs[y].add(x)
+    ref = torch.stack([v[i] - v[sorted(nb)].mean(0) for i, nb in enumerate(nbrs)])
+    torch.testing.assert_close(uniform_laplacian(v, f), ref, atol=1e-12, rtol=0)
+    # translation leaves it unchanged, a scale scales it, and a batch is per item
+    torch.testing.assert_close(uniform_laplacian(v + torch.tensor([0.3, -2.0, 5.0], dtype=v.dtype), f), ref, atol=1e-12, rtol=0)
+    torch.testing.assert_close(uniform_laplacian(torch.stack([v, 2 * v]), f)[1], 2 * ref, atol=1e-12, rtol=0)
+    # a vertex in no face: zero
+    v2 = torch.cat([v, torch.ones(1, 3, dtype=v.dtype)])
+    assert uniform_laplacian(v2, f)[-1].abs().max() == 0
 
 
 def test_sampling_is_area_weighted_and_deterministic():

@@ -12,6 +12,7 @@ from .mesh import (
     mesh_edges,
     sample_surface,
     self_intersections,
+    uniform_laplacian,
     vertex_normals,
 )
 from .isosurface import IsoSurface, grid_points, marching_cubes_coarse_to_fine, marching_cubes_dense
@@ -41,7 +42,7 @@ __all__ = [
     "compose_transforms", "invert_transform", "make_transform", "transform_points", "unit",
     "crop_intrinsics", "intrinsics_from_fov", "project", "unproject",
     "edge_face_counts", "face_areas", "face_normals", "is_watertight", "mesh_edges", "sample_surface",
-    "self_intersections", "vertex_normals",
+    "self_intersections", "uniform_laplacian", "vertex_normals",
     "levenberg_marquardt",
     "IsoSurface", "grid_points", "marching_cubes_coarse_to_fine", "marching_cubes_dense",
 ]

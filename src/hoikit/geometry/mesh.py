@@ -1,4 +1,5 @@
-"""Triangle-mesh operations: normals, areas, edges, area-weighted sampling, topology checks, decimation.
+"""Triangle-mesh operations: normals, areas, edges, the uniform Laplacian, area-weighted sampling,
+topology checks, decimation.
 
 Vertices are ``(B, V, 3)`` (or ``(V, 3)``) float tensors, faces ``(F, 3)`` int64 with
 counter-clockwise winding seen from outside (outward normals).
@@ -15,6 +16,7 @@ __all__ = [
     "face_areas",
     "vertex_normals",
     "mesh_edges",
+    "uniform_laplacian",
     "sample_surface",
     "edge_face_counts",
     "is_watertight",
@@ -73,8 +75,33 @@ def mesh_edges(faces: Tensor) -> Tensor:
     if faces.dim() != 2 or faces.shape[-1] != 3:
         raise ValueError(f"faces must have shape (F, 3), got {tuple(faces.shape)}")
     e = torch.cat([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], 0)
-    e = torch.sort(e, dim=1).values
-    return torch.unique(e, dim=0)
+    e = torch.sort(e, dim=1).values.long()
+    n = int(e.max()) + 1 if len(e) else 1
+    key = torch.unique(e[:, 0] * n + e[:, 1])  # sorted scalar keys: 1-D unique, far faster than unique(dim=0)
+    return torch.stack([key // n, key % n], 1)
+
+
+def uniform_laplacian(vertices: Tensor, faces: Tensor, edges: Tensor | None = None) -> Tensor:
+    """Uniform (umbrella) Laplacian coordinates ``delta_i = v_i - mean_{j in N(i)} v_j``, ``N(i)`` the
+    vertices sharing an edge with ``i`` (Taubin, SIGGRAPH 1995; as a shape-preserving term, Sorkine
+    et al., SGP 2004). Linear in the vertices and zero for a translation of the mesh: ``|delta(v) -
+    delta(v0)|^2`` keeps the local shape of ``v0`` while ``v`` moves. A vertex in no face gets 0.
+
+    Args:
+        vertices: (..., V, 3). faces: (F, 3) int64.
+        edges: ``mesh_edges(faces)``, when the caller already has it (a loop over one mesh).
+
+    Returns:
+        (..., V, 3).
+    """
+    _check(vertices, faces)
+    V = vertices.shape[-2]
+    e = mesh_edges(faces) if edges is None else edges
+    i, j = torch.cat([e[:, 0], e[:, 1]]), torch.cat([e[:, 1], e[:, 0]])
+    deg = torch.bincount(i, minlength=V).to(vertices.dtype)
+    acc = torch.zeros_like(vertices).index_add_(vertices.dim() - 2, i, vertices.index_select(vertices.dim() - 2, j))
+    mean = acc / deg.clamp_min(1)[:, None]
+    return torch.where((deg > 0)[:, None], vertices - mean, torch.zeros_like(vertices))
 
 
 def sample_surface(vertices: Tensor, faces: Tensor, n: int, generator: torch.Generator | None = None) -> tuple[Tensor, Tensor]:

@@ -108,13 +108,67 @@ def test_free_space_pushes_a_hand_in_front_of_the_surface_back(scene, hand_model
 
 def test_object_icp_recovers_a_shifted_object(scene, hand_model):
     shift = torch.tensor([0.008, -0.006, 0.005])
-    cfg = DepthRefineConfig(steps=0, object_steps=15, object_radius_m=0.03)
+    cfg = DepthRefineConfig(steps=0, object_steps=15, object_radius_m=0.03, object_deform_steps=0)
     r = refine_to_depth(scene["hv"], scene["j"], scene["ov"] + shift, scene["of"], scene["depth"], scene["K"],
                         config=cfg, model=hand_model)
     err = float((r.object_vertices - scene["ov"]).norm(dim=-1).mean())
     assert r.object_points > 50 and err < 0.5 * float(shift.norm()), err
     moved = r.move_object(scene["ov"] + shift)
     torch.testing.assert_close(moved, r.object_vertices)
+
+
+def _mean_distance(a, b):
+    """Mean distance of each row of a (N, 3) to its closest row of b (M, 3)."""
+    return float(torch.cdist(a.double(), b.double()).min(1).values.mean())
+
+
+def _object_points(scene):
+    """The frame's depth points on the object, by the true meshes."""
+    pts, _ = backproject_depth(scene["depth"], scene["K"])
+    _, o_mask = split_depth_points(pts, scene["hv"], scene["ov"], 0.015, 0.004)
+    assert int(o_mask.sum()) > 50
+    return pts[o_mask]
+
+
+def test_object_fit_moves_a_shifted_object_onto_its_depth(scene, hand_model):
+    """The non-rigid object fit alone (no ICP, the hand as given): the seen side of an object 11 mm
+    off moves onto the depth points (their mean distance to the mesh falls by 30 % or more), the box
+    and centre follow the mean vertex offset, and a stiff Laplacian term keeps the mesh's shape."""
+    from hoikit.geometry import uniform_laplacian
+
+    shift = torch.tensor([0.008, -0.006, 0.005])
+    ov = scene["ov"] + shift
+    obj_pts = _object_points(scene)
+    cfg = DepthRefineConfig(steps=0, object_steps=0, object_deform_steps=60, object_radius_m=0.03)
+    r = refine_to_depth(scene["hv"], scene["j"], ov, scene["of"], scene["depth"], scene["K"], config=cfg, model=hand_model)
+    before, after = _mean_distance(obj_pts, ov), _mean_distance(obj_pts, r.object_vertices)
+    assert r.object_points > 50 and after < 0.7 * before, (before, after)
+    torch.testing.assert_close(r.object_rotation, torch.eye(3))
+    torch.testing.assert_close(r.move_object(ov.mean(0)), r.object_vertices.mean(0))
+    lap = lambda v: uniform_laplacian(v, scene["of"])  # noqa: E731
+    assert float((lap(r.object_vertices) - lap(ov)).norm(dim=-1).max()) > 1e-3  # it did reshape (> 1 mm)
+    stiff = refine_to_depth(scene["hv"], scene["j"], ov, scene["of"], scene["depth"], scene["K"],
+                            config=DepthRefineConfig(steps=0, object_deform_steps=60, object_radius_m=0.03,
+                                                     w_object_smooth=1e4), model=hand_model)
+    assert float((lap(stiff.object_vertices) - lap(ov)).norm(dim=-1).max()) < 2e-4  # < 0.2 mm
+
+
+def test_object_fit_shrinks_an_inflated_object_onto_its_depth(scene, hand_model):
+    """An object mesh 25 % too large about its centre: after the fit its surface lies on the object's
+    measured depth points (their distance to the mesh at least halved), and the fit is deterministic."""
+    ov0 = scene["ov"]
+    c = ov0.mean(0)
+    ov = (ov0 - c) * 1.25 + c
+    obj_pts = _object_points(scene)
+    cfg = DepthRefineConfig(steps=0, object_deform_steps=60, object_radius_m=0.03)
+    r = refine_to_depth(scene["hv"], scene["j"], ov, scene["of"], scene["depth"], scene["K"], config=cfg, model=hand_model)
+    before, after = _mean_distance(obj_pts, ov), _mean_distance(obj_pts, r.object_vertices)
+    assert after < 0.5 * before, (before, after)
+    r2 = refine_to_depth(scene["hv"], scene["j"], ov, scene["of"], scene["depth"], scene["K"], config=cfg, model=hand_model)
+    assert torch.equal(r.object_vertices, r2.object_vertices)
+    off = refine_to_depth(scene["hv"], scene["j"], ov, scene["of"], scene["depth"], scene["K"],
+                          config=DepthRefineConfig(steps=0, object_deform_steps=0), model=hand_model)
+    assert torch.equal(off.object_vertices, ov)
 
 
 def test_refine_reconstruction_moves_the_box_and_centre_with_the_object(scene, hand_model):

@@ -1,8 +1,8 @@
 """Depth-consistent refinement of a reconstruction (hoikit's addition; not in the Sensors 2026 paper).
 
 After the network, the hand model is fitted to what the sensor saw, in the way
-:func:`hoikit.hand.fit_to_keypoints` fits keypoints, and (optionally) the object mesh is moved
-rigidly onto its depth points:
+:func:`hoikit.hand.fit_to_keypoints` fits keypoints, and then the object mesh's shape to its
+depth points (optionally, first, its rigid pose):
 
 1. **Start.** :class:`~hoikit.hand.HandModel` (pose, shape, translation) is fitted to the network's
    21 joints (:func:`~hoikit.hand.fit_to_keypoints`, Levenberg-Marquardt) and then to its 778
@@ -33,6 +33,14 @@ rigidly onto its depth points:
    * ``E_net``: the mean squared distance to the network's own vertices (a prior that keeps
      what depth does not see, such as fingers behind the object).
 
+5. **Object shape** (``object_deform_steps > 0``). With the hand in place, the depth points within
+   ``object_radius_m`` of the object mesh and nearer to it than to the fitted hand are the object's;
+   Adam moves the mesh's vertices on the same robust point-to-plane and free-space terms, plus the
+   change of its uniform Laplacian (:func:`~hoikit.geometry.uniform_laplacian`: the network's
+   local shape is kept, as in Laplacian mesh editing, Sorkine et al. SGP 2004) and a weak pull
+   to where they started. The side the camera sees moves onto the measurement; the hidden side
+   follows smoothly. The mean vertex offset moves the object's box and centre.
+
 Everything runs on one frame at the network's input resolution, in float32. The ``depth`` recipe
 (:data:`DEPTH_REFINEMENTS`, the defaults of :class:`DepthRefineConfig`) was chosen on validation
 frames; docs/experiments.md records the sweep.
@@ -48,7 +56,7 @@ from torch import Tensor
 
 from ...geometry.alignment import kabsch_umeyama
 from ...geometry.camera import project
-from ...geometry.mesh import vertex_normals
+from ...geometry.mesh import mesh_edges, uniform_laplacian, vertex_normals
 from ...geometry.rotations import axis_angle_to_matrix
 
 __all__ = ["DepthRefineConfig", "DepthRefinement", "refine_to_depth", "refine_reconstruction", "backproject_depth",
@@ -75,8 +83,8 @@ class DepthRefineConfig:
     """Steps between re-splits of the depth points and new closest-vertex correspondences."""
     hand_radius_m: float = 0.015
     """Depth points within this distance of the hand mesh (and nearer to it than to the object) are the hand's."""
-    object_radius_m: float = 0.015
-    """Depth points within this distance of the object mesh (and nearer to it) are the object's."""
+    object_radius_m: float = 0.025
+    """Depth points within this distance of the object mesh (and nearer to it than to the hand) are the object's."""
     robust_scale_m: float = 0.02
     """Scale of the Geman-McClure robust depth term."""
     free_margin_m: float = 0.005
@@ -100,6 +108,14 @@ class DepthRefineConfig:
     ICP of a partial view moved the network's object centres away: Eo +0.2 cm at 10 iterations)."""
     object_trim: float = 0.2
     """Fraction of the object's worst correspondences left out of each ICP step."""
+    object_deform_steps: int = 60
+    """Adam steps of the object mesh's non-rigid fit to its depth points, after the hand (0: off)."""
+    object_deform_lr: float = 0.05
+    """Adam learning rate of the object's vertex offsets, centimetres (decaying as ``lr_decay``)."""
+    w_object_smooth: float = 3.0
+    """Weight of the change of the object mesh's uniform Laplacian (cm^2): keeps the network's shape."""
+    w_object_pull: float = 0.01
+    """Weight of the squared vertex offsets of the object fit (cm^2)."""
     hypotheses: int = 1
     """Start poses fitted in parallel: the start fit and turns of it about the wrist (see
     :func:`_start_rotations`); the lowest final data energy (everything but ``w_net``) wins."""
@@ -114,7 +130,8 @@ class DepthRefineConfig:
         for name in ("hand_radius_m", "object_radius_m", "robust_scale_m", "lr", "lr_decay", "reassign_every"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"DepthRefineConfig.{name}: expected a positive number, got {getattr(self, name)!r}")
-        for name in ("steps", "init_vertex_steps", "reassign_every", "object_steps", "hypotheses", "min_points"):
+        for name in ("steps", "init_vertex_steps", "reassign_every", "object_steps", "object_deform_steps", "hypotheses",
+                     "min_points"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"DepthRefineConfig.{name}: expected an integer, got {getattr(self, name)!r}")
         if not 1 <= self.hypotheses <= MAX_HYPOTHESES:
@@ -149,8 +166,9 @@ class DepthRefinement:
     Attributes:
         hand_vertices: (778, 3) the fitted hand model's vertices. joints: (21, 3) its joints.
         pose: (48,) axis-angle, shape: (S,), trans: (3,) of the fitted :class:`~hoikit.hand.HandModel`.
-        object_vertices: (Vo, 3) the moved object mesh. object_rotation: (3, 3), object_translation: (3,)
-            the rigid motion applied to it (``x @ R.T + t``).
+        object_vertices: (Vo, 3) the object mesh, moved and (``object_deform_steps``) reshaped.
+            object_rotation: (3, 3), object_translation: (3,): the rigid motion of its box and centre
+            (``x @ R.T + t``): the ICP's, plus the reshaping's mean vertex offset.
         hand_points, object_points: depth points assigned to each part at the end.
         energy: the chosen start's hand energy at each Adam step.
         hypothesis: which start won (0: the network's own pose). scores: (M,) each start's final data energy.
@@ -376,11 +394,56 @@ def refine_to_depth(
     with torch.no_grad():
         out = model(pose_m[best:best + 1], shape_m[best:best + 1], trans_m[best:best + 1])
         h_mask, o_mask = split_depth_points(points, out.vertices[0], ov_m, cfg.hand_radius_m, cfg.object_radius_m)
+
+    # 5: the object's shape, with the hand in place
+    if cfg.object_deform_steps > 0 and int(o_mask.sum()) >= cfg.min_points:
+        ov_d = _deform_object(ov_m, of, points[o_mask], depth, K, cfg)
+        t_o = t_o + (ov_d - ov_m).mean(0)
+        ov_m = ov_d
+        with torch.no_grad():
+            h_mask, o_mask = split_depth_points(points, out.vertices[0], ov_m, cfg.hand_radius_m, cfg.object_radius_m)
     return DepthRefinement(
         hand_vertices=out.vertices[0], joints=out.joints[0], pose=pose_m[best], shape=shape_m[best],
         trans=trans_m[best], object_vertices=ov_m, object_rotation=R_o, object_translation=t_o,
         hand_points=int(h_mask.sum()), object_points=int(o_mask.sum()), energy=energy[best], hypothesis=best,
         scores=score, seconds=time.perf_counter() - t_start)
+
+
+def _deform_object(verts: Tensor, faces: Tensor, pts: Tensor, depth: Tensor, K: Tensor, cfg: DepthRefineConfig) -> Tensor:
+    """(V, 3) the object mesh moved vertex by vertex onto its depth points (step 5 of the module docstring)."""
+    H, W = depth.shape
+    delta = torch.zeros_like(verts, requires_grad=True)  # centimetres
+    edges = mesh_edges(faces)
+    lap0 = uniform_laplacian(verts, faces, edges)
+    steps = cfg.object_deform_steps
+    opt = _Adam([delta], [cfg.object_deform_lr], cfg.lr_decay ** (1.0 / steps))
+    s2 = (cfg.robust_scale_m * 100.0) ** 2
+    idx = n_fix = None
+    for step in range(steps):
+        cur = verts + 0.01 * delta
+        if step % cfg.reassign_every == 0:
+            with torch.no_grad():
+                c = cur.detach()
+                nrm = vertex_normals(c, faces)
+                front = torch.nonzero(_facing(c, nrm), as_tuple=True)[0]
+                if len(front) == 0:
+                    front = torch.arange(len(c))
+                _, j = _closest(pts, c[front])
+                idx, n_fix = front[j], nrm[front[j]]
+        r = ((pts - cur[idx]) * n_fix).sum(-1) * 100.0
+        e = cfg.w_depth * (s2 * r * r / (r * r + s2)).mean()
+        if cfg.w_free > 0:
+            uv = project(cur[None], K[None])[0]
+            ui, vi = uv[:, 0].round().long(), uv[:, 1].round().long()
+            inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+            d_obs = torch.where(inside, depth[vi.clamp(0, H - 1), ui.clamp(0, W - 1)], torch.zeros_like(cur[:, 2]))
+            viol = torch.relu(d_obs - cfg.free_margin_m - cur[:, 2]) * (d_obs > 0) * 100.0
+            e = e + cfg.w_free * (s2 * viol * viol / (viol * viol + s2)).mean()
+        e = e + cfg.w_object_smooth * (((uniform_laplacian(cur, faces, edges) - lap0) * 100.0) ** 2).sum(-1).mean()
+        e = e + cfg.w_object_pull * (delta ** 2).sum(-1).mean()
+        e.backward()
+        opt.step()
+    return (verts + 0.01 * delta).detach()
 
 
 class _Adam:
