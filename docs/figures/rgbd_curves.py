@@ -45,7 +45,13 @@ def _log(path: str) -> tuple[dict[int, float], int, dict[int, dict]]:
     """``({step: seconds}, batch size, {step: in-training eval metrics})`` of a training log."""
     recs = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
     train = [r for r in recs if r.get("kind") == "train" and "time_s" in r]
-    times = {0: 0.0, **{int(r["step"]): float(r["time_s"]) for r in train}}
+    times, offset, last = {0: 0.0}, 0.0, 0.0
+    for r in train:  # a run continued with --resume last restarts its clock: add the segments up
+        t = float(r["time_s"])
+        if t < last:
+            offset += last
+        last = t
+        times[int(r["step"])] = offset + t
     batch = next((round(r["samples_per_s"] * r["step_s"]) for r in train if r.get("samples_per_s") and r.get("step_s")), 0)
     evals = {int(r["step"]): r["metrics"] for r in recs if r.get("kind") == "eval"}
     return times, batch, evals
@@ -102,7 +108,7 @@ def main() -> None:
             ax.set_ylabel(name, fontsize=8)
             ax.grid(alpha=0.3)
             ax.tick_params(labelsize=7)
-    axes[0, 0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize=7, loc="upper right")
     fig.suptitle(args.title)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)

@@ -26,13 +26,13 @@ def _joint_errors_cm(net, ds) -> np.ndarray:
 def test_shipped_weights_load_and_beat_the_untrained_network(synth_dataset):
     assert SHIPPED.is_file() and SHIPPED.stat().st_size < 40e6
     meta = read_weights(SHIPPED)["meta"]
-    assert "hoikit train rgbd-recon --preset cpu" in meta["command"] and meta["seed"] == 0 and meta["steps"] == 8000
+    assert "hoikit train rgbd-recon --preset cpu" in meta["command"] and meta["seed"] == 0 and meta["steps"] == 14000
     torch.manual_seed(0)
     net, step = load_net("shipped")
-    assert step == 8000 and net.cfg.image_size == 128 and net.scm is not None
+    assert step == 14000 and net.cfg.image_size == 128 and net.scm is not None
     ds = HOIDataset(synth_dataset("rgbd", num=6))  # 64x64 frames, resized to the model's 128 like any input
     trained = _joint_errors_cm(net, ds)
     untrained = _joint_errors_cm(RGBDReconNet(net.cfg).eval(), ds)
-    # measured: 2.02 cm vs 5.84 cm mean joint error (camera frame, no alignment; six tiny 64x64 frames
-    # upsampled to the model's 128, on which the 1,200-frame model gave 1.97)
+    # measured: 1.54 cm vs 5.84 cm mean joint error (camera frame, no alignment; six tiny 64x64 frames
+    # upsampled to the model's 128)
     assert trained.mean() < 3.0 and trained.mean() < 0.5 * untrained.mean()

@@ -219,8 +219,9 @@ class RGBDPrediction:
         K: (3, 3) the frame's intrinsics.
         seconds_network: the network's forward time. seconds_meshing: marching cubes' time (0 without).
         refined: the depth-consistent refinement of the GCN reconstruction (``refine``; else None): the
-            fitted hand model's mesh and joints; the object mesh, box and centre as the network gave
-            them unless the recipe moves the object (``DepthRefineConfig.object_steps``).
+            fitted hand model's mesh and joints; the object mesh with its seen side fitted to the depth
+            (``DepthRefineConfig.object_deform_steps``), its box and centre moved by the mean offset
+            (and by the rigid ICP, when the recipe runs it: ``object_steps``).
         refinement: its :class:`~hoikit.pipelines.rgbd_recon.DepthRefinement` (pose, shape, points used).
         seconds_refine: the refinement's time (0 without).
     """
@@ -266,7 +267,7 @@ class RGBDReconModel:
                 for a 1-Lipschitz SDF; see :func:`hoikit.geometry.marching_cubes_coarse_to_fine`).
             refine: ``"depth"`` (default), a :class:`~hoikit.pipelines.rgbd_recon.DepthRefineConfig`,
                 or None / ``"none"`` (off): fit the hand model to the frame's depth after the network
-                (:mod:`.refine`; 0.6-1 s on two CPU threads).
+                (:mod:`.refine`; 0.7-1.1 s on two CPU threads).
 
         Returns:
             :class:`RGBDPrediction`.
