@@ -39,7 +39,9 @@ depth points (optionally, first, its rigid pose):
    change of its uniform Laplacian (:func:`~hoikit.geometry.uniform_laplacian`: the network's
    local shape is kept, as in Laplacian mesh editing, Sorkine et al. SGP 2004) and a weak pull
    to where they started. The side the camera sees moves onto the measurement; the hidden side
-   follows smoothly. The mean vertex offset moves the object's box and centre.
+   follows only as far as the Laplacian term carries it (a local reshaping, not a registration),
+   and the reshaped mesh is not checked against the hand. The mean vertex offset moves the
+   object's box and centre.
 
 Everything runs on one frame at the network's input resolution, in float32. The ``depth`` recipe
 (:data:`DEPTH_REFINEMENTS`, the defaults of :class:`DepthRefineConfig`) was chosen on validation
