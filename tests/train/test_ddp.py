@@ -114,16 +114,20 @@ def test_a_nan_on_one_rank_stops_every_rank_at_the_same_step(tmp_path):
 def test_torchrun_entry_point(tmp_path):
     """The real launcher: torchrun, 2 processes, the train command (rank 0 prints, both train)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
-           "--master_port", str(_free_port()), "-m", "hoikit.cli.train", "--import", "tests.train.toy", "toy",
-           "--preset", "tiny", "--steps", "3", "--out-dir", str(tmp_path)]
-    for attempt in range(2):
+    for attempt in range(3):
+        out = tmp_path / f"run{attempt}"
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+               "--master_port", str(_free_port()), "-m", "hoikit.cli.train", "--import", "tests.train.toy", "toy",
+               "--preset", "tiny", "--steps", "3", "--out-dir", str(out)]
         r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=90)
-        # Known gloo teardown race (a peer aborting at exit after a complete run): one retry, and
-        # only for that signature; any other failure fails at once.
-        if r.returncode == 0 or "terminate called without an active exception" not in r.stderr or "done: 3 steps" not in r.stdout:
+        # Known gloo teardown race: a peer aborts at exit ("terminate called without an active
+        # exception") after the run is complete, and the launcher then stops the other rank, possibly
+        # before it prints. Retried only for that signature with all three steps logged; any other
+        # failure fails at once.
+        logged = (out / "log.jsonl").is_file() and sum(x["kind"] == "train" for x in read_jsonl(out / "log.jsonl")) == 3
+        if r.returncode == 0 or "terminate called without an active exception" not in r.stderr or not logged:
             break
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.count("resolved config") == 1 and "done: 3 steps" in r.stdout
-    recs = read_jsonl(tmp_path / "log.jsonl")
+    recs = read_jsonl(out / "log.jsonl")
     assert recs[0]["world_size"] == 2 and [x["step"] for x in recs if x["kind"] == "train"] == [1, 2, 3]
