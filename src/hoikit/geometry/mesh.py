@@ -88,11 +88,11 @@ def uniform_laplacian(vertices: Tensor, faces: Tensor, edges: Tensor | None = No
     delta(v0)|^2`` keeps the local shape of ``v0`` while ``v`` moves. A vertex in no face gets 0.
 
     Args:
-        vertices: (..., V, 3). faces: (F, 3) int64.
+        vertices: (V, 3) or (B, V, 3). faces: (F, 3) int64.
         edges: ``mesh_edges(faces)``, when the caller already has it (a loop over one mesh).
 
     Returns:
-        (..., V, 3).
+        the shape of ``vertices``.
     """
     _check(vertices, faces)
     V = vertices.shape[-2]
