@@ -149,12 +149,14 @@ def _contact_figure(results: Mapping[str, ReconMetrics], path: Path) -> Path:
     from ...report.mesh_figure import save_figure
 
     names = list(results)
+    ticks = [n.replace(" ", "\n", 1) for n in names]  # "refined meshes" -> two lines: four bars' labels fit
     cols = (("contact_ratio_pct", "Cr: samples in contact, %"), ("penetration_depth_cm", "Pd: penetration depth, cm"),
             ("intersection_volume_cm3", "Iv: intersection volume, cm³"))
     fig, axes = plt.subplots(1, 3, figsize=(10, 2.8))
     for ax, (attr, label) in zip(axes, cols):
         vals = [getattr(results[n], attr) for n in names]
-        ax.bar(names, vals, color=["#d98c5f", "#5f8fd9", "#6cbf6c", "#aaaaaa"][: len(names)])
+        ax.bar(range(len(names)), vals, color=["#d98c5f", "#5f8fd9", "#6cbf6c", "#aaaaaa"][: len(names)])
+        ax.set_xticks(range(len(names)), ticks, fontsize=8)
         ax.set_title(label, fontsize=10)
         for i, v in enumerate(vals):
             ax.text(i, v, f"{v:.3g}", ha="center", va="bottom", fontsize=9)
