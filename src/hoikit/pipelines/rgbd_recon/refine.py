@@ -411,9 +411,21 @@ def refine_to_depth(
         scores=score, seconds=time.perf_counter() - t_start)
 
 
+def _free_space(v: Tensor, depth: Tensor, K: Tensor, margin: float, s2: float) -> Tensor:
+    """(M,) the robust free-space term of vertices v (M, V, 3) against the depth map (H, W), K (M, 3, 3):
+    a vertex more than ``margin`` in front of the measured depth of its pixel (centimetres, Geman-McClure
+    with squared scale ``s2``), averaged over the vertices."""
+    H, W = depth.shape
+    uv = project(v, K)
+    ui, vi = uv[..., 0].round().long(), uv[..., 1].round().long()
+    inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+    d_obs = torch.where(inside, depth[vi.clamp(0, H - 1), ui.clamp(0, W - 1)], torch.zeros_like(v[..., 2]))
+    viol = torch.relu(d_obs - margin - v[..., 2]) * (d_obs > 0) * 100.0
+    return (s2 * viol * viol / (viol * viol + s2)).mean(-1)
+
+
 def _deform_object(verts: Tensor, faces: Tensor, pts: Tensor, depth: Tensor, K: Tensor, cfg: DepthRefineConfig) -> Tensor:
     """(V, 3) the object mesh moved vertex by vertex onto its depth points (step 5 of the module docstring)."""
-    H, W = depth.shape
     delta = torch.zeros_like(verts, requires_grad=True)  # centimetres
     edges = mesh_edges(faces)
     lap0 = uniform_laplacian(verts, faces, edges)
@@ -435,12 +447,7 @@ def _deform_object(verts: Tensor, faces: Tensor, pts: Tensor, depth: Tensor, K: 
         r = ((pts - cur[idx]) * n_fix).sum(-1) * 100.0
         e = cfg.w_depth * (s2 * r * r / (r * r + s2)).mean()
         if cfg.w_free > 0:
-            uv = project(cur[None], K[None])[0]
-            ui, vi = uv[:, 0].round().long(), uv[:, 1].round().long()
-            inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
-            d_obs = torch.where(inside, depth[vi.clamp(0, H - 1), ui.clamp(0, W - 1)], torch.zeros_like(cur[:, 2]))
-            viol = torch.relu(d_obs - cfg.free_margin_m - cur[:, 2]) * (d_obs > 0) * 100.0
-            e = e + cfg.w_free * (s2 * viol * viol / (viol * viol + s2)).mean()
+            e = e + cfg.w_free * _free_space(cur[None], depth, K[None], cfg.free_margin_m, s2)[0]
         e = e + cfg.w_object_smooth * (((uniform_laplacian(cur, faces, edges) - lap0) * 100.0) ** 2).sum(-1).mean()
         e = e + cfg.w_object_pull * (delta ** 2).sum(-1).mean()
         e.backward()
@@ -507,7 +514,6 @@ def _fit_hand(model, pose0, shape0, trans0, points, ov, on, depth, K, net_vertic
     """
     dt = pose0.dtype
     M, V = pose0.shape[0], model.num_vertices
-    H, W = depth.shape
     pose = pose0.detach().clone().requires_grad_(True)
     shape = shape0.detach().clone().requires_grad_(True)
     dtr = torch.zeros(M, 3, dtype=dt, requires_grad=True)  # centimetres
@@ -544,12 +550,7 @@ def _fit_hand(model, pose0, shape0, trans0, points, ov, on, depth, K, net_vertic
                     terms.append(vt.new_zeros(()))
             e = e + cfg.w_depth * torch.stack(terms)
         if cfg.w_free > 0:
-            uv = project(vt, Kb)
-            ui, vi = uv[..., 0].round().long(), uv[..., 1].round().long()
-            inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
-            d_obs = torch.where(inside, depth[vi.clamp(0, H - 1), ui.clamp(0, W - 1)], torch.zeros_like(vt[..., 2]))
-            viol = torch.relu(d_obs - cfg.free_margin_m - vt[..., 2]) * (d_obs > 0) * 100.0
-            e = e + cfg.w_free * (s2 * viol * viol / (viol * viol + s2)).mean(-1)
+            e = e + cfg.w_free * _free_space(vt, depth, Kb, cfg.free_margin_m, s2)
         if cfg.w_joints2d > 0:
             e = e + cfg.w_joints2d * ((project(jt, Kb) - joints_2d.to(dt)) ** 2).sum(-1).mean(-1)
         if cfg.w_penetration > 0:
